@@ -1,0 +1,36 @@
+# ftc: the two README commands are `make demo` and `make test`; both run `make setup` first.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PKGS := src/ftc_core src/ftc_sim src/ftc_controller src/ftc_supervisor
+TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
+	pin numpy mcap matplotlib pyyaml pytest colcon-core colcon-ros colcon-python-setup-py
+# every rclpy process stays on loopback; tests pick their own ROS_DOMAIN_ID
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export MPLBACKEND := Agg
+
+.PHONY: setup demo test offline bench clean
+setup: $(VENV)/.ftc-setup
+
+$(VENV)/.ftc-setup: requirements.lock $(foreach p,$(PKGS),$(p)/setup.py)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -c requirements.lock $(TOP_DEPS)
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps $(foreach p,$(PKGS),-e $(p))
+	@touch $@
+
+demo: setup
+	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
+
+offline: setup
+	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
+
+test: setup
+	$(PY) -m pytest -q tests
+
+bench: setup
+	$(PY) bench/offline.py
+
+clean:
+	rm -rf out ros2_ws/build ros2_ws/install ros2_ws/log

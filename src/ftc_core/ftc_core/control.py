@@ -1,0 +1,71 @@
+"""Sampled-data computed torque / collocated partial feedback linearisation (phases 1 and 2).
+
+The paper's reduced-order model (eqs. 12-16) with Pi_A = I is exactly collocated partial
+feedback linearisation (errata): choose qA_ddot, take qB_ddot from the passive row of eq. 2,
+and tau_A from the active rows; tau_B = 0.  Under a 10 ms zero-order hold a continuous law
+drifts (~1e-4 rad at T1), so each step is predicted with the model over the held interval
+and the torque corrected so the mean acceleration of the actuated joints is the one asked.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .plant import rk4_hold
+from .robot import Robot
+
+
+def pfl_torque(robot: Robot, q: np.ndarray, v: np.ndarray, a_A: np.ndarray,
+               active: np.ndarray, passive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reduced-order inverse dynamics (eqs. 14-16 with Pi_A = I): tau with tau_B = 0.
+
+    Returns (tau, S) where S = D_AA - D_AB D_BB^-1 D_BA maps a change of tau_A to qA_ddot.
+    """
+    M = robot.mass_matrix(q)
+    n = robot.nle(q, v)
+    tau = np.zeros(robot.nv)
+    if passive.size == 0:
+        tau[active] = M[np.ix_(active, active)] @ a_A + n[active]
+        return tau, M[np.ix_(active, active)]
+    M_AA = M[np.ix_(active, active)]
+    M_AB = M[np.ix_(active, passive)]
+    M_BA = M[np.ix_(passive, active)]
+    M_BB = M[np.ix_(passive, passive)]
+    a_B = -np.linalg.solve(M_BB, M_BA @ a_A + n[passive])      # passive row of eq. 2
+    tau[active] = M_AA @ a_A + M_AB @ a_B + n[active]
+    S = M_AA - M_AB @ np.linalg.solve(M_BB, M_BA)
+    return tau, S
+
+
+def discrete_gains(period: float, pole: float) -> tuple[float, float]:
+    """State feedback for the ZOH double integrator placing both poles at z = pole."""
+    k1 = (1 - pole) ** 2 / period**2
+    k2 = (2 * (1 - pole) - 0.5 * (1 - pole) ** 2) / period
+    return k1, k2
+
+
+class SampledPFL:
+    """One control step: reference + discrete feedback -> held torque, model-predicted."""
+
+    def __init__(self, robot: Robot, period: float, pole: float = 0.5,
+                 predict_substeps: int = 2, corrections: int = 1) -> None:
+        if period <= 0:
+            raise ValueError("control.period must be > 0")
+        self.robot = robot
+        self.period = period
+        self.k1, self.k2 = discrete_gains(period, pole)
+        self.predict_substeps = predict_substeps
+        self.corrections = corrections
+
+    def torque(self, q: np.ndarray, v: np.ndarray, active: np.ndarray, passive: np.ndarray,
+               q_ref: np.ndarray, v_ref: np.ndarray, a_ref_mean: np.ndarray) -> np.ndarray:
+        """tau (n,) with tau[passive] = 0; references are for the active joints only."""
+        e = q[active] - q_ref
+        de = v[active] - v_ref
+        a_A = a_ref_mean - self.k1 * e - self.k2 * de
+        tau, S = pfl_torque(self.robot, q, v, a_A, active, passive)
+        for _ in range(self.corrections):
+            _, v_next = rk4_hold(self.robot, q, v, tau, self.period, self.predict_substeps)
+            a_got = (v_next[active] - v[active]) / self.period
+            tau[active] += S @ (a_A - a_got)
+        return tau

@@ -1,0 +1,89 @@
+"""Actuator fault detection and isolation by the generalized-momentum residual.
+
+De Luca & Mattone: r = K (p(t) - p(0) - int (tau + C^T qdot - g + r) dt), p = M(q) qdot.
+r is a first-order filtered estimate of (applied - commanded) torque, computed from
+position, velocity and the *commanded* torque only.  At a 10 ms sample the integral of the
+state terms uses the trapezoid rule (errata: Euler raises the fault-free residual on joint 2
+to ~9e-2 N m); the commanded torque is held over the sample, so its integral is exact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .robot import Robot
+
+
+@dataclasses.dataclass(frozen=True)
+class Detection:
+    joint: int            # 0-based
+    time: float           # sample time at which the residual tripped [s]
+    residual: float       # the residual value that tripped [N m]
+    threshold: float
+    mode: str             # classification: "free_swinging" | "torque_loss" | "locked"
+
+
+class MomentumObserver:
+    """Discrete momentum observer; ``update`` once per control sample."""
+
+    def __init__(self, robot: Robot, gain: float | np.ndarray = 200.0) -> None:
+        self.robot = robot
+        self.K = np.broadcast_to(np.asarray(gain, dtype=float), (robot.nv,)).copy()
+        self.reset()
+
+    def reset(self) -> None:
+        self.t: float | None = None
+        self.r = np.zeros(self.robot.nv)
+
+    def _beta(self, q, v):
+        # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
+        C = self.robot.coriolis_matrix(q, v)
+        return C.T @ v - self.robot.gravity(q)
+
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray) -> np.ndarray:
+        """Advance to sample t with the torque commanded over the previous interval."""
+        p = self.robot.mass_matrix(q) @ v
+        beta = self._beta(q, v)
+        if self.t is None:
+            self.t, self.p_prev, self.beta_prev = t, p, beta
+            self.r = np.zeros(self.robot.nv)
+            return self.r
+        h = t - self.t
+        if h <= 0:
+            return self.r
+        # r_k = K (p_k - p_{k-1} - h tau - h/2 (beta_{k-1} + beta_k) - h/2 (r_{k-1} + r_k)) + r_{k-1}
+        # written incrementally so p(0) and the integral need not be stored
+        rhs = p - self.p_prev - h * np.asarray(tau_held) - 0.5 * h * (self.beta_prev + beta)
+        K = self.K
+        r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
+        self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
+        return r_new
+
+
+class FaultIsolator:
+    """Trips on the first joint whose |r| exceeds its threshold; latches the first detection."""
+
+    def __init__(self, thresholds: np.ndarray, persistence: int = 1) -> None:
+        self.thresholds = np.asarray(thresholds, dtype=float)
+        self.persistence = max(1, int(persistence))
+        self._count = np.zeros(len(self.thresholds), dtype=int)
+        self.detection: Detection | None = None
+
+    def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray) -> Detection | None:
+        if self.detection is not None:
+            return None
+        ratio = np.abs(r) / self.thresholds
+        over = ratio > 1.0
+        self._count = np.where(over, self._count + 1, 0)
+        ready = self._count >= self.persistence
+        if not ready.any():
+            return None
+        j = int(np.argmax(np.where(ready, ratio, -np.inf)))
+        # r ~ applied - commanded: -r/tau_cmd ~ 1 when nothing is delivered
+        lost = -r[j] / tau_cmd[j] if abs(tau_cmd[j]) > 1e-12 else 1.0
+        mode = "free_swinging" if lost > 0.8 else "torque_loss"
+        self.detection = Detection(joint=j, time=t, residual=float(r[j]),
+                                   threshold=float(self.thresholds[j]), mode=mode)
+        return self.detection

@@ -1,0 +1,235 @@
+"""Parameters shared by the offline runner and the three nodes.
+
+One table (name, type, default, description, check) so ``ftc_scenario`` and the nodes read the
+same ROS 2 params file (``/**: ros__parameters:``) and reject the same bad values with the
+same message naming the parameter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, Iterable
+
+import yaml
+
+from .plant import FAULT_MODES
+
+
+class ParameterError(ValueError):
+    def __init__(self, name: str, message: str) -> None:
+        super().__init__(f"parameter {name}: {message}")
+        self.name = name
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    kind: str            # "double" | "int" | "bool" | "string" | "double[]"
+    default: Any
+    description: str
+    check: Callable[[Any], str | None] | None = None
+    length: int | None = None
+
+
+def _positive(x):
+    return None if x > 0 else "must be > 0"
+
+
+def _nonneg(x):
+    return None if x >= 0 else "must be >= 0"
+
+
+def _one_of(options: Iterable[str]):
+    opts = tuple(options)
+    return lambda x: None if x in opts else f"must be one of {', '.join(opts)}"
+
+
+def _int_range(lo: int, hi: int):
+    return lambda x: None if lo <= x <= hi else f"must be in [{lo}, {hi}]"
+
+
+def _all_positive(xs):
+    return None if all(x > 0 for x in xs) else "every element must be > 0"
+
+
+def _all_nonneg(xs):
+    return None if all(x >= 0 for x in xs) else "every element must be >= 0"
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("scenario.q0", "double[]", [-1.57, -1.05, 1.05, 0.20, 3.00, 0.52],
+              "initial joint positions q(0) [rad]", length=6),
+    ParamSpec("scenario.q_nominal_goal", "double[]", [0.19, 1.07, 0.44, 1.11, 1.64, 0.70],
+              "pre-failure goal q~ of the nominal motion [rad]", length=6),
+    ParamSpec("scenario.p_desired", "double[]", [0.594, 0.288, -0.393],
+              "target task-point position p^d in the base frame [m]", length=3),
+    ParamSpec("scenario.t_final", "double", 35.0, "end of the run t_f [s]", _positive),
+    ParamSpec("robot.tool_offset", "double", 0.10,
+              "task point on the z6 axis [m] (errata: p^d needs ~0.10 m)", _nonneg),
+    ParamSpec("robot.tool_mass", "double", 0.0, "tool point mass [kg]", _nonneg),
+    ParamSpec("robot.tool_com", "double[]", [0.0, 0.0, 0.10],
+              "tool COM in DH frame 6 [m]", length=3),
+    ParamSpec("robot.armature", "bool", False,
+              "add reflected rotor inertia Jm G^2 (errata: removes phase-2 authority)"),
+    ParamSpec("robot.viscous", "double[]", [0.0] * 6,
+              "plant viscous friction per joint [N m s/rad]", _all_nonneg, 6),
+    ParamSpec("robot.coulomb", "double[]", [0.0] * 6,
+              "plant Coulomb friction per joint [N m]", _all_nonneg, 6),
+    ParamSpec("model.mass_scale", "double[]", [1.0] * 6,
+              "controller/detector model error: per-link mass and inertia factor",
+              _all_positive, 6),
+    ParamSpec("fault.joint", "int", 5, "failed joint 1..6 (0: no fault)", _int_range(0, 6)),
+    ParamSpec("fault.time", "double", 2.5, "fault injection time [s]", _nonneg),
+    ParamSpec("fault.mode", "string", "free_swinging", "fault mode", _one_of(FAULT_MODES)),
+    ParamSpec("fault.scale", "double", 0.0, "torque_loss: delivered fraction of the command",
+              _nonneg),
+    ParamSpec("control.period", "double", 0.01, "control sampling period [s]", _positive),
+    ParamSpec("control.pole", "double", 0.5,
+              "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
+              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("sim.dt", "double", 0.001, "plant RK4 step [s]", _positive),
+    ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
+              _one_of(("lockstep", "realtime"))),
+    ParamSpec("sim.noise_position", "double", 0.0, "sensor noise std on q [rad]", _nonneg),
+    ParamSpec("sim.noise_velocity", "double", 0.0, "sensor noise std on qdot [rad/s]", _nonneg),
+    ParamSpec("sim.noise_seed", "int", 0, "seed of the sensor noise"),
+    ParamSpec("phase1.duration", "double", 5.0,
+              "T1: phase 1 ends T1 after the start of the motion [s]", _positive),
+    ParamSpec("phase1.min_remaining", "double", 2.0,
+              "phase 1 lasts at least this long after the detection [s]", _positive),
+    ParamSpec("phase2.cycle", "double", 1.0, "T: length of a phase-2 cycle [s]", _positive),
+    ParamSpec("phase2.w1", "double", 2.0, "W1 of eq. 20 (paper law)", _nonneg),
+    ParamSpec("phase2.w2", "double", 1.0, "W2 of eq. 20 (paper law)", _nonneg),
+    ParamSpec("phase2.epsilon", "double", 1e-3, "epsilon of Section 4.3", _positive),
+    ParamSpec("phase2.law", "string", "predictive", "phase-2 law: paper or predictive",
+              _one_of(("paper", "predictive"))),
+    ParamSpec("phase2.driving_joint", "int", 0, "i_nz 1..6 (0: automatic)", _int_range(0, 6)),
+    ParamSpec("phase2.max_velocity", "double", 1.5,
+              "peak velocity limit of the driving joint [rad/s]", _positive),
+    ParamSpec("phase2.approach_velocity", "double", 0.15,
+              "predictive law: free-joint speed of the final approach [rad/s]", _positive),
+    ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
+    ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
+              "residual thresholds per joint [N m]", _all_positive, 6),
+    ParamSpec("detector.persistence", "int", 1, "samples over threshold before a trip",
+              _int_range(1, 1000)),
+)
+SPEC_BY_NAME = {s.name: s for s in SPECS}
+
+
+def coerce(spec: ParamSpec, value: Any) -> Any:
+    """Type-check one value; raises ParameterError naming the parameter."""
+    name = spec.name
+    try:
+        if spec.kind == "double":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError
+            out: Any = float(value)
+            if not math.isfinite(out):
+                raise ParameterError(name, f"must be finite, got {value!r}")
+        elif spec.kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError
+            out = int(value)
+        elif spec.kind == "bool":
+            if not isinstance(value, bool):
+                raise TypeError
+            out = value
+        elif spec.kind == "string":
+            if not isinstance(value, str):
+                raise TypeError
+            out = value
+        else:
+            if not isinstance(value, (list, tuple)) or any(
+                    isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
+                raise TypeError
+            out = [float(x) for x in value]
+            if not all(math.isfinite(x) for x in out):
+                raise ParameterError(name, f"must be finite, got {value!r}")
+            if spec.length is not None and len(out) != spec.length:
+                raise ParameterError(name, f"must have {spec.length} elements, got {len(out)}")
+    except TypeError:
+        raise ParameterError(name, f"expected {spec.kind}, got {value!r}") from None
+    if spec.check is not None:
+        msg = spec.check(out)
+        if msg:
+            raise ParameterError(name, f"{msg}, got {value!r}")
+    return out
+
+
+class Params(dict):
+    """name -> value, every SPECS entry present and checked."""
+
+    @classmethod
+    def defaults(cls) -> "Params":
+        return cls({s.name: s.default for s in SPECS})
+
+    def updated(self, values: dict[str, Any], strict: bool = True) -> "Params":
+        out = Params(self)
+        for k, v in values.items():
+            if k not in SPEC_BY_NAME:
+                if strict:
+                    raise ParameterError(k, "unknown parameter")
+                continue
+            out[k] = coerce(SPEC_BY_NAME[k], v)
+        check_consistency(out)
+        return out
+
+
+def check_consistency(p: dict[str, Any]) -> None:
+    ratio = p["control.period"] / p["sim.dt"]
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ParameterError("sim.dt", "control.period must be a whole multiple of sim.dt")
+    if p["phase2.driving_joint"] and p["phase2.driving_joint"] == p["fault.joint"]:
+        raise ParameterError("phase2.driving_joint", "must differ from fault.joint")
+
+
+def _flatten(prefix: str, d: Any, out: dict[str, Any]) -> None:
+    if isinstance(d, dict):
+        for k, v in d.items():
+            _flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
+    else:
+        out[prefix] = d
+
+
+def read_params_file(path: str, node_name: str | None = None) -> dict[str, Any]:
+    """Parameters of a ROS 2 params file for ``/**`` (and ``node_name`` if given), flattened."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ParameterError("--params-file", f"no such file: {path}") from None
+    except yaml.YAMLError as exc:
+        raise ParameterError("--params-file", f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(doc, dict):
+        raise ParameterError("--params-file", f"{path}: expected a mapping of node names")
+    out: dict[str, Any] = {}
+    for key, body in doc.items():
+        if key in ("/**", "**") or (node_name and key.lstrip("/") == node_name):
+            if not isinstance(body, dict) or "ros__parameters" not in body:
+                raise ParameterError("--params-file", f"{path}: {key} lacks ros__parameters")
+            _flatten("", body["ros__parameters"], out)
+    return out
+
+
+def parse_set(items: Iterable[str]) -> dict[str, Any]:
+    """--set name=value (value parsed as YAML: 0.5, [1, 2], true, paper)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ParameterError(item, "--set expects name=value")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = yaml.safe_load(v)
+        except yaml.YAMLError as exc:
+            raise ParameterError(k.strip(), f"cannot parse {v!r}: {exc}") from None
+    return out
+
+
+def load(path: str | None, sets: Iterable[str] = (), node_name: str | None = None,
+         strict: bool = True) -> Params:
+    values = read_params_file(path, node_name) if path else {}
+    values.update(parse_set(sets))
+    values.pop("use_sim_time", None)
+    return Params.defaults().updated(values, strict=strict)

@@ -1,0 +1,400 @@
+"""Phase 2 (Section 4.3): drive joint i_nz cyclically so the coupling walks q_B to q_B^d.
+
+* :func:`coupling_constants` - Appendix II's a2bar, a3bar, qB_offset, identified exactly
+  from the inertia matrix (M_{nz,B} = a3bar + a2bar cos(qB + qB_offset)), with the
+  Appendix II geometric formula (masses restored) as a cross-check.
+* :func:`eq32_delta` - the paper's one-cycle velocity change (eqs. 18 / 32).
+* :func:`cycle_map_2r` - the true one-cycle map of the 2R reduction, integrated.
+* :class:`PaperLaw` - eqs. 17-23 as written (eq. 22 made dimensionally right).
+* :class:`PredictiveLaw` - predicts each cycle with the one-cycle map, coasts between
+  cycles, and solves the braking cycle (start time and peak velocity) to land on (q_B^d, 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .profiles import CYCLE_PATTERN, Phase2Segment, cyclic_profile
+from .robot import Robot, wrap_angle
+
+
+@dataclasses.dataclass(frozen=True)
+class Coupling:
+    """The 2R reduction of phase 2 about q^d (Appendix I-II)."""
+
+    a2bar: float
+    a3bar: float          # from the fit of M_{nz,B}
+    m_bb: float           # M_BB at q^d: equals a3bar when both axes are vertical
+    qB_offset: float      # qbar_B = q_B + qB_offset (eq. 19)
+    a2bar_geometric: float  # eq. 33 with the masses restored
+    fit_residual: float
+
+    @property
+    def ratio(self) -> float:
+        return self.a2bar / self.a3bar if self.a3bar else 0.0
+
+    def authority(self, qB: float, T: float) -> float:
+        """True small-velocity one-cycle gain: dqdot_B ~ authority * v^2 (errata)."""
+        qb = qB + self.qB_offset
+        b = self.ratio
+        return (b * b / 3.0) * math.sin(qb) * math.cos(qb) * T
+
+
+def coupling_constants(robot: Robot, q_d: np.ndarray, B: int, nz: int,
+                       samples: int = 24) -> Coupling:
+    """Identify a2bar, a3bar, qB_offset from M(q) along q_B at q^d; cross-check eq. 33."""
+    th = np.linspace(-math.pi, math.pi, samples, endpoint=False)
+    m = []
+    for x in th:
+        q = q_d.copy()
+        q[B] = x
+        m.append(robot.mass_matrix(q)[nz, B])
+    m = np.array(m)
+    A = np.column_stack([np.ones_like(th), np.cos(th), np.sin(th)])
+    (c0, c1, s1), *_ = np.linalg.lstsq(A, m, rcond=None)
+    fit_res = float(np.max(np.abs(A @ np.array([c0, c1, s1]) - m)))
+    a2 = math.hypot(c1, s1)
+    offset = math.atan2(-s1, c1)  # c1 cos x + s1 sin x = a2 cos(x + offset)
+    m_bb = float(robot.mass_matrix(q_d)[B, B])
+    # Appendix II: l_A = distance between the axes, l_B = distance of the composite COM of
+    # links B..n from the free axis, a2bar = l_A l_B sum m_j (the paper's sum lacks masses).
+    model, data = robot.model, robot.data
+    import pinocchio as pin
+    pin.forwardKinematics(model, data, q_d)
+    pin.centerOfMass(model, data, q_d, False)
+    axis_B = data.oMi[B + 1]
+    axis_nz = data.oMi[nz + 1]
+    z = axis_B.rotation[:, 2]
+    mass = 0.0
+    mc = np.zeros(3)
+    for j in range(B + 1, robot.nv + 1):
+        Y = model.inertias[j]
+        mass += Y.mass
+        mc += Y.mass * data.oMi[j].act(Y.lever)
+    com = mc / mass if mass > 0 else axis_B.translation
+    def perp(p, o):
+        d = p - o
+        return float(np.linalg.norm(d - (d @ z) * z))
+    l_A = perp(axis_B.translation, axis_nz.translation)
+    l_B = perp(com, axis_B.translation)
+    return Coupling(a2bar=a2, a3bar=float(c0), m_bb=m_bb, qB_offset=float(offset),
+                    a2bar_geometric=l_A * l_B * mass, fit_residual=fit_res)
+
+
+def eq32_delta(coupling: Coupling, qB: float, v_max: float, T: float) -> float:
+    """Paper eq. 18/32: dqdot_B = a2/(4 a3) sin(qbar) v^2 T (a2/a3 cos(qbar) - 1/3)."""
+    qb = qB + coupling.qB_offset
+    b = coupling.ratio
+    return (b / 4.0) * math.sin(qb) * v_max**2 * T * (b * math.cos(qb) - 1.0 / 3.0)
+
+
+def _drive(s: float, v_max: float, T: float) -> tuple[float, float]:
+    """Driving-joint velocity and acceleration of Fig. 3 at s in [0, T)."""
+    seg = T / 8
+    k = min(max(int(s / seg), 0), 7)
+    a = CYCLE_PATTERN[k] * v_max / seg
+    # velocity: triangles; evaluate from the segment start
+    v0 = (0.0, v_max, 0.0, -v_max, 0.0, -v_max, 0.0, v_max)[k]
+    return v0 + a * (s - k * seg), a
+
+
+def cycle_map_2r(coupling: Coupling, qB: float, wB: float, v_max: float, T: float,
+                 substeps: int = 6) -> tuple[float, float]:
+    """Integrate the 2R passive row (eq. 27) over one Fig. 3 cycle: (q_B, qdot_B) after T.
+
+    qB_ddot = -[(a3 + a2 cos qbar) q1_ddot + a2 sin qbar q1_dot^2] / a3, RK4 per segment.
+    """
+    a2, a3 = coupling.a2bar, coupling.m_bb
+    off = coupling.qB_offset
+    seg = T / 8
+    h = seg / substeps
+    q, w = qB, wB
+
+    def f(q_, v1, a1):
+        qb = q_ + off
+        return -((a3 + a2 * math.cos(qb)) * a1 + a2 * math.sin(qb) * v1 * v1) / a3
+
+    for k in range(8):
+        a1 = CYCLE_PATTERN[k] * v_max / seg
+        v1_0 = (0.0, v_max, 0.0, -v_max, 0.0, -v_max, 0.0, v_max)[k]
+        for i in range(substeps):
+            s = i * h
+            v1a = v1_0 + a1 * s
+            v1m = v1a + a1 * h / 2
+            v1b = v1a + a1 * h
+            k1q, k1w = w, f(q, v1a, a1)
+            k2q, k2w = w + h / 2 * k1w, f(q + h / 2 * k1q, v1m, a1)
+            k3q, k3w = w + h / 2 * k2w, f(q + h / 2 * k2q, v1m, a1)
+            k4q, k4w = w + h * k3w, f(q + h * k3q, v1b, a1)
+            q += h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+            w += h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+    return q, w
+
+
+@dataclasses.dataclass
+class Phase2Config:
+    T: float = 1.0
+    w1: float = 2.0
+    w2: float = 1.0
+    epsilon: float = 1e-3
+    v_max: float = 1.5              # limit on the driving joint's peak velocity [rad/s]
+    approach_velocity: float = 0.15  # free-joint speed of the final approach [rad/s]
+    tol_q: float = 5e-4              # landed: |q_B - q_B^d| [rad]
+    tol_w: float = 2e-5              # landed: |qdot_B| [rad/s]
+
+
+class Phase2Law:
+    """Decides the next phase-2 segments at a cycle boundary (driving joint at rest)."""
+
+    name = "base"
+
+    def __init__(self, coupling: Coupling, qB_d: float, cfg: Phase2Config) -> None:
+        self.c = coupling
+        self.qB_d = qB_d
+        self.cfg = cfg
+        self.landed = False
+
+    def decide(self, t: float, qB: float, wB: float) -> list[Phase2Segment]:
+        raise NotImplementedError
+
+
+class PaperLaw(Phase2Law):
+    """Eqs. 17-23 with back-to-back cycles; v = 0 (coast a cycle) when eq. 18's sign forbids.
+
+    Eq. 22 is used as dqbar = qdot T + dqdot T / 2 (the paper's T^2 is dimensionally wrong;
+    with T = 1 s both agree).  The angle error of eq. 20 is wrapped to (-pi, pi].
+    """
+
+    name = "paper"
+
+    def decide(self, t, qB, wB):
+        cfg = self.cfg
+        T = cfg.T
+        e1 = float(wrap_angle(self.qB_d - qB))          # qbar^d - qbar
+        e2 = 0.0 - wB
+        beta = -0.5 * cfg.w1 * e1 * T - cfg.w2 * e2 + 0.5 * cfg.w1 * wB * T * T
+        alpha = 0.5 * (0.25 * cfg.w1 * T * T + cfg.w2)
+        d_w = -beta / (2 * alpha)                        # eq. 23
+        unit = eq32_delta(self.c, qB, 1.0, T)           # eq. 18 per unit v^2
+        v2 = d_w / unit if abs(unit) > 1e-15 else -1.0
+        v = math.sqrt(min(v2, cfg.v_max**2)) if v2 > 0 else 0.0
+        return [Phase2Segment(t, T, v, "cycle" if v > 0 else "coast")]
+
+
+class SampledCyclePredictor:
+    """Exact one-cycle map of the 2R reduction *as the sampled controller will drive it*.
+
+    The driving joint does not follow Fig. 3 exactly: the ZOH controller realises a constant
+    acceleration per sample, a_k = mean ref accel - k1 e_k - k2 de_k, and a cycle that starts
+    between samples is seen one sample late.  Simulating that discrete drive (and the 2R
+    passive row, eq. 27, under it) removes the ~1% bias of the continuous-profile map.
+    """
+
+    def __init__(self, coupling: Coupling, T: float, period: float, k1: float, k2: float,
+                 substeps: int = 2) -> None:
+        self.c, self.T, self.h, self.k1, self.k2 = coupling, T, period, k1, k2
+        self.substeps = substeps
+
+    def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0):
+        """State (q_B, qdot_B) at the first sample >= tau + T after a decision at sample 0."""
+        h, T = self.h, self.T
+        k_start = int(math.floor(tau / h + 1e-9))
+        n_end = int(math.ceil((tau + T) / h - 1e-9))
+        q = qB + wB * k_start * h                           # coast: constant velocity
+        w = wB
+        if v == 0.0:
+            return qB + wB * n_end * h, wB
+        a2, a3, off = self.c.a2bar, self.c.m_bb, self.c.qB_offset
+        x = xd = 0.0                                         # drive displacement from q^d
+        m = self.substeps
+        hs = h / m
+
+        def ref(t):
+            s = t - tau
+            if s <= 0.0 or s >= T:
+                return 0.0, 0.0
+            xr, vr, _ = cyclic_profile(s, v, T)
+            return xr, vr
+
+        def f(q_, v1, a1):
+            qb = q_ + off
+            return -((a3 + a2 * math.cos(qb)) * a1 + a2 * math.sin(qb) * v1 * v1) / a3
+
+        xr0, vr0 = ref(k_start * h)
+        for k in range(k_start, n_end):
+            xr1, vr1 = ref((k + 1) * h)
+            a = (vr1 - vr0) / h - self.k1 * (x - xr0) - self.k2 * (xd - vr0)
+            for i in range(m):
+                v1a = xd + a * i * hs
+                v1m = v1a + a * hs / 2
+                v1b = v1a + a * hs
+                k1q, k1w = w, f(q, v1a, a)
+                k2q, k2w = w + hs / 2 * k1w, f(q + hs / 2 * k1q, v1m, a)
+                k3q, k3w = w + hs / 2 * k2w, f(q + hs / 2 * k2q, v1m, a)
+                k4q, k4w = w + hs * k3w, f(q + hs * k3q, v1b, a)
+                q += hs / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+                w += hs / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+            x += xd * h + 0.5 * a * h * h
+            xd += a * h
+            xr0, vr0 = xr1, vr1
+        return q, w
+
+
+class PredictiveLaw(Phase2Law):
+    """Land on (q_B^d, 0) with the exact one-cycle map; coast between cycles.
+
+    Each decision (at a cycle boundary, driving joint at rest) measures (q_B, qdot_B) and:
+    1. if the free link approaches from the side where the coupling can brake it
+       (s_a = -sign of the authority at q_B^d), solves coast time tau and braking peak v
+       so that coast + one cycle ends at (q_B^d, 0) -- or, when fast, at an intermediate
+       slow creep short of it, so a second, small braking cycle lands with a small error;
+    2. otherwise shapes qdot_B toward the approach speed with one cycle where the coupling
+       has the needed sign, or coasts (at most one cycle) to where it has.
+    A coast never exceeds one cycle: every decision re-measures, so the law is feedback.
+    """
+
+    name = "predictive"
+    creep_ratio = 30.0    # a landing brakes to |w|/creep_ratio first when |w| is large
+
+    def __init__(self, coupling, qB_d, cfg, predictor=None):
+        super().__init__(coupling, qB_d, cfg)
+        self.predict = predictor or (lambda q, w, v, tau=0.0: _continuous(coupling, cfg.T, q, w, v, tau))
+        k_d = coupling.authority(qB_d, cfg.T)
+        self.s_a = -1.0 if k_d > 0 else 1.0              # approach direction that can brake
+        self.k_d = k_d
+        brake = abs(k_d) * cfg.v_max**2
+        self.w_app = min(cfg.approach_velocity, 0.6 * brake) if brake > 0 else 0.0
+        self.w_creep = max(self.w_app / self.creep_ratio, 20 * cfg.tol_w)
+
+    # ---------------------------------------------------------------- helpers
+    def _target_ahead(self, qB: float, wB: float, margin: float = 0.0) -> float:
+        """The copy of q_B^d (mod 2 pi) ahead of q_B in the direction of motion."""
+        d = float(wrap_angle(self.qB_d - qB)) - math.copysign(margin, wB)
+        if d * wB < 0:
+            d += 2 * math.pi * math.copysign(1.0, wB)
+        return qB + d
+
+    def solve_landing(self, qB: float, wB: float, target: float, w_end: float = 0.0):
+        """(tau, v) with predict(qB, wB, v, tau) = (target, w_end), or None."""
+        T = self.cfg.T
+        if wB == 0.0 or (w_end - wB) * wB >= 0:
+            return None
+        q_mid = target - (wB + w_end) * T / 4
+        k = self.c.authority(q_mid, T)
+        if k * (w_end - wB) <= 0:
+            return None
+        u = (w_end - wB) / k                                 # v^2
+        tau = max((target - (wB + w_end) * T / 2 - qB) / wB, 0.0)
+
+        def F(tau_, u_):
+            q1, w1 = self.predict(qB, wB, math.sqrt(max(u_, 0.0)), tau_)
+            return np.array([q1 - target, w1 - w_end])
+
+        for _ in range(40):
+            r = F(tau, u)
+            if abs(r[0]) < 1e-9 and abs(r[1]) < 1e-10:
+                break
+            dt_ = 1e-4
+            du = max(1e-7, 1e-4 * abs(u))
+            J = np.column_stack([(F(tau + dt_, u) - r) / dt_, (F(tau, u + du) - r) / du])
+            try:
+                step = np.linalg.solve(J, -r)
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(step)):
+                return None
+            tau = tau + float(np.clip(step[0], -2 * T, 2 * T))
+            u = max(u + float(step[1]), 1e-12)
+            if tau < -T:
+                return None
+        else:
+            return None
+        if tau < -1e-9 or u > self.cfg.v_max**2 * (1 + 1e-9):
+            return None
+        return max(tau, 0.0), math.sqrt(u)
+
+    def solve_velocity(self, qB: float, wB: float, w_goal: float) -> float | None:
+        """Peak v of one cycle that brings qdot_B closest to w_goal; None if none helps.
+
+        A coarse search over v first (at high |qdot_B| the link turns through regions of
+        both signs within one cycle, so the map is not monotone in v), then Newton on v^2.
+        """
+        vmax2 = self.cfg.v_max**2
+        err0 = abs(wB - w_goal)
+        best_u, best_err = 0.0, err0
+        for i in range(1, 13):
+            u = vmax2 * (i / 12) ** 2
+            e = abs(self.predict(qB, wB, math.sqrt(u))[1] - w_goal)
+            if e < best_err:
+                best_u, best_err = u, e
+        if best_u == 0.0 or best_err > 0.98 * err0:
+            return None
+        u = best_u
+        for _ in range(10):
+            w1 = self.predict(qB, wB, math.sqrt(u))[1]
+            err = w1 - w_goal
+            if abs(err) < 1e-12:
+                break
+            du = max(1e-8, 1e-3 * u)
+            dw = (self.predict(qB, wB, math.sqrt(u + du))[1] - w1) / du
+            if dw == 0:
+                break
+            u_new = min(max(u - err / dw, 1e-12), vmax2)
+            if abs(self.predict(qB, wB, math.sqrt(u_new))[1] - w_goal) >= abs(err):
+                break
+            u = u_new
+        return math.sqrt(u)
+
+    def _landing_plan(self, t, qB, wB):
+        T = self.cfg.T
+        if abs(wB) > 3 * self.w_creep:
+            # brake to a slow creep that stops short of the target by a few cycles' travel
+            w_end = math.copysign(self.w_creep, wB)
+            margin = 3 * self.w_creep * T
+            sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB, margin), w_end)
+        else:
+            sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB))
+        if sol is None:
+            return None
+        tau, v = sol
+        if tau > 2 * T:  # coast one cycle, re-measure and re-solve (tau then stays > T)
+            return [Phase2Segment(t, T, 0.0, "coast")]
+        segs = [Phase2Segment(t, tau, 0.0, "coast")] if tau > 0 else []
+        return segs + [Phase2Segment(t + tau, T, v, "landing")]
+
+    # ---------------------------------------------------------------- decision
+    def decide(self, t, qB, wB):
+        cfg = self.cfg
+        T = cfg.T
+        err = float(wrap_angle(qB - self.qB_d))
+        if abs(err) < cfg.tol_q and abs(wB) < cfg.tol_w:
+            self.landed = True
+            return [Phase2Segment(t, T, 0.0, "hold")]
+        self.landed = False
+        if wB * self.s_a > 0 and abs(wB) <= 1.5 * self.w_app + 1e-9:
+            plan = self._landing_plan(t, qB, wB)
+            if plan is not None:
+                return plan
+        w_goal = self.s_a * self.w_app
+        if wB * self.s_a > 0 and self.w_creep < abs(wB) <= 1.5 * self.w_app + 1e-9:
+            w_goal = 0.5 * wB          # right side but no landing found: slow down first
+        if abs(wB) < self.w_creep and abs(err) < 4 * self.w_creep * T:
+            w_goal = self.s_a * self.w_creep                 # touch-up: creep in again
+        v = self.solve_velocity(qB, wB, w_goal)
+        if v is not None and v > 0:
+            return [Phase2Segment(t, T, v, "cycle")]
+        if abs(wB) < 1e-3:
+            # at rest where the coupling has the wrong sign: move the other way first
+            k = self.c.authority(qB, T)
+            v = self.solve_velocity(qB, wB, math.copysign(self.w_app, k))
+            if v is not None and v > 0:
+                return [Phase2Segment(t, T, v, "cycle")]
+        return [Phase2Segment(t, T, 0.0, "coast")]
+
+
+def _continuous(coupling: Coupling, T: float, q: float, w: float, v: float, tau: float):
+    """Continuous-profile prediction (no sampling): coast tau, then one Fig. 3 cycle."""
+    return cycle_map_2r(coupling, q + w * tau, w, v, T)

@@ -1,0 +1,117 @@
+"""The plant: forward dynamics (pin.aba), RK4 at sim.dt under a ZOH command, actuator faults."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .robot import Robot
+
+FAULT_MODES = ("none", "free_swinging", "locked", "torque_loss")
+
+
+@dataclasses.dataclass
+class Fault:
+    """An actuator fault: from ``time`` on, joint ``joint`` (0-based) misbehaves per ``mode``.
+
+    free_swinging: the actuator gives zero torque (declutched, as in the paper).
+    locked: a brake holds the joint at rest (its velocity is zeroed at onset).
+    torque_loss: the actuator delivers ``scale`` x the command.
+    """
+
+    joint: int = -1
+    time: float = float("inf")
+    mode: str = "none"
+    scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in FAULT_MODES:
+            raise ValueError(f"fault.mode must be one of {', '.join(FAULT_MODES)}, got {self.mode!r}")
+
+    def active(self, t: float) -> bool:
+        return self.mode != "none" and self.joint >= 0 and t >= self.time - 1e-12
+
+
+class Plant:
+    """Integrates the arm; ``step(tau_cmd, period)`` holds tau_cmd for ``period`` seconds."""
+
+    def __init__(self, robot: Robot, q0: np.ndarray, dt: float = 1e-3,
+                 faults: list[Fault] | None = None) -> None:
+        if dt <= 0:
+            raise ValueError("sim.dt must be > 0")
+        self.robot = robot
+        self.dt = dt
+        self.q = np.array(q0, dtype=float)
+        self.v = np.zeros(robot.nv)
+        self.t = 0.0
+        self.faults = list(faults or [])
+        self.applied = np.zeros(robot.nv)
+        self._locked_at: dict[int, float] = {}
+
+    def add_fault(self, fault: Fault) -> None:
+        self.faults.append(fault)
+
+    def actuator_output(self, tau_cmd: np.ndarray, t: float) -> np.ndarray:
+        """The torque the actuators really give at time t (before friction)."""
+        tau = np.clip(tau_cmd, -self.robot.effort_limit, self.robot.effort_limit)
+        for f in self.faults:
+            if f.active(t):
+                if f.mode == "free_swinging" or f.mode == "locked":
+                    tau[f.joint] = 0.0
+                elif f.mode == "torque_loss":
+                    tau[f.joint] *= f.scale
+        return tau
+
+    def locked_joints(self, t: float) -> list[int]:
+        return [f.joint for f in self.faults if f.mode == "locked" and f.active(t)]
+
+    def _accel(self, q, v, tau, locked):
+        tau = tau + self.robot.friction(v)
+        if not locked:
+            return self.robot.aba(q, v, tau)
+        # a brake makes the locked joints' accelerations zero: solve the reduced system
+        M = self.robot.mass_matrix(q)
+        n = self.robot.nle(q, v)
+        free = [j for j in range(self.robot.nv) if j not in locked]
+        a = np.zeros(self.robot.nv)
+        a[free] = np.linalg.solve(M[np.ix_(free, free)], (tau - n)[free])
+        return a
+
+    def step(self, tau_cmd: np.ndarray, period: float) -> None:
+        n_sub = max(1, int(round(period / self.dt)))
+        h = period / n_sub
+        for _ in range(n_sub):
+            tau = self.actuator_output(tau_cmd, self.t)
+            locked = self.locked_joints(self.t)
+            for j in locked:
+                if j not in self._locked_at:
+                    self._locked_at[j] = self.t
+                self.v[j] = 0.0
+            self.applied = tau
+            q, v = self.q, self.v
+            k1q, k1v = v, self._accel(q, v, tau, locked)
+            k2q, k2v = v + 0.5 * h * k1v, self._accel(q + 0.5 * h * k1q, v + 0.5 * h * k1v, tau, locked)
+            k3q, k3v = v + 0.5 * h * k2v, self._accel(q + 0.5 * h * k2q, v + 0.5 * h * k2v, tau, locked)
+            k4q, k4v = v + h * k3v, self._accel(q + h * k3q, v + h * k3v, tau, locked)
+            self.q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
+            self.v = v + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+            self.t += h
+
+
+def rk4_hold(robot: Robot, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float,
+             n_sub: int) -> tuple[np.ndarray, np.ndarray]:
+    """The model's own one-period prediction under a held torque (used by the controller)."""
+    h = period / n_sub
+    aba = robot.aba
+    for _ in range(n_sub):
+        k1v = aba(q, v, tau)
+        k2q = v + 0.5 * h * k1v
+        k2v = aba(q + 0.5 * h * v, k2q, tau)
+        k3q = v + 0.5 * h * k2v
+        k3v = aba(q + 0.5 * h * k2q, k3q, tau)
+        k4q = v + h * k3v
+        k4v = aba(q + h * k3q, k4q, tau)
+        q = q + (h / 6) * (v + 2 * k2q + 2 * k3q + k4q)
+        v = v + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return q, v

@@ -1,0 +1,124 @@
+"""Reference profiles: Fig. 2 (phase-1 / nominal), quintic re-plan, Fig. 3 cyclic profile.
+
+Every profile gives position, velocity and acceleration at t and the exact mean acceleration
+over a sampling interval (what a zero-order-hold controller must realise).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+# Fig. 3 / Appendix I: 8 segments of T/8, accel sign pattern with zero mean displacement.
+CYCLE_PATTERN = (1, -1, -1, 1, -1, 1, 1, -1)
+
+
+class Profile:
+    t0: float
+    t1: float
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def mean_accel(self, t: float, h: float) -> np.ndarray:
+        """(qdot(t+h) - qdot(t)) / h: the acceleration a ZOH step must produce."""
+        return (self.sample(t + h)[1] - self.sample(t)[1]) / h
+
+
+@dataclasses.dataclass
+class Fig2Profile(Profile):
+    """Trapezoid velocity of Fig. 2: ramps 0.2 T1, cruise 0.6 T1, h_i = dq_i / (0.8 T1)."""
+
+    q_start: np.ndarray
+    q_goal: np.ndarray
+    t0: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        self.t1 = self.t0 + self.duration
+        self.h = (self.q_goal - self.q_start) / (0.8 * self.duration)
+
+    def sample(self, t: float):
+        T = self.duration
+        tr = 0.2 * T
+        s = min(max(t - self.t0, 0.0), T)
+        a0 = self.h / tr
+        if s < tr:
+            return self.q_start + 0.5 * a0 * s * s, a0 * s, a0.copy()
+        if s < T - tr:
+            return self.q_start + self.h * (0.5 * tr + (s - tr)), self.h.copy(), 0 * self.h
+        r = T - s
+        if t - self.t0 >= T:
+            return self.q_goal.copy(), 0 * self.h, 0 * self.h
+        return self.q_goal - 0.5 * a0 * r * r, a0 * r, -a0
+
+
+@dataclasses.dataclass
+class QuinticProfile(Profile):
+    """Quintic from (q0, v0, a0) at t0 to (q1, 0, 0) at t1: the re-planned phase-1 motion."""
+
+    q0: np.ndarray
+    v0: np.ndarray
+    a0: np.ndarray
+    q1: np.ndarray
+    t0: float
+    t1: float
+
+    def __post_init__(self) -> None:
+        T = self.t1 - self.t0
+        if T <= 0:
+            raise ValueError("quintic profile needs t1 > t0")
+        d = self.q1 - self.q0
+        self.c = np.array([
+            self.q0, self.v0, self.a0 / 2,
+            (20 * d - (12 * self.v0) * T - (3 * self.a0) * T * T) / (2 * T**3),
+            (-30 * d + (16 * self.v0) * T + (3 * self.a0) * T * T) / (2 * T**4),
+            (12 * d - (6 * self.v0) * T - self.a0 * T * T) / (2 * T**5),
+        ])
+
+    def sample(self, t: float):
+        if t >= self.t1:
+            return self.q1.copy(), 0 * self.q1, 0 * self.q1
+        s = max(t - self.t0, 0.0)
+        c = self.c
+        q = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+        v = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
+        a = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        return q, v, a
+
+
+def cyclic_profile(s: float, v_max: float, T: float) -> tuple[float, float, float]:
+    """Fig. 3: (displacement, velocity, acceleration) of the driving joint s after a cycle start.
+
+    Accelerations +-v_max/(T/8) in the pattern + - - + - + + -: the velocity is a chain of
+    triangles 0 -> v -> 0 -> -v -> 0 -> -v -> 0 -> v -> 0 and the net displacement is zero.
+    """
+    if s <= 0.0 or s >= T or v_max == 0.0:
+        return 0.0, 0.0, 0.0
+    seg = T / 8
+    a = v_max / seg
+    k = min(int(s / seg), 7)
+    x = 0.0
+    v = 0.0
+    for j in range(k):  # closed form per completed segment
+        sign = CYCLE_PATTERN[j]
+        x += v * seg + 0.5 * sign * a * seg * seg
+        v += sign * a * seg
+    r = s - k * seg
+    sign = CYCLE_PATTERN[k]
+    return x + v * r + 0.5 * sign * a * r * r, v + sign * a * r, sign * a
+
+
+@dataclasses.dataclass
+class Phase2Segment:
+    """One planned piece of phase 2: a cycle of peak v (v = 0: coast) from t0 for T seconds."""
+
+    t0: float
+    T: float
+    v_max: float
+    kind: str = "cycle"  # "cycle" | "coast"
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.T

@@ -1,0 +1,211 @@
+"""Re-planning after a free-swinging failure: the constraint h(q) = 0 and the choice of q^d.
+
+Section 4.1: the failed joint's axis z_{i-1} must be vertical (eqs. 6-11) so that its link
+moves in a horizontal plane; the phase-2 driving joint must be vertical too (condition ii).
+q^d solves p^d = f(q^d) (eq. 5) together with those constraints; where the solutions form a
+family, the one nearest the current configuration and inside the joint limits is taken.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .robot import Robot
+
+RESIDUAL_TOL = 1e-10
+VERTICAL_TOL = 1e-9
+
+
+class PlanningError(ValueError):
+    """A re-plan that cannot succeed; ``reason`` is a short machine-readable tag."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class UnreachableTarget(PlanningError):
+    def __init__(self, message: str, shortfall_mm: float) -> None:
+        super().__init__("unreachable", message)
+        self.shortfall_mm = shortfall_mm
+
+
+class NotRecoverable(PlanningError):
+    def __init__(self, message: str) -> None:
+        super().__init__("not_recoverable", message)
+
+
+def h_constraint(robot: Robot, q: np.ndarray, joint: int) -> np.ndarray:
+    """h(q) of eq. 11 for failed joint ``joint`` (0-based): (1,3), (2,3) of A_0^{i-1}."""
+    return robot.joint_axes(q)[joint, :2].copy()
+
+
+def _axis_jacobian(axes: np.ndarray, joint: int) -> np.ndarray:
+    """d z_joint / d q: only joints before it turn it, by a_j x z (3 x n)."""
+    n = axes.shape[0]
+    J = np.zeros((3, n))
+    for j in range(joint):
+        J[:, j] = np.cross(axes[j], axes[joint])
+    return J
+
+
+def always_vertical(robot: Robot, joint: int, samples: int = 64, seed: int = 1) -> bool:
+    """True if the joint's axis is vertical for every q (joint 1 of the PUMA)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(samples):
+        q = rng.uniform(robot.lower, robot.upper)
+        if np.linalg.norm(robot.joint_axes(q)[joint, :2]) > VERTICAL_TOL:
+            return False
+    return True
+
+
+def max_verticality(robot: Robot, joint: int, seed: int = 2) -> float:
+    """Largest |z_z| the joint's axis can reach (1.0: it can be vertical)."""
+    rng = np.random.default_rng(seed)
+    best = 0.0
+    for _ in range(16):
+        q = rng.uniform(robot.lower, robot.upper)
+        for _ in range(30):  # Gauss-Newton on h(q) = 0
+            axes = robot.joint_axes(q)
+            h = axes[joint, :2]
+            J = _axis_jacobian(axes, joint)[:2]
+            if not J.any():
+                break
+            q = q - np.linalg.lstsq(J, h, rcond=None)[0]
+        best = max(best, abs(robot.joint_axes(q)[joint, 2]))
+        if best > 1 - 1e-12:
+            break
+    return best
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    q_desired: np.ndarray
+    failed_joint: int
+    constrained: tuple[int, ...]   # joints whose axes were made vertical
+    residual: float
+    candidates: int                # distinct solutions found inside the limits
+
+
+def _residual(robot: Robot, q: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...]):
+    axes = robot.joint_axes(q)
+    r_h = np.concatenate([axes[j, :2] for j in joints]) if joints else np.zeros(0)
+    J_h = (np.vstack([_axis_jacobian(axes, j)[:2] for j in joints])
+           if joints else np.zeros((0, robot.nv)))
+    r_p = robot.fk(q) - p_d
+    J_p = robot.tcp_jacobian(q)
+    return r_h, J_h, r_p, J_p
+
+
+def _lm(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...],
+        iters: int = 80, w_h: float = 3.0) -> np.ndarray:
+    """Levenberg-Marquardt on [w_h h; p - p^d]: a global-ish first pass from a seed."""
+    q = q0.copy()
+    lam = 1e-2
+
+    def cost(qq):
+        r_h, J_h, r_p, J_p = _residual(robot, qq, p_d, joints)
+        r = np.concatenate([w_h * r_h, r_p])
+        return r, np.vstack([w_h * J_h, J_p])
+
+    r, J = cost(q)
+    c = float(r @ r)
+    for _ in range(iters):
+        H = J.T @ J
+        dq = -np.linalg.solve(H + lam * np.eye(len(q)), J.T @ r)
+        q_new = q + dq
+        r_new, J_new = cost(q_new)
+        c_new = float(r_new @ r_new)
+        if c_new < c:
+            q, r, J, c = q_new, r_new, J_new, c_new
+            lam = max(lam / 3, 1e-9)
+            if c < 1e-20:
+                break
+        else:
+            lam *= 4
+            if lam > 1e6:
+                break
+    return q
+
+
+def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...],
+                q_ref: np.ndarray, iters: int = 60):
+    """Constrained least squares: h(q) = 0 hard, ||p - p^d|| minimal, then nearest q_ref.
+
+    Each step is a Gauss-Newton step on h, least squares on p in the null space of J_h,
+    and a pull toward q_ref in the common null space (which only moves along the family).
+    """
+    q = _lm(robot, q0, p_d, joints)
+    n = robot.nv
+    for k in range(iters):
+        r_h, J_h, r_p, J_p = _residual(robot, q, p_d, joints)
+        if J_h.shape[0]:
+            Jh_pinv = np.linalg.pinv(J_h, rcond=1e-10)
+            dq = -Jh_pinv @ r_h
+            N_h = np.eye(n) - Jh_pinv @ J_h
+        else:
+            dq = np.zeros(n)
+            N_h = np.eye(n)
+        A = J_p @ N_h
+        A_pinv = np.linalg.pinv(A, rcond=1e-10)
+        dq = dq + N_h @ (A_pinv @ (-(r_p + J_p @ dq)))
+        if np.linalg.norm(np.concatenate([r_h, r_p])) < 1e-6:
+            N = N_h @ (np.eye(n) - A_pinv @ A)
+            dq = dq + 0.5 * N @ (q_ref - q)
+        step = np.linalg.norm(dq)
+        if step > 0.5:
+            dq *= 0.5 / step
+        q = q + dq
+        if step < 1e-14:
+            break
+    r_h, _, r_p, _ = _residual(robot, q, p_d, joints)
+    return q, float(np.linalg.norm(r_h)), float(np.linalg.norm(r_p))
+
+
+def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: int,
+                             q_current: np.ndarray, driving_joint: int | None = None,
+                             n_seeds: int = 48, seed: int = 7) -> Plan:
+    """q^d with p^d = f(q^d), h(q^d) = 0 (eqs. 5, 11), nearest q_current inside the limits.
+
+    Raises NotRecoverable if the failed joint's axis can never be vertical, and
+    UnreachableTarget (with the shortfall in mm) if p^d cannot be met under the constraint.
+    """
+    p_d = np.asarray(p_desired, dtype=float)
+    name = f"joint_{failed_joint + 1}"
+    if max_verticality(robot, failed_joint) < 1 - 1e-9:
+        raise NotRecoverable(
+            f"{name} cannot be recovered: its axis is never vertical (largest vertical "
+            f"component {max_verticality(robot, failed_joint):.3f}), so its link cannot be "
+            "confined to a horizontal plane (paper Section 4.1, condition ii)")
+    joints = tuple(j for j in ((failed_joint,) + ((driving_joint,) if driving_joint is not None
+                                                   else ()))
+                   if not always_vertical(robot, j))
+    rng = np.random.default_rng(seed)
+    seeds = [np.asarray(q_current, dtype=float)]
+    seeds += [rng.uniform(robot.lower, robot.upper) for _ in range(n_seeds)]
+    sols: list[np.ndarray] = []
+    best_miss = np.inf
+    q_ref = np.asarray(q_current, dtype=float)
+    for s in seeds:
+        q, rh, rp = _solve_from(robot, s, p_d, joints, q_ref)
+        if rh > 1e-9:
+            continue
+        best_miss = min(best_miss, rp)
+        if rp <= RESIDUAL_TOL and robot.within_limits(q):
+            if not any(np.linalg.norm(q - o) < 1e-6 for o in sols):
+                sols.append(q)
+    if not sols:
+        if best_miss <= RESIDUAL_TOL:
+            raise UnreachableTarget(
+                f"p^d = {p_d.tolist()} is reachable with {name}'s axis vertical only outside "
+                "the joint limits", 0.0)
+        raise UnreachableTarget(
+            f"p^d = {p_d.tolist()} is out of reach by {best_miss * 1e3:.1f} mm with {name}'s "
+            "axis vertical (tool_offset and joint limits as configured)", best_miss * 1e3)
+    q_best = min(sols, key=lambda q: float(np.linalg.norm(q - q_ref)))
+    # polish: Newton on the full residual (residual <= 1e-10 and axis vertical to 1e-9)
+    q_best, rh, rp = _solve_from(robot, q_best, p_d, joints, q_ref, iters=20)
+    return Plan(q_desired=q_best, failed_joint=failed_joint, constrained=joints,
+                residual=float(np.hypot(rh, rp)), candidates=len(sols))

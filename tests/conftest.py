@@ -1,0 +1,24 @@
+"""Shared fixtures.  Every rclpy process the tests start stays on loopback with its own domain."""
+
+import os
+import random
+
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture(scope="session")
+def paper_params():
+    from ftc_core.params import load
+    here = os.path.dirname(__file__)
+    return load(os.path.join(here, "..", "config", "paper_puma600.yaml"))
+
+
+@pytest.fixture(scope="session")
+def paper_run(paper_params):
+    """The full 35 s paper scenario with the predictive law, run once per session."""
+    from ftc_core.scenario import run_offline
+    return run_offline(paper_params)

@@ -1,0 +1,97 @@
+"""The robot model: FK against an independent DH product, dynamics identities, data mapping."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ftc_core import puma600 as P
+from ftc_core.plant import Plant
+from ftc_core.robot import Robot, RobotConfig
+
+RNG = np.random.default_rng(3)
+QS = [RNG.uniform(P.JOINT_LOWER, P.JOINT_UPPER) for _ in range(20)]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot()
+
+
+@pytest.mark.parametrize("q", QS[:10])
+def test_fk_matches_independent_dh_product(robot, q):
+    A = P.dh_frames(q)
+    expected = A[6][:3, 3] + 0.10 * A[6][:3, 2]
+    assert np.allclose(robot.fk(q), expected, atol=1e-12)
+    axes = robot.joint_axes(q)
+    for i in range(6):
+        assert np.allclose(axes[i], A[i][:3, 2], atol=1e-12)
+
+
+def test_paper_initial_pose_is_47mm_from_paper_p0(robot):
+    # errata: with these data FK(q(0)) is ~47 mm from the paper's p(0) (wrist centre)
+    q0 = np.array([-1.57, -1.05, 1.05, 0.20, 3.00, 0.52])
+    wc = P.dh_frames(q0)[6][:3, 3]
+    d = np.linalg.norm(wc - np.array([0.125, -0.235, 0.806]))
+    assert 0.040 < d < 0.055
+
+
+@pytest.mark.parametrize("q", QS[:8])
+def test_mass_matrix_spd_and_rnea_aba_consistent(robot, q):
+    M = robot.mass_matrix(q)
+    assert np.allclose(M, M.T, atol=1e-14)
+    assert np.linalg.eigvalsh(M).min() > 0
+    v = RNG.normal(size=6)
+    tau = RNG.normal(size=6)
+    a = robot.aba(q, v, tau)
+    assert np.allclose(M @ a + robot.nle(q, v), tau, atol=1e-9)
+
+
+def test_energy_conserved_unforced_gravity_free():
+    r = Robot()
+    r.model.gravity.linear = np.zeros(3)
+    q0 = np.array([0.3, 0.4, -0.2, 0.5, 0.9, 0.1])
+    plant = Plant(r, q0, dt=1e-3)
+    plant.v = np.array([0.5, -0.4, 0.6, 1.0, -1.5, 2.0])
+    e0 = r.kinetic_energy(plant.q, plant.v)
+    for _ in range(200):
+        plant.step(np.zeros(6), 0.01)
+    e1 = r.kinetic_energy(plant.q, plant.v)
+    assert abs(e1 - e0) / e0 < 1e-6
+
+
+def _corke_dh():
+    # Corke mdl_puma560.m standard DH (independent of the Paul re-expression)
+    alpha = [math.pi / 2, 0, -math.pi / 2, math.pi / 2, -math.pi / 2, 0]
+    a = [0, 0.4318, 0.0203, 0, 0, 0]
+    d = [0, 0, 0.15005, 0.4318, 0, 0]
+    return alpha, a, d
+
+
+def test_paul_inertial_mapping_matches_corke_frames(robot):
+    """World COM heights/radii of every link agree between Corke's model and ours."""
+    alpha, a, d = _corke_dh()
+    for q in QS[:6]:
+        qc = q - P.Q_OFFSET_PAUL_MINUS_CORKE
+        T = np.eye(4)
+        ours = P.dh_frames(q)
+        com_paul = P.com_paul()
+        for i in range(6):
+            T = T @ P.dh_transform(qc[i], d[i], a[i], alpha[i])
+            if P.MASS[i] == 0:
+                continue
+            c_corke = T[:3, :3] @ P.COM_CORKE[i] + T[:3, 3]
+            c_ours = ours[i + 1][:3, :3] @ com_paul[i] + ours[i + 1][:3, 3]
+            # the two base frames may differ by a turn about z: compare z and radius
+            assert abs(c_corke[2] - c_ours[2]) < 3e-3
+            assert abs(np.hypot(*c_corke[:2]) - np.hypot(*c_ours[:2])) < 3e-3
+
+
+def test_tool_mass_changes_dynamics_and_armature_option():
+    q = QS[0]
+    base = Robot().mass_matrix(q)
+    heavy = Robot(RobotConfig(tool_mass=1.0)).mass_matrix(q)
+    assert heavy[0, 0] > base[0, 0]
+    arm = Robot(RobotConfig(armature=True)).mass_matrix(q)
+    assert np.allclose(np.diag(arm - base), P.reflected_armature(), atol=1e-12)
+    assert P.reflected_armature()[4] == pytest.approx(0.17, rel=0.03)  # errata figure

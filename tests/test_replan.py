@@ -1,0 +1,64 @@
+"""Constraint h(q) = 0 and the choice of q^d."""
+
+import numpy as np
+import pytest
+
+from ftc_core.replan import (NotRecoverable, UnreachableTarget, h_constraint,
+                             plan_final_configuration)
+from ftc_core.robot import Robot, RobotConfig
+
+Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])  # ~ the arm at 2.5 s
+P_D = np.array([0.594, 0.288, -0.393])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot()
+
+
+def test_paper_target_solution(robot):
+    plan = plan_final_configuration(robot, P_D, 4, Q_FAIL)
+    q = plan.q_desired
+    assert np.linalg.norm(robot.fk(q) - P_D) <= 1e-10
+    assert np.linalg.norm(h_constraint(robot, q, 4)) <= 1e-10
+    assert robot.within_limits(q)
+    # errata: q4 = pi/2, q2 + q3 = pi/2 - small, and the q^d it reports for this target
+    assert q[3] == pytest.approx(np.pi / 2, abs=1e-6)
+    assert q[:5] == pytest.approx([0.0987, 1.2770, 0.2938, np.pi / 2, 0.9103], abs=2e-4)
+    assert q[5] == pytest.approx(Q_FAIL[5], abs=1e-9)  # the free family member nearest
+    assert plan.candidates >= 2
+
+
+def test_nearest_solution_is_chosen(robot):
+    a = plan_final_configuration(robot, P_D, 4, Q_FAIL).q_desired
+    other_seed = a.copy()
+    other_seed[0] += 0.19
+    other_seed[4] -= 1.3
+    b = plan_final_configuration(robot, P_D, 4, other_seed).q_desired
+    assert np.linalg.norm(b - other_seed) <= np.linalg.norm(a - other_seed) + 1e-9
+
+
+# targets = f(q^d + dq) for dq that keep z4 vertical (q1 turns, q2 + q3 fixed, q5 free)
+@pytest.mark.parametrize("target", [[0.435, 0.4966, -0.393], [0.5249, 0.2958, -0.4034],
+                                    [0.7311, 0.0528, -0.3697]])
+def test_other_reachable_targets(robot, target):
+    plan = plan_final_configuration(robot, np.array(target), 4, Q_FAIL)
+    assert np.linalg.norm(robot.fk(plan.q_desired) - target) <= 1e-10
+    assert np.linalg.norm(h_constraint(robot, plan.q_desired, 4)) <= 1e-10
+
+
+def test_unreachable_target_says_by_how_much(robot):
+    with pytest.raises(UnreachableTarget) as exc:
+        plan_final_configuration(robot, np.array([1.5, 0.0, 0.0]), 4, Q_FAIL)
+    assert exc.value.shortfall_mm > 100
+    assert "mm" in str(exc.value)
+    short = Robot(RobotConfig(tool_offset=0.0))
+    with pytest.raises(UnreachableTarget) as exc:
+        plan_final_configuration(short, P_D, 4, Q_FAIL)
+    assert 0.5 < exc.value.shortfall_mm < 30
+
+
+@pytest.mark.parametrize("joint", [1, 2])
+def test_joints_2_and_3_not_recoverable(robot, joint):
+    with pytest.raises(NotRecoverable, match="never vertical"):
+        plan_final_configuration(robot, P_D, joint, Q_FAIL)
