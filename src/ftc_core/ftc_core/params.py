@@ -107,7 +107,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("phase2.driving_joint", "int", 0, "i_nz 1..6 (0: automatic)", _int_range(0, 6)),
     ParamSpec("phase2.max_velocity", "double", 1.5,
               "peak velocity limit of the driving joint [rad/s]", _positive),
-    ParamSpec("phase2.approach_velocity", "double", 0.15,
+    ParamSpec("phase2.approach_velocity", "double", 0.4,
               "predictive law: free-joint speed of the final approach [rad/s]", _positive),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],

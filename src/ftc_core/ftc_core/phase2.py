@@ -141,7 +141,7 @@ class Phase2Config:
     w2: float = 1.0
     epsilon: float = 1e-3
     v_max: float = 1.5              # limit on the driving joint's peak velocity [rad/s]
-    approach_velocity: float = 0.15  # free-joint speed of the final approach [rad/s]
+    approach_velocity: float = 0.4   # free-joint speed of the final approach [rad/s]
     tol_q: float = 5e-4              # landed: |q_B - q_B^d| [rad]
     tol_w: float = 2e-5              # landed: |qdot_B| [rad/s]
 
@@ -310,7 +310,8 @@ class PredictiveLaw(Phase2Law):
             u = max(u + float(step[1]), 1e-12)
             if tau < -T:
                 return None
-        else:
+        r = F(tau, u)
+        if abs(r[0]) > 1e-7 or abs(r[1]) > 1e-8:   # converged well below what landing needs
             return None
         if tau < -1e-9 or u > self.cfg.v_max**2 * (1 + 1e-9):
             return None
