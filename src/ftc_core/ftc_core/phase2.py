@@ -101,6 +101,18 @@ def _drive(s: float, v_max: float, T: float) -> tuple[float, float]:
     return v0 + a * (s - k * seg), a
 
 
+def _rk4_free(f, q: float, w: float, v1: float, a1: float, h: float) -> tuple[float, float]:
+    """One RK4 step of the free joint while the driving joint accelerates at a1 from v1."""
+    v1m = v1 + a1 * h / 2
+    v1b = v1 + a1 * h
+    k1q, k1w = w, f(q, v1, a1)
+    k2q, k2w = w + h / 2 * k1w, f(q + h / 2 * k1q, v1m, a1)
+    k3q, k3w = w + h / 2 * k2w, f(q + h / 2 * k2q, v1m, a1)
+    k4q, k4w = w + h * k3w, f(q + h * k3q, v1b, a1)
+    return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
+            w + h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w))
+
+
 def cycle_map_2r(coupling: Coupling, qB: float, wB: float, v_max: float, T: float,
                  substeps: int = 6) -> tuple[float, float]:
     """Integrate the 2R passive row (eq. 27) over one Fig. 3 cycle: (q_B, qdot_B) after T.
@@ -121,16 +133,7 @@ def cycle_map_2r(coupling: Coupling, qB: float, wB: float, v_max: float, T: floa
         a1 = CYCLE_PATTERN[k] * v_max / seg
         v1_0 = (0.0, v_max, 0.0, -v_max, 0.0, -v_max, 0.0, v_max)[k]
         for i in range(substeps):
-            s = i * h
-            v1a = v1_0 + a1 * s
-            v1m = v1a + a1 * h / 2
-            v1b = v1a + a1 * h
-            k1q, k1w = w, f(q, v1a, a1)
-            k2q, k2w = w + h / 2 * k1w, f(q + h / 2 * k1q, v1m, a1)
-            k3q, k3w = w + h / 2 * k2w, f(q + h / 2 * k2q, v1m, a1)
-            k4q, k4w = w + h * k3w, f(q + h * k3q, v1b, a1)
-            q += h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
-            w += h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+            q, w = _rk4_free(f, q, w, v1_0 + a1 * i * h, a1, h)
     return q, w
 
 
@@ -228,15 +231,7 @@ class SampledCyclePredictor:
             xr1, vr1 = ref((k + 1) * h)
             a = (vr1 - vr0) / h - self.k1 * (x - xr0) - self.k2 * (xd - vr0)
             for i in range(m):
-                v1a = xd + a * i * hs
-                v1m = v1a + a * hs / 2
-                v1b = v1a + a * hs
-                k1q, k1w = w, f(q, v1a, a)
-                k2q, k2w = w + hs / 2 * k1w, f(q + hs / 2 * k1q, v1m, a)
-                k3q, k3w = w + hs / 2 * k2w, f(q + hs / 2 * k2q, v1m, a)
-                k4q, k4w = w + hs * k3w, f(q + hs * k3q, v1b, a)
-                q += hs / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
-                w += hs / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+                q, w = _rk4_free(f, q, w, xd + a * i * hs, a, hs)
             x += xd * h + 0.5 * a * h * h
             xd += a * h
             xr0, vr0 = xr1, vr1
