@@ -35,9 +35,8 @@ def test_paper_law_runs_and_reports_nonconvergence(paper_params):
 
 
 TOOL_MASS_XFAIL = pytest.mark.xfail(strict=True, reason=(
-    "known limitation: with a 0.5 kg tool the swinging link pushes the light wrist joints, "
-    "tilting joint 5's axis by ~3e-6..4e-5 rad; gravity then changes qdot5 while coasting "
-    "and the predictor (horizontal 2R model) misses the landing"))
+    "known limitation: with a 1 kg tool the held wrist joints tilt joint 5's axis slightly "
+    "and gravity lets qdot5 creep to ~7e-5 rad/s after landing (spec 5e-5)"))
 
 
 @pytest.mark.parametrize("overrides", [
@@ -45,7 +44,8 @@ TOOL_MASS_XFAIL = pytest.mark.xfail(strict=True, reason=(
     {"fault.time": 4.0},
     {"scenario.p_desired": [0.5249, 0.2958, -0.4034]},
     {"scenario.p_desired": [0.7311, 0.0528, -0.3697]},
-    pytest.param({"robot.tool_mass": 0.5}, marks=TOOL_MASS_XFAIL),
+    {"robot.tool_mass": 0.5},
+    pytest.param({"robot.tool_mass": 1.0}, marks=TOOL_MASS_XFAIL),
 ])
 def test_other_inputs_converge(paper_params, overrides):
     out = run_offline(paper_params.updated(overrides))

@@ -382,6 +382,11 @@ class PredictiveLaw(Phase2Law):
         v = self.solve_velocity(qB, wB, w_goal)
         if v is not None and v > 0:
             return [Phase2Segment(t, T, v, "cycle")]
+        if abs(err) < 10 * cfg.tol_q and abs(wB) < 5 * cfg.tol_w:
+            # a residual the coupling cannot take out here without a long excursion: it is
+            # far inside the task tolerance, so hold rather than undo the landing
+            self.landed = True
+            return [Phase2Segment(t, T, 0.0, "hold")]
         if abs(wB) < 1e-3:
             # at rest where the coupling has the wrong sign: move the other way first
             k = self.c.authority(qB, T)
