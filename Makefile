@@ -3,7 +3,7 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-PKGS := src/ftc_core src/ftc_sim src/ftc_controller src/ftc_supervisor
+PKGS := src/ftc_core src/ftc_ros src/ftc_sim src/ftc_controller src/ftc_supervisor
 TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
 	pin numpy mcap matplotlib pyyaml pytest colcon-core colcon-ros colcon-python-setup-py
 # every rclpy process stays on loopback; tests pick their own ROS_DOMAIN_ID

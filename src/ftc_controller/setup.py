@@ -16,6 +16,5 @@ setup(
     maintainer_email="ftc@example.com",
     description="ftc controller_node",
     license="Apache-2.0",
-    # the node entry point (ftc_*_node) lands with the nodes issue (#3)
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["ftc_controller_node = ftc_controller.controller_node:main"]},
 )

@@ -7,6 +7,7 @@
   <maintainer email="ftc@example.com">ftc developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>ftc_core</exec_depend>
+  <exec_depend>ftc_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -16,6 +16,5 @@ setup(
     maintainer_email="ftc@example.com",
     description="ftc supervisor_node",
     license="Apache-2.0",
-    # the node entry point (ftc_*_node) lands with the nodes issue (#3)
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["ftc_supervisor_node = ftc_supervisor.supervisor_node:main"]},
 )

@@ -48,6 +48,8 @@ class Plant:
         self.faults = list(faults or [])
         self.applied = np.zeros(robot.nv)
         self._locked_at: dict[int, float] = {}
+        # all brakes on (a lost command in realtime mode): the arm is held where it is
+        self.brakes_engaged = False
 
     def add_fault(self, fault: Fault) -> None:
         self.faults.append(fault)
@@ -64,12 +66,16 @@ class Plant:
         return tau
 
     def locked_joints(self, t: float) -> list[int]:
+        if self.brakes_engaged:
+            return list(range(self.robot.nv))
         return [f.joint for f in self.faults if f.mode == "locked" and f.active(t)]
 
     def _accel(self, q, v, tau, locked):
         tau = tau + self.robot.friction(v)
         if not locked:
             return self.robot.aba(q, v, tau)
+        if len(locked) == self.robot.nv:
+            return np.zeros(self.robot.nv)
         # a brake makes the locked joints' accelerations zero: solve the reduced system
         M = self.robot.mass_matrix(q)
         n = self.robot.nle(q, v)

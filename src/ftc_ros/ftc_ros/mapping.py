@@ -1,0 +1,170 @@
+"""Pure message <-> core mapping (no ROS graph needed; tested on their own).
+
+Every ``*_from_msg`` validates and raises :class:`MessageError` with a clear reason; nodes
+log it (throttled), report it on /diagnostics and drop the message -- they never die on it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from ftc_core.puma600 import JOINT_NAMES
+
+
+class MessageError(ValueError):
+    """A malformed message; ``kind`` is a short tag for counting on /diagnostics."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def time_to_msg(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_from_msg(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def step_of(t: float, period: float) -> int:
+    """The lockstep index of a stamp (stamps are k * period, rounded to ns)."""
+    return int(round(t / period))
+
+
+def _ordered(msg_names: Sequence[str], names: Sequence[str]) -> list[int]:
+    if len(set(msg_names)) != len(msg_names):
+        raise MessageError("duplicate_names", f"duplicated joint names {list(msg_names)}")
+    index = {n: i for i, n in enumerate(msg_names)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise MessageError("missing_names", f"missing joints {missing} (got {list(msg_names)})")
+    unknown = [n for n in msg_names if n not in names]
+    if unknown:
+        raise MessageError("unknown_names", f"unknown joints {unknown}")
+    return [index[n] for n in names]
+
+
+def _field(values, order, what: str, n_msg: int) -> np.ndarray:
+    if len(values) != n_msg:
+        raise MessageError("wrong_length",
+                           f"{what} has {len(values)} entries for {n_msg} joint names")
+    a = np.asarray(values, dtype=float)[order]
+    if not np.all(np.isfinite(a)):
+        raise MessageError("non_finite", f"{what} is not finite: {a.tolist()}")
+    return a
+
+
+def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarray,
+                       names: Sequence[str] = JOINT_NAMES) -> JointState:
+    msg = JointState()
+    msg.header.stamp = time_to_msg(t)
+    msg.name = list(names)
+    msg.position = [float(x) for x in q]
+    msg.velocity = [float(x) for x in v]
+    msg.effort = [float(x) for x in effort]
+    return msg
+
+
+def joint_state_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
+                         ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, q, v, effort) in ``names`` order; any order of the message's joints is accepted."""
+    if not msg.name:
+        raise MessageError("empty", "JointState has no joint names")
+    order = _ordered(msg.name, names)
+    n = len(msg.name)
+    q = _field(msg.position, order, "position", n)
+    v = _field(msg.velocity, order, "velocity", n)
+    e = _field(msg.effort, order, "effort", n) if len(msg.effort) else np.zeros(len(names))
+    return time_from_msg(msg.header.stamp), q, v, e
+
+
+def effort_command_to_msg(t: float, tau: np.ndarray,
+                          names: Sequence[str] = JOINT_NAMES) -> JointState:
+    """The controller's answer to the state stamped t: names + effort only."""
+    msg = JointState()
+    msg.header.stamp = time_to_msg(t)
+    msg.name = list(names)
+    msg.effort = [float(x) for x in tau]
+    return msg
+
+
+def effort_command_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
+                            ) -> tuple[float, np.ndarray]:
+    if not msg.name:
+        raise MessageError("empty", "effort command has no joint names")
+    order = _ordered(msg.name, names)
+    return time_from_msg(msg.header.stamp), _field(msg.effort, order, "effort", len(msg.name))
+
+
+def clamp_effort(tau: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Clamp to the actuator limits; also returns which joints were clamped."""
+    out = np.clip(tau, -limit, limit)
+    return out, [i for i in range(len(tau)) if out[i] != tau[i]]
+
+
+def fault_to_msg(joint: int, mode: str, detected_at: float, residual: float,
+                 threshold: float, names: Sequence[str] = JOINT_NAMES) -> DiagnosticStatus:
+    """/ftc/fault: ERROR, hardware_id = failed joint, values joint/mode/detected_at/residual."""
+    name = names[joint]
+    return DiagnosticStatus(
+        level=DiagnosticStatus.ERROR, name="ftc_supervisor: actuator fault",
+        message=f"{name} actuator failed ({mode}) at t = {detected_at:.3f} s",
+        hardware_id=name,
+        values=[KeyValue(key="joint", value=name), KeyValue(key="mode", value=mode),
+                KeyValue(key="detected_at", value=repr(float(detected_at))),
+                KeyValue(key="residual", value=repr(float(residual))),
+                KeyValue(key="threshold", value=repr(float(threshold)))])
+
+
+def fault_from_msg(msg: DiagnosticStatus, names: Sequence[str] = JOINT_NAMES
+                   ) -> tuple[int, str, float, float]:
+    """(joint 0-based, mode, detected_at, residual) of a /ftc/fault message."""
+    vals = {kv.key: kv.value for kv in msg.values}
+    try:
+        joint = list(names).index(vals["joint"])
+        detected_at = float(vals["detected_at"])
+        residual = float(vals.get("residual", "nan"))
+        mode = vals["mode"]
+    except (KeyError, ValueError) as exc:
+        raise MessageError("bad_fault", f"/ftc/fault message lacks a valid {exc}") from None
+    if not math.isfinite(detected_at):
+        raise MessageError("bad_fault", "/ftc/fault detected_at is not finite")
+    return joint, mode, detected_at, residual
+
+
+# The supervisor's per-step verdict in lockstep: Header(stamp = state stamp, frame_id = text).
+VERDICT_OK = "ok"
+
+
+def verdict_to_msg(t: float, fault: tuple[int, str] | None,
+                   names: Sequence[str] = JOINT_NAMES) -> Header:
+    frame = VERDICT_OK if fault is None else f"fault {names[fault[0]]} {fault[1]}"
+    return Header(stamp=time_to_msg(t), frame_id=frame)
+
+
+def verdict_from_msg(msg: Header, names: Sequence[str] = JOINT_NAMES
+                     ) -> tuple[float, tuple[int, str] | None]:
+    t = time_from_msg(msg.stamp)
+    if msg.frame_id == VERDICT_OK:
+        return t, None
+    parts = msg.frame_id.split()
+    if len(parts) != 3 or parts[0] != "fault" or parts[1] not in names:
+        raise MessageError("bad_verdict", f"unreadable verdict {msg.frame_id!r}")
+    return t, (list(names).index(parts[1]), parts[2])
+
+
+def kv(key: str, value) -> KeyValue:
+    if isinstance(value, float):
+        value = repr(value)
+    elif isinstance(value, (list, tuple, np.ndarray)):
+        value = "[" + ", ".join(repr(float(x)) for x in value) + "]"
+    return KeyValue(key=key, value=str(value))

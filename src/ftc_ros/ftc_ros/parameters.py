@@ -1,0 +1,59 @@
+"""Declare ftc's parameter table on a node (typed, described) and read it back checked."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.node import Node
+
+from ftc_core.params import SPECS, SPEC_BY_NAME, ParameterError, Params, check_consistency, coerce
+
+_TYPES = {"double": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
+          "bool": ParameterType.PARAMETER_BOOL, "string": ParameterType.PARAMETER_STRING,
+          "double[]": ParameterType.PARAMETER_DOUBLE_ARRAY}
+
+
+def declare_all(node: Node, runtime: tuple[str, ...] = ()) -> Params:
+    """Declare every ftc parameter; returns the checked values (raises ParameterError).
+
+    ``runtime`` names the parameters that may change while running; others are read-only.
+    """
+    values: dict[str, Any] = {}
+    for s in SPECS:
+        desc = ParameterDescriptor(description=s.description, type=_TYPES[s.kind],
+                                   read_only=s.name not in runtime)
+        try:
+            p = node.declare_parameter(s.name, s.default, desc)
+        except InvalidParameterTypeException as exc:
+            raise ParameterError(s.name, f"expected {s.kind}: {exc}") from None
+        except ParameterException as exc:
+            raise ParameterError(s.name, str(exc)) from None
+        values[s.name] = p.value
+    return Params.defaults().updated(values)
+
+
+def runtime_validator(node: Node, current: Params, on_change=None):
+    """An on-set-parameters callback: check the new values, keep the old ones if bad."""
+
+    def callback(params) -> SetParametersResult:
+        new = dict(current)
+        try:
+            for prm in params:
+                if prm.name == "use_sim_time":
+                    continue
+                spec = SPEC_BY_NAME.get(prm.name)
+                if spec is None:
+                    continue
+                new[prm.name] = coerce(spec, prm.value)
+            check_consistency(new)
+            if on_change is not None:
+                on_change(new)
+        except (ParameterError, ValueError) as exc:
+            node.get_logger().warning(f"rejected parameter change: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        current.update(new)
+        return SetParametersResult(successful=True)
+
+    return callback

@@ -1,0 +1,223 @@
+"""ftc_sim: the plant node.
+
+Publishes /clock and /joint_states (effort = torque the actuators really applied), takes
+/ftc/effort_command.  Faults are injected by the ``fault.*`` parameters, also at run time.
+
+sim.mode = lockstep: step k+1 is computed only when the controller has answered state k
+(command stamped k) and, with sim.wait_for_supervisor, the supervisor has given its verdict
+on state k.  The run is then deterministic and equals the offline ``ftc_scenario``.
+sim.mode = realtime: a wall timer at control.period; the last command is held; a command
+older than sim.command_timeout is lost and the brakes engage (the arm is held where it is,
+the industrial answer to a lost controller) until commands resume; late steps are counted.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from ftc_core.plant import Fault, Plant
+from ftc_core.puma600 import JOINT_NAMES
+from ftc_core.robot import Robot
+from ftc_core.scenario import robot_config
+from ftc_ros import qos
+from ftc_ros.diagnostics import Diagnostics
+from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
+                             joint_state_to_msg, step_of, time_to_msg, verdict_from_msg)
+from ftc_ros.parameters import declare_all, runtime_validator
+from ftc_ros.runtime import run
+
+RUNTIME_PARAMS = ("fault.joint", "fault.time", "fault.mode", "fault.scale")
+
+
+def fault_from_params(p) -> Fault:
+    return Fault(joint=p["fault.joint"] - 1, time=p["fault.time"],
+                 mode=p["fault.mode"] if p["fault.joint"] > 0 else "none", scale=p["fault.scale"])
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("ftc_sim")
+        self.p = declare_all(self, RUNTIME_PARAMS)
+        self.add_on_set_parameters_callback(runtime_validator(self, self.p, self._on_params))
+        p = self.p
+        self.h = p["control.period"]
+        self.robot = Robot(robot_config(p, True))
+        self.plant = Plant(self.robot, np.array(p["scenario.q0"]), dt=p["sim.dt"],
+                           faults=[fault_from_params(p)])
+        self.n_final = int(round(p["scenario.t_final"] / self.h))
+        self.lockstep = p["sim.mode"] == "lockstep"
+        self.wait_sup = p["sim.wait_for_supervisor"]
+        self.k = 0
+        self.started = False
+        self.finished = False
+        self.cmds: dict[int, np.ndarray] = {}
+        self.verdicts: set[int] = set()
+        self.last_cmd = np.zeros(6)
+        self.last_cmd_wall = None
+        self.late_steps = 0
+        self.stale_steps = 0
+        self.clamped = 0
+        self.last_progress = time.monotonic()
+        self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
+        self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
+        self.diag = Diagnostics(self, "ftc_sim")
+        self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
+        self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
+        self._log_throttle: dict[str, float] = {}
+        if self.lockstep:
+            self.create_timer(0.02, self._lockstep_watchdog)
+        else:
+            self.t_wall0 = None
+            self.create_timer(self.h, self._realtime_tick)
+        self.get_logger().info(
+            f"ftc_sim: {p['sim.mode']}, {self.n_final} steps of {self.h * 1e3:.0f} ms, fault "
+            f"{fault_from_params(p).mode} on joint_{p['fault.joint']} at {p['fault.time']} s")
+
+    # ------------------------------------------------------------ parameters
+    def _on_params(self, new) -> None:
+        f = fault_from_params(new)
+        self.plant.faults = [f]
+        self.get_logger().info(f"fault set at run time: {f}")
+
+    # -------------------------------------------------------------- helpers
+    def _warn(self, kind: str, text: str) -> None:
+        self.diag.count(kind)
+        now = time.monotonic()
+        if now - self._log_throttle.get(kind, 0.0) > 2.0:
+            self._log_throttle[kind] = now
+            self.get_logger().warning(text)
+
+    def _publish_state(self) -> None:
+        t = self.k * self.h
+        self.pub_clock.publish(Clock(clock=time_to_msg(t)))
+        self.pub_state.publish(joint_state_to_msg(t, self.plant.q, self.plant.v,
+                                                  self.plant.applied))
+
+    def _report(self, message: str, level=None) -> None:
+        self.diag.publish(self.diag.OK if level is None else level, message,
+                          {"mode": self.p["sim.mode"], "step": self.k, "t": self.k * self.h,
+                           "finished": self.finished, "late_steps": self.late_steps,
+                           "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
+                           "brakes": self.plant.brakes_engaged},
+                          stamp=time_to_msg(self.k * self.h))
+
+    def _advance(self, tau: np.ndarray) -> None:
+        tau, clamped = clamp_effort(tau, self.robot.effort_limit)
+        if clamped:
+            self.clamped += 1
+            self._warn("clamped", f"effort beyond the actuator limits on "
+                       f"{[JOINT_NAMES[i] for i in clamped]}: clamped")
+        self.plant.step(tau, self.h)
+        self.k += 1
+        self.last_progress = time.monotonic()
+        if self.k >= self.n_final:
+            self.finished = True
+        self._publish_state()
+        if self.finished:
+            self._report(f"finished at t = {self.k * self.h:.3f} s")
+            self.get_logger().info(f"run finished at t = {self.k * self.h:.3f} s")
+        elif self.k % 100 == 0:
+            self._report("running")
+
+    # ------------------------------------------------------------- inputs
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            t, tau = effort_command_from_msg(msg)
+        except MessageError as exc:
+            self._warn(exc.kind, f"dropped effort command: {exc}")
+            return
+        k = step_of(t, self.h)
+        self.last_cmd = tau
+        self.last_cmd_wall = time.monotonic()
+        if self.lockstep and k >= self.k:
+            self.cmds[k] = tau
+            self._try_step()
+
+    def _on_verdict(self, msg: Header) -> None:
+        try:
+            t, _ = verdict_from_msg(msg)
+        except MessageError as exc:
+            self._warn(exc.kind, f"dropped verdict: {exc}")
+            return
+        k = step_of(t, self.h)
+        if self.lockstep and k >= self.k:
+            self.verdicts.add(k)
+            self._try_step()
+
+    def _try_step(self) -> None:
+        while (self.started and not self.finished and self.k in self.cmds
+               and (not self.wait_sup or self.k in self.verdicts)):
+            tau = self.cmds.pop(self.k)
+            self.verdicts.discard(self.k)
+            self._advance(tau)
+
+    # ------------------------------------------------------------ lockstep
+    def _participants_ready(self) -> bool:
+        need_subs = self.p["sim.expected_subscribers"] or (2 if self.wait_sup else 1)
+        return (self.pub_state.get_subscription_count() >= need_subs
+                and self.count_publishers(qos.TOPIC_COMMAND) >= 1
+                and (not self.wait_sup or self.count_publishers(qos.TOPIC_VERDICT) >= 1))
+
+    def _lockstep_watchdog(self) -> None:
+        if not self.started:
+            if self._participants_ready():
+                time.sleep(0.2)  # let the matched readers finish their own matching
+                self.started = True
+                self.last_progress = time.monotonic()
+                self._publish_state()
+                self._report("started")
+            return
+        if self.finished:
+            return
+        # a lost sample or a restarted participant: offer the current state again
+        if time.monotonic() - self.last_progress > 1.0:
+            self.last_progress = time.monotonic()
+            missing = [n for n, ok in (("controller command", self.k in self.cmds),
+                                       ("supervisor verdict",
+                                        not self.wait_sup or self.k in self.verdicts)) if not ok]
+            self._warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
+                       "re-publishing the state")
+            self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)
+            self._publish_state()
+
+    # ------------------------------------------------------------ realtime
+    def _realtime_tick(self) -> None:
+        now = time.monotonic()
+        if self.t_wall0 is None:
+            self.t_wall0 = now
+            self.started = True
+            self._publish_state()
+            return
+        if self.finished:
+            return
+        due = self.t_wall0 + self.k * self.h
+        if now - due > 0.5 * self.h:
+            self.late_steps += 1
+        fresh = (self.last_cmd_wall is not None
+                 and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
+        if fresh:
+            if self.plant.brakes_engaged:
+                self.get_logger().info("commands resumed: brakes released")
+            self.plant.brakes_engaged = False
+            tau = self.last_cmd
+        else:
+            if not self.plant.brakes_engaged and self.k > 0:
+                self._warn("stale_command", "no fresh effort command: brakes engaged")
+            self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
+            self.stale_steps += 1
+            tau = np.zeros(6)
+        self._advance(tau)
+
+
+def main(argv=None) -> int:
+    return run(SimNode, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
