@@ -21,7 +21,7 @@ $(VENV)/.ftc-setup: requirements.lock $(foreach p,$(PKGS),$(p)/setup.py)
 	@touch $@
 
 demo: setup
-	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
+	$(VENV)/bin/ftc_demo --params-file config/paper_puma600.yaml --out out/demo
 
 offline: setup
 	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper

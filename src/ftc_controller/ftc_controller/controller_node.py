@@ -137,6 +137,7 @@ class ControllerNode(Node):
             self._warn(exc.kind, f"dropped /joint_states sample: {exc}")
             return
         k = step_of(t, self.h)
+        t = k * self.h                   # the exact sample time, as the offline runner uses
         if k in self.answers:           # a re-send by the sim: answer the same again
             self.pub_cmd.publish(self.answers[k])
             return

@@ -85,8 +85,9 @@ def stop_nodes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dic
 class Monitor:
     """An in-process node that records the streams a report needs."""
 
-    def __init__(self, node_name: str = "ftc_monitor") -> None:
+    def __init__(self, node_name: str = "ftc_monitor", context=None) -> None:
         import rclpy
+        from rclpy.executors import SingleThreadedExecutor
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from sensor_msgs.msg import JointState
 
@@ -94,7 +95,9 @@ class Monitor:
         from .mapping import effort_command_from_msg, fault_from_msg, joint_state_from_msg
 
         self._js, self._cmd, self._fault = joint_state_from_msg, effort_command_from_msg, fault_from_msg
-        self.node = rclpy.create_node(node_name)
+        self.node = rclpy.create_node(node_name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
         self.states: dict[float, tuple] = {}
         self.cmds: dict[float, np.ndarray] = {}
         self.faults: list[tuple] = []
@@ -127,10 +130,9 @@ class Monitor:
                 self.events.append((time_from_msg(msg.header.stamp), vals.get("phase")))
 
     def spin_until(self, predicate, timeout: float) -> bool:
-        import rclpy
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
             if predicate():
                 return True
         return False
@@ -139,6 +141,8 @@ class Monitor:
         return max(self.states) if self.states else -1.0
 
     def close(self) -> None:
+        self.executor.remove_node(self.node)
+        self.executor.shutdown()
         self.node.destroy_node()
 
 

@@ -27,11 +27,11 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
+    executor = make_executor()   # before the node: a signal during start-up finds it whole
     node = None
     code = 0
     try:
         node = make_node()
-        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -39,6 +39,9 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
     except (ParameterError, PlanningError, ValueError) as exc:
         print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
         code = 2
+    except Exception:  # noqa: BLE001 - a signal can invalidate the context mid-call
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             try:
@@ -46,6 +49,7 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
                 if close:
                     close()
                 node.destroy_node()
+                executor.shutdown()
             except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
                 pass
         if rclpy.ok():

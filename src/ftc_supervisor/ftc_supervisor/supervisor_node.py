@@ -96,6 +96,7 @@ class SupervisorNode(Node):
             self._warn(exc.kind, f"dropped /joint_states sample: {exc}")
             return
         k = step_of(t, self.h)
+        t = k * self.h                   # the exact sample time, as the offline runner uses
         if k in self.verdicts:               # a re-send: repeat the verdict
             self.pub_verdict.publish(self.verdicts[k])
             return

@@ -1,0 +1,49 @@
+"""Helpers for tests that start node processes: own domain id, loopback only, clean up."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+
+from ftc_ros.demo import Monitor, ros_env, start_nodes, stop_nodes
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+_ids = itertools.count(random.randint(0, 40))
+
+
+def fresh_domain_id() -> int:
+    """A domain id per test: this run's base (from .ci/run or conftest) plus a counter."""
+    base = int(os.environ.get("ROS_DOMAIN_ID", "120"))
+    return 101 + (base + next(_ids)) % 100
+
+
+class Graph:
+    """Start nodes on their own domain with an in-process monitor; always clean up."""
+
+    def __init__(self, tmp_path, overrides=None, which=None, domain_id=None):
+        import rclpy
+        self.domain_id = domain_id if domain_id is not None else fresh_domain_id()
+        self.env = ros_env(self.domain_id)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.mon = Monitor(context=self.context)
+        self.overrides = dict(overrides or {})
+        self.tmp = tmp_path
+        kwargs = {} if which is None else {"which": which}
+        self.procs = start_nodes(CONFIG, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
+
+    def logs(self) -> str:
+        out = []
+        for f in sorted(os.listdir(self.tmp)):
+            if f.endswith(".log"):
+                with open(os.path.join(self.tmp, f)) as fh:
+                    out.append(f"== {f}\n{fh.read()[-3000:]}")
+        return "\n".join(out)
+
+    def close(self):
+        import rclpy
+        codes = stop_nodes(self.procs)
+        self.mon.close()
+        rclpy.shutdown(context=self.context)
+        return codes

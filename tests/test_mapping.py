@@ -1,0 +1,87 @@
+"""Message mapping without a ROS graph: round trips and clear errors on bad input."""
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from sensor_msgs.msg import JointState
+
+from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
+                             effort_command_to_msg, fault_from_msg, fault_to_msg,
+                             joint_state_from_msg, joint_state_to_msg, step_of, time_from_msg,
+                             time_to_msg, verdict_from_msg, verdict_to_msg)
+
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+Q = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+
+
+def test_joint_state_round_trip_exact():
+    msg = joint_state_to_msg(2.51, Q, 2 * Q, 3 * Q)
+    t, q, v, e = joint_state_from_msg(msg)
+    assert t == pytest.approx(2.51, abs=1e-9) and step_of(t, 0.01) == 251
+    assert np.array_equal(q, Q) and np.array_equal(v, 2 * Q) and np.array_equal(e, 3 * Q)
+    assert msg.name == NAMES
+
+
+def test_joint_state_any_order_is_reordered():
+    msg = joint_state_to_msg(0.0, Q, Q, Q)
+    perm = [5, 0, 4, 1, 3, 2]
+    msg.name = [NAMES[i] for i in perm]
+    msg.position = [float(Q[i]) for i in perm]
+    msg.velocity = [float(Q[i]) for i in perm]
+    msg.effort = [float(Q[i]) for i in perm]
+    _, q, _, _ = joint_state_from_msg(msg)
+    assert np.array_equal(q, Q)
+
+
+@pytest.mark.parametrize("mutate, kind", [
+    (lambda m: setattr(m, "position", [math.nan] + list(m.position[1:])), "non_finite"),
+    (lambda m: setattr(m, "velocity", [math.inf] * 6), "non_finite"),
+    (lambda m: setattr(m, "position", list(m.position[:5])), "wrong_length"),
+    (lambda m: setattr(m, "name", NAMES[:5] + ["elbow"]), "missing_names"),
+    (lambda m: setattr(m, "name", NAMES[:5] + ["joint_5"]), "duplicate_names"),
+    (lambda m: setattr(m, "name", []), "empty"),
+])
+def test_bad_joint_state_is_a_clear_error(mutate, kind):
+    msg = joint_state_to_msg(0.0, Q, Q, Q)
+    mutate(msg)
+    with pytest.raises(MessageError) as exc:
+        joint_state_from_msg(msg)
+    assert exc.value.kind == kind
+
+
+def test_extra_unknown_joint_rejected():
+    msg = joint_state_to_msg(0.0, Q, Q, Q)
+    msg.name = NAMES + ["gripper"]
+    msg.position = list(Q) + [0.0]
+    msg.velocity = list(Q) + [0.0]
+    msg.effort = list(Q) + [0.0]
+    with pytest.raises(MessageError) as exc:
+        joint_state_from_msg(msg)
+    assert exc.value.kind == "unknown_names"
+
+
+def test_effort_command_round_trip_and_clamp():
+    t, tau = effort_command_from_msg(effort_command_to_msg(1.23, Q * 100))
+    assert t == pytest.approx(1.23) and np.array_equal(tau, Q * 100)
+    out, which = clamp_effort(np.array([200.0, 0, 0, 0, 0, -50.0]),
+                              np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3]))
+    assert out[0] == 97.6 and out[5] == -21.3 and which == [0, 5]
+
+
+def test_fault_message_fields():
+    msg = fault_to_msg(4, "free_swinging", 2.51, -3.8e-3, 1e-3)
+    assert msg.level == DiagnosticStatus.ERROR and msg.hardware_id == "joint_5"
+    vals = {kv.key: kv.value for kv in msg.values}
+    assert {"joint", "mode", "detected_at", "residual"} <= set(vals)
+    assert fault_from_msg(msg) == (4, "free_swinging", 2.51, -3.8e-3)
+    bad = DiagnosticStatus(values=[])
+    with pytest.raises(MessageError):
+        fault_from_msg(bad)
+
+
+def test_verdict_and_time():
+    assert verdict_from_msg(verdict_to_msg(0.5, None)) == (0.5, None)
+    assert verdict_from_msg(verdict_to_msg(0.5, (4, "free_swinging")))[1] == (4, "free_swinging")
+    assert time_from_msg(time_to_msg(12345.678)) == pytest.approx(12345.678, abs=1e-9)

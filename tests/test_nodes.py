@@ -1,0 +1,158 @@
+"""The three nodes over DDS (separate processes, own domain id, loopback only)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core.params import load
+from ftc_core.scenario import run_offline
+
+from ros_graph import CONFIG, Graph
+
+T_FULL = 35.0   # the whole paper scenario: nominal, failure, phase 1, phase 2, landing
+
+
+def _late_fault(g):
+    """A subscription created after the failure still receives the latched /ftc/fault."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from ftc_ros import qos
+    got = []
+    g.mon.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, got.append, qos.FAULT)
+    g.mon.spin_until(lambda: bool(got), 10.0)
+    return got
+
+
+def _run(tmp_path, overrides, t_wall=300.0, late_join=False):
+    overrides = {"sim.expected_subscribers": 3, **overrides}
+    g = Graph(tmp_path, overrides)
+    t_f = overrides.get("scenario.t_final", 35.0)
+    try:
+        ok = g.mon.spin_until(lambda: g.mon.last_time() >= t_f - 1e-9, t_wall)
+        g.mon.spin_until(lambda: "replan" in g.mon.diag.get("ftc_supervisor", {}), 5.0)
+        assert ok, f"run stalled at {g.mon.last_time()} s\n{g.logs()}"
+        g.late = _late_fault(g) if late_join else None
+    except BaseException:
+        g.close()
+        raise
+    codes = g.close()
+    return g, codes
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lockstep")
+    return _run(tmp, {"scenario.t_final": T_FULL}, late_join=True)
+
+
+def test_streams_flow_and_nodes_exit_cleanly(lockstep_run):
+    g, codes = lockstep_run
+    n = int(round(T_FULL / 0.01)) + 1
+    assert len(g.mon.states) == n                    # every step, none missed
+    assert len(g.mon.cmds) >= n - 1                  # every state answered
+    assert codes == {"ftc_sim": 0, "ftc_supervisor": 0, "ftc_controller": 0}
+    assert "Traceback" not in g.logs()
+
+
+def test_fault_published_once_latched_with_joint(lockstep_run):
+    g, _ = lockstep_run
+    assert len(g.mon.faults) == 1
+    joint, mode, t_d, residual = g.mon.faults[0]
+    assert joint == 4 and mode == "free_swinging"
+    assert t_d == pytest.approx(2.51, abs=1e-9) and abs(residual) > 1e-3
+
+
+def test_replan_service_answers_success(lockstep_run):
+    g, _ = lockstep_run
+    sup = g.mon.diag["ftc_supervisor"]
+    assert sup["replan"].startswith("success"), sup
+    ctl = g.mon.diag["ftc_controller"]
+    assert ctl["replan_success"] == "True" and ctl["phase"] == "landed"
+
+
+def test_lockstep_equals_offline(lockstep_run):
+    g, _ = lockstep_run
+    p = load(CONFIG).updated({"scenario.t_final": T_FULL})
+    off = run_offline(p)
+    keys = sorted(g.mon.states)
+    q = np.array([g.mon.states[k][1] for k in keys])
+    v = np.array([g.mon.states[k][2] for k in keys])
+    assert q.shape == off.traj.q.shape
+    assert np.max(np.abs(q - off.traj.q)) <= 1e-9
+    assert np.max(np.abs(v - off.traj.v)) <= 1e-9
+
+
+def test_late_joiner_learns_latched_fault(lockstep_run):
+    g, _ = lockstep_run
+    assert len(g.late) == 1 and g.late[0].hardware_id == "joint_5"
+
+
+def test_dds_run_converges_like_offline(lockstep_run):
+    from ftc_ros.demo import report
+    g, _ = lockstep_run
+    res, _ = report(load(CONFIG), g.mon)
+    assert res["converged"] is True
+    assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
+
+
+def test_replan_reports_unreachable_target(tmp_path):
+    g, codes = _run(tmp_path, {"scenario.t_final": 2.7, "scenario.p_desired": [1.5, 0.0, 0.0]})
+    sup = g.mon.diag["ftc_supervisor"]
+    assert sup["replan"].startswith("failed"), sup
+    assert "out of reach by" in sup["replan"] and "mm" in sup["replan"]
+    assert g.mon.diag["ftc_controller"]["phase"] == "holding"
+    assert codes["ftc_controller"] == 0
+
+
+def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
+    import time
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0,
+                         "fault.joint": 0})
+    try:
+        assert g.mon.spin_until(lambda: len(g.mon.states) > 5, 30.0), g.logs()
+        w0, n0 = time.monotonic(), len(g.mon.states)
+        g.mon.spin_until(lambda: False, 1.5)
+        rate = (len(g.mon.states) - n0) / (time.monotonic() - w0)
+        g.mon.spin_until(lambda: "late_steps" in g.mon.diag.get("ftc_sim", {}), 5.0)
+        sim = g.mon.diag["ftc_sim"]
+    finally:
+        g.close()
+    # either it holds 100 Hz, or it says it did not: falling behind is never silent
+    assert 90.0 <= rate <= 110.0 or int(sim["late_steps"]) > 0, (rate, sim)
+    assert "stale_steps" in sim and sim["mode"] == "realtime"
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_node_ends_cleanly_on_signal(tmp_path, sig):
+    import os
+    import signal
+    import subprocess
+    import time
+    from ftc_ros.demo import executable, ros_args, ros_env
+    from ros_graph import fresh_domain_id
+    env = ros_env(fresh_domain_id())
+    proc = subprocess.Popen([executable("ftc_controller_node")] + ros_args(CONFIG),
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        line = ""
+        while "ftc_controller:" not in line and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+        proc.send_signal(getattr(signal, sig))
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out
+
+
+def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
+    import subprocess
+    from ftc_ros.demo import executable, ros_args, ros_env
+    from ros_graph import fresh_domain_id
+    env = ros_env(fresh_domain_id())
+    res = subprocess.run([executable("ftc_supervisor_node")] + ros_args(CONFIG, {"fault.mode": "melted"}),
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert "fault.mode" in res.stderr and "Traceback" not in res.stderr
