@@ -16,5 +16,11 @@ setup(
     maintainer_email="ftc@example.com",
     description="ftc ROS adapters",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["ftc_demo = ftc_ros.demo:main"]},
+    entry_points={"console_scripts": [
+        "ftc_demo = ftc_ros.demo:main",
+        "ftc_record = ftc_ros.bag.recorder:main",
+        "ftc_replay = ftc_ros.bag.tools:replay_main",
+        "ftc_report = ftc_ros.bag.tools:report_main",
+        "ftc_bag = ftc_ros.bag.tools:bag_main",
+    ]},
 )

@@ -82,52 +82,71 @@ def stop_nodes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dic
     return codes
 
 
-class Monitor:
-    """An in-process node that records the streams a report needs."""
+class Collector:
+    """The streams a report needs, fed from live subscriptions or from a bag."""
 
-    def __init__(self, node_name: str = "ftc_monitor", context=None) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-        from sensor_msgs.msg import JointState
-
-        from . import qos
-        from .mapping import effort_command_from_msg, fault_from_msg, joint_state_from_msg
-
-        self._js, self._cmd, self._fault = joint_state_from_msg, effort_command_from_msg, fault_from_msg
-        self.node = rclpy.create_node(node_name, context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self) -> None:
         self.states: dict[float, tuple] = {}
         self.cmds: dict[float, np.ndarray] = {}
         self.faults: list[tuple] = []
         self.diag: dict[str, dict[str, str]] = {}
         self.events: list[tuple[float, str]] = []
-        self.node.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
-        self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_cmd, qos.COMMAND)
-        self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
-        self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self._on_diag,
-                                      qos.DIAGNOSTICS)
+        self.timeline: list[tuple[float, str, str]] = []
 
-    def _on_state(self, msg) -> None:
-        t, q, v, e = self._js(msg)
+    def on_state(self, msg) -> None:
+        from .mapping import joint_state_from_msg
+        t, q, v, e = joint_state_from_msg(msg)
         self.states[round(t, 6)] = (t, q, v, e)
 
-    def _on_cmd(self, msg) -> None:
-        t, tau = self._cmd(msg)
+    def on_cmd(self, msg) -> None:
+        from .mapping import effort_command_from_msg
+        t, tau = effort_command_from_msg(msg)
         self.cmds[round(t, 6)] = tau
 
-    def _on_fault(self, msg) -> None:
-        self.faults.append(self._fault(msg))
+    def on_fault(self, msg) -> None:
+        from .mapping import fault_from_msg
+        f = fault_from_msg(msg)
+        if not any(f[0] == g[0] and f[2] == g[2] for g in self.faults):
+            self.faults.append(f)
+            self.timeline.append((f[2], "fault", msg.message))
 
-    def _on_diag(self, msg) -> None:
+    def on_diag(self, msg) -> None:
         from .mapping import time_from_msg
+        t = time_from_msg(msg.header.stamp)
         for st in msg.status:
             vals = {kv.key: kv.value for kv in st.values}
-            prev = self.diag.get(st.name, {}).get("phase")
+            old = self.diag.get(st.name, {})
             self.diag[st.name] = vals
-            if st.name == "ftc_controller" and vals.get("phase") != prev:
-                self.events.append((time_from_msg(msg.header.stamp), vals.get("phase")))
+            if st.name == "ftc_controller" and vals.get("phase") != old.get("phase"):
+                self.events.append((t, vals.get("phase")))
+                self.timeline.append((t, "phase", vals.get("phase", "")))
+            if st.name == "ftc_supervisor" and vals.get("replan") and vals.get("replan") != old.get("replan"):
+                self.timeline.append((t, "replan", vals["replan"]))
+
+    def last_time(self) -> float:
+        return max(self.states) if self.states else -1.0
+
+
+class Monitor(Collector):
+    """An in-process node that records the streams a report needs."""
+
+    def __init__(self, node_name: str = "ftc_monitor", context=None) -> None:
+        super().__init__()
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        from . import qos
+
+        self.node = rclpy.create_node(node_name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, qos.STATE)
+        self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, qos.COMMAND)
+        self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
+        self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
+                                      qos.DIAGNOSTICS)
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -136,9 +155,6 @@ class Monitor:
             if predicate():
                 return True
         return False
-
-    def last_time(self) -> float:
-        return max(self.states) if self.states else -1.0
 
     def close(self) -> None:
         self.executor.remove_node(self.node)
@@ -217,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit [s]")
+    ap.add_argument("--record", metavar="FILE.mcap", help="also record the run with ftc_record")
     args = ap.parse_args(argv)
     from ftc_core.params import ParameterError, load, parse_set
     try:
@@ -232,10 +249,17 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException
     rclpy.init()
     mon = Monitor()
-    # the sim starts only when this monitor is matched too, so no sample is missed
-    overrides.setdefault("sim.expected_subscribers", 3)
+    # the sim starts only when this monitor (and the recorder) are matched, so no sample is lost
+    overrides.setdefault("sim.expected_subscribers", 4 if args.record else 3)
     print(f"ftc_demo: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} (loopback only); logs in {args.out}/")
-    procs = start_nodes(args.params_file, env, overrides, log_dir=args.out)
+    procs = {}
+    if args.record:
+        rec_log = open(os.path.join(args.out, "ftc_record.log"), "w")
+        procs["ftc_record"] = subprocess.Popen(
+            [executable("ftc_record"), "-o", args.record, "--params-file", args.params_file]
+            + sum((["--set", s_] for s_ in args.set), []), env=env, stdout=rec_log,
+            stderr=subprocess.STDOUT)
+    procs.update(start_nodes(args.params_file, env, overrides, log_dir=args.out))
     t_f = p["scenario.t_final"]
     n_final = int(round(t_f / p["control.period"]))
     wall0 = None
@@ -280,12 +304,15 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(res, fh, indent=2)
     from ftc_core.cli import result_table
     d = res["fault"]
-    extra = {"transport": res["transport"],
+    extra = {"transport": res["transport"], "bag": args.record or "-",
              "detection delay": f"{d['detection_delay'] * 1e3:.0f} ms" if d.get("detection_delay") is not None else "-",
              "real-time factor": f"{res['real_time_factor']:.1f}x" if res.get("real_time_factor") else "-",
              "node exit codes": str(codes)}
     print(result_table(res, extra))
     print(f"wrote {args.out}/result.json and node logs")
+    if args.record:
+        print(f"recorded the run to {args.record} (ftc_report {args.record} --out DIR to "
+              "report it, ftc_replay to play it back)")
     return 0 if all(c == 0 for c in codes.values()) else 1
 
 

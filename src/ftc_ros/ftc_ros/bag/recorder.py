@@ -1,0 +1,133 @@
+"""``ftc_record -o FILE.mcap [TOPIC ...]``: record topics raw to MCAP, as rosbag2 would.
+
+Profile ``ros2``; one ``ros2msg`` schema per type (full text with dependencies); channels with
+message encoding ``cdr`` and ``offered_qos_profiles``; log_time = receive time, publish_time =
+the message's stamp where its first field is one; zstd chunks; summary and statistics; the
+``rosbag2`` metadata record.  SIGINT / SIGTERM finalize the file.  Chunks are small and
+flushed as they close, so after a SIGKILL everything but the open chunk is on disk
+(``ftc_bag recover``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import struct
+import sys
+import time
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from .schema import SchemaError, message_class, qos_yaml, ros2msg_schema, stamp_field, type_hash
+from .writer import BagWriter
+
+DEFAULT_PREFIXES = ("/ftc/",)
+DEFAULT_TOPICS = ("/joint_states", "/clock", "/diagnostics")
+
+
+def wanted(topic: str, explicit: list[str]) -> bool:
+    if explicit:
+        return topic in explicit
+    return topic in DEFAULT_TOPICS or topic.startswith(DEFAULT_PREFIXES)
+
+
+def stamp_ns(data: bytes) -> int | None:
+    """The leading builtin_interfaces/Time of a CDR message (little or big endian)."""
+    if len(data) < 12:
+        return None
+    little = data[1] in (0x01, 0x03)
+    sec, nsec = struct.unpack("<iI" if little else ">iI", data[4:12])
+    return sec * 1_000_000_000 + nsec
+
+
+class RecorderNode(Node):
+    def __init__(self, path: str, topics: list[str], params: dict | None = None,
+                 chunk_size: int = 256 * 1024) -> None:
+        super().__init__("ftc_record")
+        self.path = path
+        self.explicit = topics
+        self.writer = BagWriter(path, chunk_size=chunk_size)
+        if params is not None:
+            self.writer.add_metadata("ftc_params", {"params": json.dumps(params)})
+        self.subs: dict[str, object] = {}
+        self.count = 0
+        self.create_timer(0.2, self._discover)
+        self._discover()
+        self.get_logger().info(f"recording to {path}: "
+                               + (", ".join(topics) if topics else "/ftc/*, /joint_states, /clock, /diagnostics"))
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or not wanted(topic, self.explicit) or not types:
+                continue
+            type_name = types[0]
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            try:
+                cls = message_class(type_name)
+                schema = ros2msg_schema(type_name)
+                has_stamp = stamp_field(type_name)
+            except SchemaError as exc:
+                self.get_logger().warning(f"not recording {topic}: {exc}")
+                self.subs[topic] = None
+                continue
+            offered = [i.qos_profile for i in infos]
+            # request what every publisher can satisfy (as rosbag2 adapts its QoS)
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            qos = QoSProfile(depth=1000,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            ch = self.writer.channel(topic, type_name, schema, qos_yaml(offered),
+                                     type_hash(type_name))
+
+            def cb(data, ch=ch, has_stamp=has_stamp):
+                now = time.time_ns()
+                pub = stamp_ns(data) if has_stamp else None
+                self.writer.write(ch, now, bytes(data), pub if pub is not None else now)
+                self.count += 1
+
+            self.subs[topic] = self.create_subscription(cls, topic, cb, qos, raw=True)
+            self.get_logger().info(f"recording {topic} [{type_name}]")
+
+    def close(self) -> None:
+        self.writer.close()
+        self.get_logger().info(f"wrote {self.count} messages to {self.path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ftc_ros.runtime import run
+    raw = sys.argv[1:] if argv is None else argv
+    ros_split = raw.index("--ros-args") if "--ros-args" in raw else len(raw)
+    ap = argparse.ArgumentParser(prog="ftc_record", description=__doc__.split("\n\n")[0])
+    ap.add_argument("-o", "--output", required=True, help="the .mcap file to write")
+    ap.add_argument("topics", nargs="*", help="topics (default: /ftc/*, /joint_states, /clock, /diagnostics)")
+    ap.add_argument("--params-file", help="store this scenario's parameters in the bag (for ftc_report)")
+    ap.add_argument("--chunk-size", type=int, default=256 * 1024,
+                    help="bytes per zstd chunk; a SIGKILL loses at most the open chunk")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    args = ap.parse_args(raw[:ros_split])
+    params = None
+    if args.params_file:
+        from ftc_core.params import ParameterError, load
+        try:
+            params = dict(load(args.params_file, args.set))
+        except ParameterError as exc:
+            print(f"ftc_record: error: {exc}", file=sys.stderr)
+            return 2
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(out_dir):
+        print(f"ftc_record: error: no such directory {out_dir}", file=sys.stderr)
+        return 2
+    if args.chunk_size < 1024:
+        print("ftc_record: error: --chunk-size must be >= 1024", file=sys.stderr)
+        return 2
+    return run(lambda: RecorderNode(args.output, args.topics, params, args.chunk_size),
+               [sys.argv[0]] + raw[ros_split:])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,265 @@
+"""``ftc_replay``, ``ftc_report`` and ``ftc_bag {info,recover}``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from .reader import Bag, BagError, read_bag
+from .schema import SchemaError, message_class, qos_from_yaml, ros2msg_schema
+
+
+def _fail(prog: str, msg: str, code: int = 2) -> int:
+    print(f"{prog}: error: {msg}", file=sys.stderr)
+    return code
+
+
+# ------------------------------------------------------------------ ftc_bag info / recover
+def info_text(bag: Bag) -> str:
+    counts = bag.counts()
+    t = [m.log_time for m in bag.messages]
+    dur = (max(t) - min(t)) / 1e9 if t else 0.0
+    lines = [f"Files:             {bag.path}",
+             f"Bag size:          {os.path.getsize(bag.path)} B",
+             "Storage id:        mcap",
+             f"Duration:          {dur:.3f} s",
+             f"Messages:          {len(bag.messages)}",
+             "Topic information:"]
+    for topic, ch in sorted(bag.topics().items()):
+        lines.append(f"  Topic: {topic} | Type: {bag.schemas[ch.schema_id].name} | "
+                     f"Count: {counts[topic]} | Serialization Format: {ch.message_encoding}")
+    if bag.truncated:
+        lines.append(f"TRUNCATED: read up to the last complete record ({bag.error})")
+    return "\n".join(lines)
+
+
+def recover(src: str, dst: str) -> tuple[int, bool]:
+    """Rewrite every readable message of src into a complete, indexed dst."""
+    from .writer import BagWriter
+    bag = read_bag(src)
+    w = BagWriter(dst)
+    chans = {}
+    for cid, ch in bag.channels.items():
+        sc = bag.schemas[ch.schema_id]
+        chans[cid] = w.channel(ch.topic, sc.name, sc.data.decode(),
+                               ch.metadata.get("offered_qos_profiles", ""),
+                               ch.metadata.get("topic_type_hash", ""))
+    for name, data in bag.metadata.items():
+        if name != "rosbag2":
+            w.add_metadata(name, data)
+    for m in bag.messages:
+        w.write(chans[m.channel_id], m.log_time, m.data, m.publish_time)
+    w.close()
+    return len(bag.messages), bag.truncated
+
+
+def bag_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="ftc_bag", description="inspect or recover an MCAP bag")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p_info = sub.add_parser("info", help="topics, types, counts, duration")
+    p_info.add_argument("bag")
+    p_rec = sub.add_parser("recover", help="rewrite what a killed recorder left into a complete bag")
+    p_rec.add_argument("bag")
+    p_rec.add_argument("-o", "--output", required=True)
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "info":
+            print(info_text(read_bag(args.bag)))
+            return 0
+        n, truncated = recover(args.bag, args.output)
+        print(f"recovered {n} messages{' from a truncated bag' if truncated else ''} "
+              f"into {args.output}")
+        return 0
+    except BagError as exc:
+        return _fail("ftc_bag", str(exc))
+
+
+# -------------------------------------------------------------------------- ftc_report
+def collect(bag: Bag):
+    """Deserialize the bag into the same Collector the live monitor fills."""
+    from rclpy.serialization import deserialize_message
+    from ftc_ros.demo import Collector
+    from ftc_ros.mapping import MessageError
+    c = Collector()
+    handlers = {"/joint_states": c.on_state, "/ftc/effort_command": c.on_cmd,
+                "/ftc/fault": c.on_fault, "/diagnostics": c.on_diag}
+    classes = {}
+    bad = 0
+    for m in bag.messages:
+        topic = bag.channels[m.channel_id].topic
+        h = handlers.get(topic)
+        if h is None:
+            continue
+        tname = bag.type_of(m.channel_id)
+        cls = classes.get(tname) or classes.setdefault(tname, message_class(tname))
+        try:
+            h(deserialize_message(m.data, cls))
+        except (MessageError, Exception):  # noqa: BLE001 - a bad sample is counted, not fatal
+            bad += 1
+    return c, bad
+
+
+def report_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="ftc_report", description="result.json and figures from a bag")
+    ap.add_argument("bag")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--params-file", help="scenario parameters (default: those stored in the bag)")
+    ap.add_argument("--no-figures", action="store_true")
+    args = ap.parse_args(argv)
+    from ftc_core.params import ParameterError, Params, load
+    try:
+        bag = read_bag(args.bag)
+    except BagError as exc:
+        return _fail("ftc_report", str(exc))
+    try:
+        if args.params_file:
+            p = load(args.params_file)
+        elif "ftc_params" in bag.metadata:
+            p = Params.defaults().updated(json.loads(bag.metadata["ftc_params"]["params"]))
+        else:
+            print("ftc_report: warning: no parameters in the bag and no --params-file; "
+                  "using the defaults", file=sys.stderr)
+            p = Params.defaults()
+    except (ParameterError, ValueError) as exc:
+        return _fail("ftc_report", str(exc))
+    if bag.truncated:
+        print(f"ftc_report: warning: {args.bag} is truncated ({bag.error}); reporting the "
+              f"{len(bag.messages)} messages that could be read", file=sys.stderr)
+    if "/joint_states" not in bag.topics():
+        return _fail("ftc_report", f"{args.bag} has no /joint_states (topics: "
+                                   f"{sorted(bag.topics())})")
+    try:
+        coll, bad = collect(bag)
+    except SchemaError as exc:
+        return _fail("ftc_report", str(exc))
+    if not coll.states:
+        return _fail("ftc_report", f"{args.bag}: no readable /joint_states message")
+    from ftc_ros.demo import report
+    from ftc_core.cli import result_table
+    res, traj = report(p, coll)
+    res["source"] = os.path.abspath(args.bag)
+    res["truncated"] = bag.truncated
+    res["undecodable_messages"] = bad
+    res["timeline"] = [{"t": t, "kind": k, "what": w} for t, k, w in sorted(coll.timeline)]
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "result.json"), "w", encoding="utf-8") as fh:
+        json.dump(res, fh, indent=2)
+    with open(os.path.join(args.out, "timeline.txt"), "w", encoding="utf-8") as fh:
+        for t, k, w in sorted(coll.timeline):
+            fh.write(f"{t:9.3f} s  {k:7s} {w}\n")
+    if not args.no_figures:
+        from ftc_core.figures import write_figures
+        qd = res["q_desired"]
+        write_figures(args.out, traj.t, traj.q, traj.v, traj.tau_cmd,
+                      fault_time=res["fault"]["injected_at"],
+                      phase1_end=(res.get("phase1") or {}).get("ends_at"),
+                      cycle=p["phase2.cycle"], q_desired=qd)
+    print(result_table(res))
+    print(f"wrote {args.out}/result.json, timeline.txt" + ("" if args.no_figures else ", fig4-10 PNGs"))
+    return 0
+
+
+# -------------------------------------------------------------------------- ftc_replay
+class PlayerNode:
+    """Publishes a bag's messages raw with their recorded timing and QoS."""
+
+    def __init__(self, bag: Bag, rate: float, start_offset: float, loop: bool, clock: bool,
+                 wait_subscribers: int):
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        self.node = Node("ftc_replay")
+        self.bag, self.rate, self.loop, self.clock = bag, rate, loop, clock
+        self.pubs = {}
+        for cid, ch in bag.channels.items():
+            if clock and ch.topic == "/clock":
+                continue
+            cls = message_class(bag.type_of(cid))
+            qos = qos_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+            self.pubs[cid] = self.node.create_publisher(cls, ch.topic, qos)
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", 10) if clock else None
+        self.messages = [m for m in bag.messages if m.channel_id in self.pubs]
+        if self.messages:
+            t0 = self.messages[0].log_time + int(start_offset * 1e9)
+            self.messages = [m for m in self.messages if m.log_time >= t0]
+        self.wait_subscribers = wait_subscribers
+        self.published = 0
+
+    def ready(self) -> bool:
+        return all(p.get_subscription_count() >= self.wait_subscribers for p in self.pubs.values())
+
+    def play(self, spin) -> None:
+        from rosgraph_msgs.msg import Clock
+        from ftc_ros.mapping import time_to_msg
+        while True:
+            if not self.messages:
+                return
+            t0 = self.messages[0].log_time
+            w0 = time.monotonic()
+            for m in self.messages:
+                due = w0 + (m.log_time - t0) / 1e9 / self.rate
+                while True:
+                    left = due - time.monotonic()
+                    if left <= 0:
+                        break
+                    spin(min(left, 0.05))
+                if self.clock_pub is not None:
+                    self.clock_pub.publish(Clock(clock=time_to_msg(m.publish_time / 1e9)))
+                self.pubs[m.channel_id].publish(m.data)
+                self.published += 1
+            if not self.loop:
+                return
+
+
+def replay_main(argv: list[str] | None = None) -> int:
+    import rclpy
+    import rclpy.executors
+    from rclpy.executors import ExternalShutdownException
+    raw = sys.argv[1:] if argv is None else argv
+    ros_split = raw.index("--ros-args") if "--ros-args" in raw else len(raw)
+    ap = argparse.ArgumentParser(prog="ftc_replay", description="replay an MCAP bag raw")
+    ap.add_argument("bag")
+    ap.add_argument("--rate", type=float, default=1.0)
+    ap.add_argument("--topics", nargs="+", default=None)
+    ap.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds")
+    ap.add_argument("--loop", action="store_true")
+    ap.add_argument("--clock", action="store_true", help="publish /clock from the bag's stamps")
+    ap.add_argument("--wait-subscribers", type=int, default=0,
+                    help="wait until every topic has this many subscribers before playing")
+    args = ap.parse_args(raw[:ros_split])
+    if args.rate <= 0:
+        return _fail("ftc_replay", "--rate must be > 0")
+    try:
+        bag = read_bag(args.bag, args.topics)
+    except BagError as exc:
+        return _fail("ftc_replay", str(exc))
+    if bag.truncated:
+        print(f"ftc_replay: warning: truncated bag, playing the {len(bag.messages)} readable "
+              "messages", file=sys.stderr)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=[sys.argv[0]] + raw[ros_split:])
+    player = None
+    try:
+        player = PlayerNode(bag, args.rate, args.start_offset, args.loop, args.clock,
+                            args.wait_subscribers)
+        ex = rclpy.executors.SingleThreadedExecutor()
+        ex.add_node(player.node)
+        while not player.ready():
+            ex.spin_once(timeout_sec=0.05)
+        player.play(lambda s: ex.spin_once(timeout_sec=s))
+        end = time.monotonic() + 0.5     # let reliable readers take the last samples
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        print(f"ftc_replay: published {player.published} messages", file=sys.stderr)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SchemaError as exc:
+        return _fail("ftc_replay", str(exc))
+    finally:
+        if player is not None:
+            player.node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0

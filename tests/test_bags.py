@@ -1,0 +1,183 @@
+"""MCAP record / replay / report, checked with an independent reader (mcap_ros2)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from ftc_core.params import load
+from ftc_core.scenario import run_offline
+from ftc_ros.demo import executable, ros_env
+
+from ros_graph import CONFIG, Graph, fresh_domain_id
+
+T_F = 6.0   # nominal, failure at 2.5 s, phase 1 to 5 s, the first phase-2 cycle
+
+
+def _start_recorder(env, path, extra=()):
+    return subprocess.Popen([executable("ftc_record"), "-o", str(path), "--params-file", CONFIG,
+                             "--set", f"scenario.t_final={T_F}", *extra], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bag")
+    bag = tmp / "run.mcap"
+    dom = fresh_domain_id()
+    env = ros_env(dom)
+    rec = _start_recorder(env, bag)
+    g = Graph(tmp, {"scenario.t_final": T_F, "sim.expected_subscribers": 4}, domain_id=dom)
+    try:
+        assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
+        g.mon.spin_until(lambda: False, 0.5)
+    finally:
+        g.close()
+        rec.send_signal(signal.SIGINT)
+        out, _ = rec.communicate(timeout=30)
+    assert rec.returncode == 0, out
+    return bag, g
+
+
+def test_independent_reader_accepts_the_bag(recorded):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    bag, _ = recorded
+    with open(bag, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == "ros2"
+        assert summary is not None and summary.statistics.message_count > 0
+        assert summary.chunk_indexes and all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+        for sc in summary.schemas.values():
+            assert sc.encoding == "ros2msg"
+        topics = {}
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "cdr"
+            assert "reliability: reliable" in ch.metadata["offered_qos_profiles"]
+            topics[ch.topic] = ch
+        assert {"/joint_states", "/ftc/effort_command", "/ftc/fault", "/diagnostics",
+                "/clock"} <= set(topics)
+        assert "durability: transient_local" in topics["/ftc/fault"].metadata["offered_qos_profiles"]
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert "rosbag2" in meta and "serialized_metadata" in meta["rosbag2"]
+        stamps = set()
+        for schema, channel, message, decoded in reader.iter_decoded_messages(topics=["/joint_states"]):
+            assert list(decoded.name) == [f"joint_{i}" for i in range(1, 7)]
+            stamp = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
+            assert message.publish_time == stamp      # publish_time = the message's stamp
+            stamps.add(stamp)
+        # every step is in the bag (a re-offered sample may appear twice, as DDS delivered it)
+        assert len(stamps) == int(round(T_F / 0.01)) + 1
+
+
+def test_report_of_bag_equals_offline(recorded, tmp_path):
+    bag, _ = recorded
+    res = subprocess.run([executable("ftc_report"), str(bag), "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "result.json").read_text())
+    off = run_offline(load(CONFIG).updated({"scenario.t_final": T_F})).result
+    for key in ("q_desired", "q_final", "qdot_final", "p_final", "tau_peak"):
+        assert np.allclose(rep[key], off[key], atol=1e-9), key
+    assert rep["fault"]["detected_at"] == pytest.approx(off["fault"]["detected_at"], abs=1e-9)
+    assert rep["phase1"]["qA_error_at_T1"] == pytest.approx(off["phase1"]["qA_error_at_T1"], abs=1e-12)
+    kinds = {e["kind"] for e in rep["timeline"]}
+    assert {"fault", "phase", "replan"} <= kinds
+    assert (tmp_path / "timeline.txt").exists() and (tmp_path / "fig6_joint1_phase2.png").exists()
+
+
+def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
+    bag, g_live = recorded
+    live = g_live.mon.faults[0]
+    dom = fresh_domain_id()
+    g = Graph(tmp_path, {"scenario.t_final": T_F}, which=(("ftc_supervisor_node", "ftc_supervisor"),),
+              domain_id=dom)
+    try:
+        player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
+                                   "/ftc/effort_command", "--rate", "4", "--wait-subscribers", "2"],
+                                  env=ros_env(dom), stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+        ok = g.mon.spin_until(lambda: bool(g.mon.faults), 60)
+        out, _ = player.communicate(timeout=60)
+    finally:
+        g.close()
+    assert ok, out + g.logs()
+    joint, mode, t_d, _ = g.mon.faults[0]
+    assert (joint, mode) == (live[0], live[1]) and t_d == pytest.approx(live[2], abs=1e-9)
+
+
+def test_sigkill_leaves_a_recoverable_bag(tmp_path):
+    dom = fresh_domain_id()
+    env = ros_env(dom)
+    bag = tmp_path / "killed.mcap"
+    rec = subprocess.Popen([executable("ftc_record"), "-o", str(bag), "/joint_states",
+                            "--chunk-size", "16384"], env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    g = Graph(tmp_path, {"scenario.t_final": 8.0, "sim.expected_subscribers": 4}, domain_id=dom)
+    try:
+        assert g.mon.spin_until(lambda: g.mon.last_time() >= 8.0 - 1e-9, 120), g.logs()
+        time.sleep(0.3)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(10)
+    finally:
+        g.close()
+    info = subprocess.run([executable("ftc_bag"), "info", str(bag)], capture_output=True, text=True)
+    assert info.returncode == 0 and "TRUNCATED" in info.stdout, info.stdout + info.stderr
+    fixed = tmp_path / "fixed.mcap"
+    res = subprocess.run([executable("ftc_bag"), "recover", str(bag), "-o", str(fixed)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    from mcap.reader import make_reader
+    with open(fixed, "rb") as fh:
+        n = make_reader(fh).get_summary().statistics.message_count
+    # all but (at most) the last open 16 KiB chunk (~50 JointState samples)
+    assert 801 - 80 <= n <= 801 + 80
+
+
+@pytest.mark.parametrize("case", ["missing", "not_mcap", "truncated", "unknown_topic", "no_states"])
+def test_bad_bags_are_clear_errors(recorded, tmp_path, case):
+    bag, _ = recorded
+    if case == "missing":
+        path, tool, extra = tmp_path / "nope.mcap", "ftc_report", ["--out", str(tmp_path)]
+    elif case == "not_mcap":
+        path = tmp_path / "x.mcap"
+        path.write_text("hello")
+        tool, extra = "ftc_report", ["--out", str(tmp_path)]
+    elif case == "truncated":
+        data = bag.read_bytes()
+        path = tmp_path / "cut.mcap"
+        path.write_bytes(data[: len(data) // 2])
+        tool, extra = "ftc_report", ["--out", str(tmp_path), "--no-figures"]
+    elif case == "unknown_topic":
+        path, tool, extra = bag, "ftc_replay", ["--topics", "/nonexistent"]
+    else:
+        from ftc_ros.bag.tools import recover  # noqa: F401 - a bag with only /clock
+        from ftc_ros.bag.reader import read_bag
+        from ftc_ros.bag.writer import BagWriter
+        src = read_bag(str(bag), ["/clock"])
+        path = tmp_path / "clock_only.mcap"
+        w = BagWriter(str(path))
+        for cid, ch in src.channels.items():
+            if ch.topic == "/clock":
+                sc = src.schemas[ch.schema_id]
+                c = w.channel(ch.topic, sc.name, sc.data.decode(), "")
+        for m in src.messages:
+            w.write(c, m.log_time, m.data, m.publish_time)
+        w.close()
+        tool, extra = "ftc_report", ["--out", str(tmp_path)]
+    res = subprocess.run([executable(tool), str(path), *extra], capture_output=True, text=True,
+                         timeout=120, env=ros_env(fresh_domain_id()))
+    assert "Traceback" not in res.stderr
+    if case == "truncated":
+        assert res.returncode == 0 and "truncated" in res.stderr   # reports what it could read
+    else:
+        assert res.returncode != 0 and "error" in res.stderr, res.stderr
