@@ -18,5 +18,6 @@ setup(
     maintainer_email="ftc@example.com",
     description="ROS-free core of ftc (model, re-planning, two-phase control, detector).",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["ftc_scenario = ftc_core.cli:main"]},
+    entry_points={"console_scripts": ["ftc_scenario = ftc_core.cli:main",
+                                    "ftc_feasibility = ftc_core.feasibility:main"]},
 )

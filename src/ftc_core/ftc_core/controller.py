@@ -141,7 +141,8 @@ class FaultTolerantController:
         if best[2].ratio < 1e-3:
             raise NotRecoverable(
                 f"joint_{joint + 1} has no coupling authority from joint_{best[1] + 1}: "
-                f"a2bar/a3bar = {best[2].ratio:.2e} (its link's COM lies on its axis)")
+                f"a2bar/M_BB = {best[2].ratio:.2e} (the COM of the links it carries lies on "
+                "its axis; an off-axis payload would give it some)")
         return best
 
     def _stop(self, t, q, reason, message) -> ReplanResult:

@@ -34,13 +34,35 @@ class Coupling:
 
     @property
     def ratio(self) -> float:
-        return self.a2bar / self.a3bar if self.a3bar else 0.0
+        return self.a2bar / self.m_bb if self.m_bb > 0 else 0.0
+
+    @property
+    def sign(self) -> float:
+        """+1 when the free and driving axes point the same way, -1 when opposite."""
+        return 1.0 if self.a3bar >= 0 else -1.0
+
+    def passive_accel(self, qB: float, v1: float, a1: float) -> float:
+        """qB_ddot from the passive row (eq. 27) while the driver moves at v1, a1.
+
+        M_{nz,B} = a3bar + a2bar cos(qbar); the q_B-dependent part of M_{nz,nz} is
+        2 sign a2bar cos(qbar), whose half-derivative is the Coriolis term.
+        """
+        qb = qB + self.qB_offset
+        return -((self.a3bar + self.a2bar * math.cos(qb)) * a1
+                 + self.sign * self.a2bar * math.sin(qb) * v1 * v1) / self.m_bb
 
     def authority(self, qB: float, T: float) -> float:
-        """True small-velocity one-cycle gain: dqdot_B ~ authority * v^2 (errata)."""
-        qb = qB + self.qB_offset
-        b = self.ratio
-        return (b * b / 3.0) * math.sin(qb) * math.cos(qb) * T
+        """Small-velocity one-cycle gain: dqdot_B ~ authority * v^2.
+
+        Parallel axes: the errata's closed form (b^2/3) sin cos T; otherwise measured on the
+        integrated one-cycle map.
+        """
+        if self.sign > 0:
+            qb = qB + self.qB_offset
+            b = self.ratio
+            return (b * b / 3.0) * math.sin(qb) * math.cos(qb) * T
+        v = 0.05
+        return cycle_map_2r(self, qB, 0.0, v, T)[1] / (v * v)
 
 
 def coupling_constants(robot: Robot, q_d: np.ndarray, B: int, nz: int,
@@ -117,17 +139,13 @@ def cycle_map_2r(coupling: Coupling, qB: float, wB: float, v_max: float, T: floa
                  substeps: int = 6) -> tuple[float, float]:
     """Integrate the 2R passive row (eq. 27) over one Fig. 3 cycle: (q_B, qdot_B) after T.
 
-    qB_ddot = -[(a3 + a2 cos qbar) q1_ddot + a2 sin qbar q1_dot^2] / a3, RK4 per segment.
+    qB_ddot = -[(a3 + a2 cos qbar) q1_ddot + a2 sin qbar q1_dot^2] / a3 (Coupling.passive_accel),
+    RK4 per segment.
     """
-    a2, a3 = coupling.a2bar, coupling.m_bb
-    off = coupling.qB_offset
     seg = T / 8
     h = seg / substeps
     q, w = qB, wB
-
-    def f(q_, v1, a1):
-        qb = q_ + off
-        return -((a3 + a2 * math.cos(qb)) * a1 + a2 * math.sin(qb) * v1 * v1) / a3
+    f = coupling.passive_accel
 
     for k in range(8):
         a1 = CYCLE_PATTERN[k] * v_max / seg
@@ -210,7 +228,6 @@ class SampledCyclePredictor:
         w = wB
         if v == 0.0:
             return qB + wB * n_end * h, wB
-        a2, a3, off = self.c.a2bar, self.c.m_bb, self.c.qB_offset
         x = xd = 0.0                                         # drive displacement from q^d
         m = self.substeps
         hs = h / m
@@ -222,10 +239,7 @@ class SampledCyclePredictor:
             xr, vr, _ = cyclic_profile(s, v, T)
             return xr, vr
 
-        def f(q_, v1, a1):
-            qb = q_ + off
-            return -((a3 + a2 * math.cos(qb)) * a1 + a2 * math.sin(qb) * v1 * v1) / a3
-
+        f = self.c.passive_accel
         xr0, vr0 = ref(k_start * h)
         for k in range(k_start, n_end):
             xr1, vr1 = ref((k + 1) * h)

@@ -46,8 +46,12 @@ def _axis_jacobian(axes: np.ndarray, joint: int) -> np.ndarray:
     """d z_joint / d q: only joints before it turn it, by a_j x z (3 x n)."""
     n = axes.shape[0]
     J = np.zeros((3, n))
-    for j in range(joint):
-        J[:, j] = np.cross(axes[j], axes[joint])
+    z = axes[joint]
+    a = axes[:joint]
+    # a_j x z, written out: np.cross costs ~30 us per call on 3-vectors
+    J[0, :joint] = a[:, 1] * z[2] - a[:, 2] * z[1]
+    J[1, :joint] = a[:, 2] * z[0] - a[:, 0] * z[2]
+    J[2, :joint] = a[:, 0] * z[1] - a[:, 1] * z[0]
     return J
 
 

@@ -82,6 +82,7 @@ class Robot:
         self.nv = model.nv
         self.viscous = np.asarray(self.config.viscous, dtype=float)
         self.coulomb = np.asarray(self.config.coulomb, dtype=float)
+        self.has_friction = bool(self.viscous.any() or self.coulomb.any())
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
@@ -127,10 +128,10 @@ class Robot:
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
-    def friction(self, v: np.ndarray) -> np.ndarray:
+    def friction(self, v: np.ndarray) -> np.ndarray | float:
         """Friction torque acting on the joints (smooth Coulomb, 1 mrad/s knee)."""
-        if not (self.viscous.any() or self.coulomb.any()):
-            return np.zeros(self.nv)
+        if not self.has_friction:
+            return 0.0
         return -self.viscous * v - self.coulomb * np.tanh(v / 1e-3)
 
     def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:

@@ -1,0 +1,86 @@
+"""``ftc_feasibility``: for each joint, can a free-swinging failure of it be recovered?
+
+Reports, per failed joint: whether its axis can be vertical at all (Section 4.1), whether the
+target can then be reached (and by how much it misses), which actuated joint would drive
+phase 2, and the coupling authority a2bar/a3bar (Appendix II) that joint has on it.  The
+controller's re-plan goes through the same checks, so its answer names the same reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+import numpy as np
+
+from .controller import FaultTolerantController
+from .params import ParameterError, load
+from .replan import PlanningError, max_verticality
+from .robot import Robot
+from .scenario import controller_config, robot_config
+
+
+@dataclasses.dataclass
+class Feasibility:
+    joint: str
+    recoverable: bool
+    reason: str
+    axis_can_be_vertical: bool
+    driving_joint: str | None = None
+    a2bar_over_a3bar: float | None = None
+    q_desired: list[float] | None = None
+
+
+def assess(p, q_current: np.ndarray | None = None) -> list[Feasibility]:
+    robot = Robot(robot_config(p, False))
+    q = np.array(p["scenario.q_nominal_goal"] if q_current is None else q_current, dtype=float)
+    out = []
+    for j in range(robot.nv):
+        name = f"joint_{j + 1}"
+        vertical = max_verticality(robot, j) > 1 - 1e-9
+        ctrl = FaultTolerantController(robot, controller_config(p))
+        try:
+            plan, nz, c = ctrl._plan(j, q)
+        except PlanningError as exc:
+            out.append(Feasibility(name, False, f"{exc.reason}: {exc}", vertical))
+            continue
+        out.append(Feasibility(name, True, "ok", vertical, f"joint_{nz + 1}", c.ratio,
+                               [round(float(x), 6) for x in plan.q_desired]))
+    return out
+
+
+def table(rows: list[Feasibility]) -> str:
+    lines = [f"{'joint':8} {'recoverable':11} {'vertical?':9} {'driver':8} {'a2bar/a3bar':11} reason",
+             "-" * 100]
+    for r in rows:
+        ratio = f"{r.a2bar_over_a3bar:.4g}" if r.a2bar_over_a3bar is not None else "-"
+        lines.append(f"{r.joint:8} {str(r.recoverable):11} {str(r.axis_can_be_vertical):9} "
+                     f"{r.driving_joint or '-':8} {ratio:11} {r.reason}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="ftc_feasibility", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--params-file", required=True)
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = ap.parse_args(argv)
+    try:
+        p = load(args.params_file, args.set)
+    except ParameterError as exc:
+        print(f"ftc_feasibility: error: {exc}", file=sys.stderr)
+        return 2
+    rows = assess(p)
+    if args.json:
+        print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
+    else:
+        print(f"target p^d = {p['scenario.p_desired']} m, tool {p['robot.tool_offset']} m on z6, "
+              f"tool mass {p['robot.tool_mass']} kg (COM {p['robot.tool_com']})")
+        print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
