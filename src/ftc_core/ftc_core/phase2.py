@@ -298,30 +298,58 @@ class PredictiveLaw(Phase2Law):
         u = (w_end - wB) / k                                 # v^2
         tau = max((target - (wB + w_end) * T / 2 - qB) / wB, 0.0)
 
-        def F(tau_, u_):
-            q1, w1 = self.predict(qB, wB, math.sqrt(max(u_, 0.0)), tau_)
-            return np.array([q1 - target, w1 - w_end])
+        # The sampled map is continuous but kinked in tau (the cycle's phase against the
+        # 10 ms grid), so a 2-D Newton with a local slope hunts.  Instead: for each tau
+        # solve v (smooth, 1-D) for the end velocity, then find tau by secant/bisection.
+        vmax2 = self.cfg.v_max**2
 
-        for _ in range(40):
-            r = F(tau, u)
-            if abs(r[0]) < 1e-9 and abs(r[1]) < 1e-10:
-                break
-            dt_ = 1e-4
-            du = max(1e-7, 1e-4 * abs(u))
-            J = np.column_stack([(F(tau + dt_, u) - r) / dt_, (F(tau, u + du) - r) / du])
-            try:
-                step = np.linalg.solve(J, -r)
-            except np.linalg.LinAlgError:
-                return None
-            if not np.all(np.isfinite(step)):
-                return None
-            tau = tau + float(np.clip(step[0], -2 * T, 2 * T))
-            u = max(u + float(step[1]), 1e-12)
-            if tau < -T:
-                return None
-        r = F(tau, u)
-        if abs(r[0]) > 1e-7 or abs(r[1]) > 1e-8:   # converged well below what landing needs
+        def u_for(tau_: float, u0: float) -> float | None:
+            u_ = u0
+            for _ in range(20):
+                w1 = self.predict(qB, wB, math.sqrt(u_), tau_)[1] - w_end
+                if abs(w1) < 1e-11:
+                    return u_
+                du = max(1e-9, 1e-5 * u_)
+                slope = (self.predict(qB, wB, math.sqrt(u_ + du), tau_)[1] - w_end - w1) / du
+                if slope == 0 or not math.isfinite(slope):
+                    return None
+                u_ = u_ - w1 / slope
+                if not (0 < u_ < 4 * vmax2):
+                    return None
+            return u_ if abs(w1) < 1e-9 else None
+
+        def g(tau_: float):
+            u_ = u_for(tau_, g.u)
+            if u_ is None:
+                return None, None
+            g.u = u_
+            return self.predict(qB, wB, math.sqrt(u_), tau_)[0] - target, u_
+        g.u = u
+
+        t0, (g0, u0) = tau, g(tau)
+        if g0 is None:
             return None
+        t1 = max(tau + 0.05 * T, 0.0) if tau == 0.0 else tau - 0.05 * T
+        g1, u1 = g(t1)
+        if g1 is None:
+            return None
+        lo = hi = None
+        for _ in range(40):
+            if abs(g1) < 1e-9:
+                break
+            if g0 * g1 < 0:
+                lo, hi = (t0, t1) if g0 < 0 else (t1, t0)
+            t2 = t1 - g1 * (t1 - t0) / (g1 - g0) if g1 != g0 else t1 + 0.01
+            if lo is not None and not (min(lo, hi) < t2 < max(lo, hi)):
+                t2 = 0.5 * (lo + hi)                       # bisection when secant leaves
+            t2 = min(max(t2, -0.5 * T), t0 + 20 * T)
+            g2, u2 = g(t2)
+            if g2 is None:
+                return None
+            t0, g0, t1, g1, u1 = t1, g1, t2, g2, u2
+        if abs(g1) > 1e-7:
+            return None
+        tau, u = t1, u1
         if tau < -1e-9 or u > self.cfg.v_max**2 * (1 + 1e-9):
             return None
         return max(tau, 0.0), math.sqrt(u)
