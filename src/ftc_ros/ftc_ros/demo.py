@@ -93,19 +93,33 @@ class Collector:
         self.events: list[tuple[float, str]] = []
         self.timeline: list[tuple[float, str, str]] = []
 
+        self.dropped = 0
+
     def on_state(self, msg) -> None:
-        from .mapping import joint_state_from_msg
-        t, q, v, e = joint_state_from_msg(msg)
+        from .mapping import MessageError, joint_state_from_msg
+        try:
+            t, q, v, e = joint_state_from_msg(msg)
+        except MessageError:
+            self.dropped += 1
+            return
         self.states[round(t, 6)] = (t, q, v, e)
 
     def on_cmd(self, msg) -> None:
-        from .mapping import effort_command_from_msg
-        t, tau = effort_command_from_msg(msg)
+        from .mapping import MessageError, effort_command_from_msg
+        try:
+            t, tau = effort_command_from_msg(msg)
+        except MessageError:
+            self.dropped += 1
+            return
         self.cmds[round(t, 6)] = tau
 
     def on_fault(self, msg) -> None:
-        from .mapping import fault_from_msg
-        f = fault_from_msg(msg)
+        from .mapping import MessageError, fault_from_msg
+        try:
+            f = fault_from_msg(msg)
+        except MessageError:
+            self.dropped += 1
+            return
         if not any(f[0] == g[0] and f[2] == g[2] for g in self.faults):
             self.faults.append(f)
             self.timeline.append((f[2], "fault", msg.message))
