@@ -1,0 +1,166 @@
+"""DDS benchmarks, measured side by side in one run (loopback, own ROS_DOMAIN_ID):
+
+1. the floor: rclpy ping-pong between two processes (same QoS and executor as the nodes),
+   round trips per second;
+2. the lockstep three-node run as control steps per second, and its ratio to the floor
+   (goal >= 0.7);
+3. the recorder's cost on the lockstep run (goal <= 5 % slower);
+4. realtime mode at 100 Hz and 1 kHz: late steps and inter-arrival jitter percentiles.
+
+Usage: python bench/dds.py [--steps 1000] [--rt-seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+CONFIG = os.path.join(HERE, "..", "config", "paper_puma600.yaml")
+
+PONG = r"""
+import os, sys, rclpy
+from rclpy.executors import SingleThreadedExecutor, ExternalShutdownException
+from sensor_msgs.msg import JointState
+from ftc_ros import qos
+rclpy.init()
+n = rclpy.create_node("bench_pong")
+pub = n.create_publisher(JointState, "/bench/pong", qos.STATE)
+n.create_subscription(JointState, "/bench/ping", pub.publish, qos.STATE)
+ex = SingleThreadedExecutor(); ex.add_node(n)
+try:
+    ex.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+"""
+
+
+def pingpong(env, n_round: int) -> float:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from ftc_ros import qos
+    from ftc_ros.mapping import joint_state_to_msg
+    proc = subprocess.Popen([sys.executable, "-c", PONG], env=env)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("bench_ping", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    got = []
+    pub = node.create_publisher(JointState, "/bench/ping", qos.STATE)
+    node.create_subscription(JointState, "/bench/pong", got.append, qos.STATE)
+    try:
+        while pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1:
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
+        z = np.zeros(6)
+        msg = joint_state_to_msg(0.0, z, z, z)
+        for _ in range(20):  # warm up
+            pub.publish(msg)
+            while not got:
+                ex.spin_once(timeout_sec=0.1)
+            got.clear()
+        t0 = time.perf_counter()
+        for _ in range(n_round):
+            pub.publish(msg)
+            while not got:
+                ex.spin_once(timeout_sec=0.1)
+            got.clear()
+        return n_round / (time.perf_counter() - t0)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def lockstep(tmp, steps: int, record: bool) -> float:
+    from ftc_ros.demo import executable, ros_env
+    from ros_graph import Graph, fresh_domain_id
+    dom = fresh_domain_id()
+    rec = None
+    if record:
+        rec = subprocess.Popen([executable("ftc_record"), "-o", os.path.join(tmp, f"b{dom}.mcap")],
+                               env=ros_env(dom), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t_f = steps * 0.01
+    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 4 if record else 3},
+              domain_id=dom)
+    try:
+        g.mon.spin_until(lambda: len(g.mon.states) > 0, 60)
+        t0 = time.perf_counter()
+        g.mon.spin_until(lambda: g.mon.last_time() >= t_f - 1e-9, 600)
+        rate = (len(g.mon.states) - 1) / (time.perf_counter() - t0)
+    finally:
+        g.close()
+        if rec:
+            rec.send_signal(2)
+            rec.wait(30)
+    return rate
+
+
+def realtime(tmp, period: float, seconds: float) -> dict:
+    from ros_graph import Graph
+    g = Graph(tmp, {"sim.mode": "realtime", "control.period": period, "sim.dt": min(0.001, period),
+                    "scenario.t_final": seconds + 5, "fault.joint": 0},
+              which=(("ftc_sim_node", "ftc_sim"), ("ftc_controller_node", "ftc_controller")))
+    arrivals = []
+    orig = g.mon.on_state
+
+    def on_state(msg):
+        arrivals.append(time.perf_counter())
+        orig(msg)
+    g.mon.node.destroy_subscription  # keep the monitor's own subscription; add a timer-free hook
+    g.mon.on_state = on_state
+    from sensor_msgs.msg import JointState
+    from ftc_ros import qos
+    g.mon.node.create_subscription(JointState, qos.TOPIC_STATE, on_state, qos.STATE)
+    try:
+        g.mon.spin_until(lambda: len(arrivals) > 10, 60)
+        arrivals.clear()
+        g.mon.spin_until(lambda: False, seconds)
+        g.mon.spin_until(lambda: "late_steps" in g.mon.diag.get("ftc_sim", {}), 5)
+        sim = dict(g.mon.diag.get("ftc_sim", {}))
+    finally:
+        g.close()
+    d = np.diff(arrivals) * 1e3
+    return {"rate": len(arrivals) / seconds, "p50": np.percentile(d, 50), "p99": np.percentile(d, 99),
+            "max": d.max(), "late": sim.get("late_steps"), "stale": sim.get("stale_steps"),
+            "step": sim.get("step")}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--rt-seconds", type=float, default=10.0)
+    ap.add_argument("--pings", type=int, default=2000)
+    args = ap.parse_args()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+    from ftc_ros.demo import ros_env
+    from ros_graph import fresh_domain_id
+    import tempfile
+    tmp = tempfile.mkdtemp(prefix="ftc_bench_")
+    floor = pingpong(ros_env(fresh_domain_id()), args.pings)
+    ls = lockstep(tmp, args.steps, record=False)
+    ls_rec = lockstep(tmp, args.steps, record=True)
+    print(f"floor (rclpy ping-pong, 2 processes)   : {floor:8.0f} round trips/s")
+    print(f"lockstep 3 nodes (paper scenario)      : {ls:8.0f} steps/s  -> {ls / floor:.2f} of the floor (goal >= 0.70)")
+    print(f"lockstep + ftc_record                   : {ls_rec:8.0f} steps/s  -> recorder costs {100 * (1 - ls_rec / ls):.1f}% (goal <= 5%)")
+    for period in (0.01, 0.001):
+        r = realtime(tmp, period, args.rt_seconds)
+        print(f"realtime {1 / period:5.0f} Hz for {args.rt_seconds:.0f} s: {r['rate']:7.1f} states/s, "
+              f"inter-arrival p50 {r['p50']:.2f} ms p99 {r['p99']:.2f} ms max {r['max']:.1f} ms, "
+              f"late steps {r['late']}, stale steps {r['stale']}")
+
+
+if __name__ == "__main__":
+    main()
