@@ -105,21 +105,20 @@ def test_replan_reports_unreachable_target(tmp_path):
 
 
 def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
-    import time
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0,
-                         "fault.joint": 0})
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.joint": 0})
     try:
-        assert g.mon.spin_until(lambda: len(g.mon.states) > 5, 30.0), g.logs()
-        w0, n0 = time.monotonic(), len(g.mon.states)
-        g.mon.spin_until(lambda: False, 1.5)
-        rate = (len(g.mon.states) - n0) / (time.monotonic() - w0)
-        g.mon.spin_until(lambda: "late_steps" in g.mon.diag.get("ftc_sim", {}), 5.0)
-        sim = g.mon.diag["ftc_sim"]
+        assert g.mon.spin_until(lambda: g.mon.last_time() >= 2.0, 30.0), g.logs()
+        assert g.mon.spin_until(lambda: float(g.mon.diag.get("ftc_sim", {}).get(
+            "achieved_hz", 0) or 0) > 0, 10.0), g.mon.diag
+        sim = dict(g.mon.diag["ftc_sim"])
     finally:
         g.close()
-    # either it holds 100 Hz, or it says it did not: falling behind is never silent
-    assert 90.0 <= rate <= 110.0 or int(sim["late_steps"]) > 0, (rate, sim)
-    assert "stale_steps" in sim and sim["mode"] == "realtime"
+    stamps = sorted(g.mon.states)
+    assert np.allclose(np.diff(stamps), 0.01, atol=1e-9)     # one 10 ms step per tick
+    # the sim's own clock: either it holds 100 Hz, or it says it did not
+    hz = float(sim["achieved_hz"])
+    assert 90.0 <= hz <= 110.0 or int(sim["late_steps"]) > 0, sim
+    assert sim["mode"] == "realtime" and "stale_steps" in sim
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])

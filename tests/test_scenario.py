@@ -34,18 +34,17 @@ def test_paper_law_runs_and_reports_nonconvergence(paper_params):
     assert np.isfinite(out.traj.q).all()
 
 
-TOOL_MASS_XFAIL = pytest.mark.xfail(strict=True, reason=(
-    "known limitation: with a 1 kg tool the held wrist joints tilt joint 5's axis slightly "
-    "and gravity lets qdot5 creep to ~7e-5 rad/s after landing (spec 5e-5)"))
-
-
 @pytest.mark.parametrize("overrides", [
     {"fault.time": 1.5},
     {"fault.time": 4.0},
     {"scenario.p_desired": [0.5249, 0.2958, -0.4034]},
     {"scenario.p_desired": [0.7311, 0.0528, -0.3697]},
     {"robot.tool_mass": 0.5},
-    pytest.param({"robot.tool_mass": 1.0}, marks=TOOL_MASS_XFAIL),
+    {"robot.tool_mass": 1.0},
+    {"robot.viscous": [0.0, 0.0, 0.0, 0.0, 5e-5, 0.0]},     # unmodelled friction on q5
+    pytest.param({"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5}, marks=pytest.mark.xfail(
+        strict=True, reason="known: with 1e-6 rad / 1e-5 rad/s sensor noise it lands "
+        "(|q5 - q5^d| = 4.6e-4) but ends at |qdot5| = 5.2e-5 rad/s, just over the 5e-5 goal")),
 ])
 def test_other_inputs_converge(paper_params, overrides):
     out = run_offline(paper_params.updated(overrides))

@@ -48,7 +48,8 @@ class SampledPFL:
     """One control step: reference + discrete feedback -> held torque, model-predicted."""
 
     def __init__(self, robot: Robot, period: float, pole: float = 0.5,
-                 predict_substeps: int = 2, corrections: int = 1) -> None:
+                 predict_substeps: int = 2, corrections: int = 1,
+                 integral_time: float = 0.0) -> None:
         if period <= 0:
             raise ValueError("control.period must be > 0")
         self.robot = robot
@@ -56,6 +57,11 @@ class SampledPFL:
         self.k1, self.k2 = discrete_gains(period, pole)
         self.predict_substeps = predict_substeps
         self.corrections = corrections
+        # slow integral action: a model that is off (masses +-10 %) leaves a steady error on
+        # the held joints, which tilts the free joint's axis and lets gravity act on it
+        self.ki = self.k1 / integral_time if integral_time > 0 else 0.0
+        self._integral: np.ndarray | None = None
+        self._active_key: tuple[int, ...] | None = None
 
     def torque(self, q: np.ndarray, v: np.ndarray, active: np.ndarray, passive: np.ndarray,
                q_ref: np.ndarray, v_ref: np.ndarray, a_ref_mean: np.ndarray) -> np.ndarray:
@@ -63,6 +69,14 @@ class SampledPFL:
         e = q[active] - q_ref
         de = v[active] - v_ref
         a_A = a_ref_mean - self.k1 * e - self.k2 * de
+        if self.ki:
+            key = tuple(int(j) for j in active)
+            if key != self._active_key:
+                self._active_key, self._integral = key, np.zeros(len(active))
+            # integrate only where the reference rests (a held joint), never while tracking
+            resting = (np.abs(v_ref) < 1e-12) & (np.abs(a_ref_mean) < 1e-12)
+            self._integral = np.where(resting, self._integral + e * self.period, self._integral)
+            a_A = a_A - self.ki * np.where(resting, self._integral, 0.0)
         tau, S = pfl_torque(self.robot, q, v, a_A, active, passive)
         for _ in range(self.corrections):
             _, v_next = rk4_hold(self.robot, q, v, tau, self.period, self.predict_substeps)

@@ -30,6 +30,8 @@ class ControllerConfig:
     law: str = "predictive"
     driving_joint: int | None = None  # 0-based; None = automatic
     pole: float = 0.5
+    observe: float = 0.1              # rest after each cycle before the next decision [s]
+    integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
 
 
 @dataclasses.dataclass
@@ -48,7 +50,7 @@ class FaultTolerantController:
             raise ValueError(f"phase2.law must be 'paper' or 'predictive', got {cfg.law!r}")
         self.robot = robot
         self.cfg = cfg
-        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole)
+        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole, integral_time=cfg.integral_time)
         self.n = robot.nv
         self.all = np.arange(self.n)
         self.nominal = Fig2Profile(np.asarray(cfg.q0, float), np.asarray(cfg.q_nominal_goal, float),
@@ -68,6 +70,7 @@ class FaultTolerantController:
         self.replan_result: ReplanResult | None = None
         self.hold_q: np.ndarray | None = None
         self.events: list[tuple[float, str]] = [(0.0, "nominal")]
+        self._history: list[tuple[float, float, float, bool]] = []
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
@@ -186,8 +189,17 @@ class FaultTolerantController:
     def _phase2_step(self, t, q, v):
         h = self.cfg.period
         B = self.failed
+        self._history.append((t, float(q[B]), float(v[B]), self._driving_ref(t) == (0.0, 0.0)))
+        if len(self._history) > 200:
+            del self._history[:100]
         if not self.segments or t >= self.segments[-1].t1 - 1e-9:
-            self.segments = self.law.decide(t, float(q[B]), float(v[B]))
+            last = self.segments[-1] if self.segments else None
+            if last is not None and last.v_max > 0 and self.cfg.observe > 0:
+                # the driver just stopped: watch the free link a moment before deciding
+                self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
+                return self._hold_driving(t, q, v)
+            qB, wB = self._estimate_free_state(t, float(q[B]), float(v[B]))
+            self.segments = self.law.decide(t, qB, wB)
             kinds = {s.kind for s in self.segments}
             if "landing" in kinds or "cycle" in kinds:
                 self.cycles += 1
@@ -198,6 +210,33 @@ class FaultTolerantController:
             else:
                 label = "/".join(s.kind for s in self.segments)
                 self._set_phase(t, f"phase2 cycle {self.cycles} ({label})")
+        return self._hold_driving(t, q, v)
+
+    def _estimate_free_state(self, t: float, qB: float, wB: float) -> tuple[float, float]:
+        """(q_B, qdot_B) at t from the samples since the driver stopped (noise averaging),
+        and the viscous decay of the free joint from a long enough coast."""
+        rest = []
+        for s in reversed(self._history):
+            if not s[3]:
+                break
+            rest.append(s)
+        rest = rest[::-1][-30:]
+        if len(rest) < 5:
+            return qB, wB
+        ts = np.array([r[0] for r in rest]) - t
+        qs = np.array([r[1] for r in rest])
+        ws = np.array([r[2] for r in rest])
+        A = np.column_stack([np.ones_like(ts), ts])
+        (w0, dw), *_ = np.linalg.lstsq(A, ws, rcond=None)     # qdot_B(t) ~ w0 + dw (t - t_k)
+        (q0, _), *_ = np.linalg.lstsq(A, qs - 0.5 * dw * ts**2, rcond=None)
+        pred = getattr(self.law, "predict", None)
+        if len(rest) >= 20 and abs(w0) > 1e-3 and hasattr(pred, "beta"):
+            beta = float(np.clip(-dw / w0, 0.0, 2.0))
+            pred.beta = 0.7 * pred.beta + 0.3 * beta
+        return float(q0), float(w0)
+
+    def _hold_driving(self, t, q, v):
+        h = self.cfg.period
         qd = self.q_desired
         q_r = qd[self.active].copy()
         v_r = np.zeros(len(self.active))

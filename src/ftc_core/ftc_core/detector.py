@@ -63,10 +63,17 @@ class MomentumObserver:
 
 
 class FaultIsolator:
-    """Trips on the first joint whose |r| exceeds its threshold; latches the first detection."""
+    """Trips on the first joint whose |r| exceeds its threshold; latches the first detection.
 
-    def __init__(self, thresholds: np.ndarray, persistence: int = 1) -> None:
+    threshold_i = base_i + relative |tau_cmd,i|: a model that is off by a fraction of the
+    masses makes r off by about that fraction of the torque, while a lost actuator makes
+    |r| ~ |tau_cmd| (free-swinging) or (1 - scale) |tau_cmd| (torque loss).
+    """
+
+    def __init__(self, thresholds: np.ndarray, persistence: int = 1,
+                 relative: float = 0.0) -> None:
         self.thresholds = np.asarray(thresholds, dtype=float)
+        self.relative = float(relative)
         self.persistence = max(1, int(persistence))
         self._count = np.zeros(len(self.thresholds), dtype=int)
         self.detection: Detection | None = None
@@ -74,7 +81,8 @@ class FaultIsolator:
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray) -> Detection | None:
         if self.detection is not None:
             return None
-        ratio = np.abs(r) / self.thresholds
+        limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
+        ratio = np.abs(r) / limit
         over = ratio > 1.0
         self._count = np.where(over, self._count + 1, 0)
         ready = self._count >= self.persistence
@@ -85,5 +93,5 @@ class FaultIsolator:
         lost = -r[j] / tau_cmd[j] if abs(tau_cmd[j]) > 1e-12 else 1.0
         mode = "free_swinging" if lost > 0.8 else "torque_loss"
         self.detection = Detection(joint=j, time=t, residual=float(r[j]),
-                                   threshold=float(self.thresholds[j]), mode=mode)
+                                   threshold=float(limit[j]), mode=mode)
         return self.detection

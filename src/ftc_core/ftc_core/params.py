@@ -88,6 +88,8 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("control.integral_time", "double", 0.3,
+              "integral time of the joint feedback, against model error (0: off) [s]", _nonneg),
     ParamSpec("sim.dt", "double", 0.001, "plant RK4 step [s]", _positive),
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),
@@ -119,15 +121,32 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, 6),
+    ParamSpec("detector.relative_threshold", "double", 0.25,
+              "adds this fraction of |commanded torque| to each threshold (model error margin)",
+              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
     ParamSpec("detector.persistence", "int", 1, "samples over threshold before a trip",
               _int_range(1, 1000)),
 )
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 
 
+def _yaml_float(x: Any) -> Any:
+    """PyYAML reads 5e-5 (no dot) as a string; ROS's parser reads it as a double."""
+    if isinstance(x, str):
+        try:
+            return float(x)
+        except ValueError:
+            return x
+    return x
+
+
 def coerce(spec: ParamSpec, value: Any) -> Any:
     """Type-check one value; raises ParameterError naming the parameter."""
     name = spec.name
+    if spec.kind == "double":
+        value = _yaml_float(value)
+    elif spec.kind == "double[]" and isinstance(value, (list, tuple)):
+        value = [_yaml_float(x) for x in value]
     try:
         if spec.kind == "double":
             if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -123,14 +123,21 @@ def _drive(s: float, v_max: float, T: float) -> tuple[float, float]:
     return v0 + a * (s - k * seg), a
 
 
-def _rk4_free(f, q: float, w: float, v1: float, a1: float, h: float) -> tuple[float, float]:
-    """One RK4 step of the free joint while the driving joint accelerates at a1 from v1."""
+def _rk4_free(f, q: float, w: float, v1: float, a1: float, h: float,
+              beta: float = 0.0) -> tuple[float, float]:
+    """One RK4 step of the free joint while the driving joint accelerates at a1 from v1.
+
+    beta: an estimated viscous decay of the free joint (qdot_B' += -beta qdot_B).
+    """
     v1m = v1 + a1 * h / 2
     v1b = v1 + a1 * h
-    k1q, k1w = w, f(q, v1, a1)
-    k2q, k2w = w + h / 2 * k1w, f(q + h / 2 * k1q, v1m, a1)
-    k3q, k3w = w + h / 2 * k2w, f(q + h / 2 * k2q, v1m, a1)
-    k4q, k4w = w + h * k3w, f(q + h * k3q, v1b, a1)
+    k1q, k1w = w, f(q, v1, a1) - beta * w
+    k2q = w + h / 2 * k1w
+    k2w = f(q + h / 2 * k1q, v1m, a1) - beta * k2q
+    k3q = w + h / 2 * k2w
+    k3w = f(q + h / 2 * k2q, v1m, a1) - beta * k3q
+    k4q = w + h * k3w
+    k4w = f(q + h * k3q, v1b, a1) - beta * k4q
     return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
             w + h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w))
 
@@ -218,16 +225,22 @@ class SampledCyclePredictor:
                  substeps: int = 2) -> None:
         self.c, self.T, self.h, self.k1, self.k2 = coupling, T, period, k1, k2
         self.substeps = substeps
+        self.beta = 0.0   # viscous decay of the free joint, estimated on line from coasts
+
+    def _coast(self, q: float, w: float, t: float) -> tuple[float, float]:
+        if self.beta <= 1e-9:
+            return q + w * t, w
+        e = math.exp(-self.beta * t)
+        return q + w * (1 - e) / self.beta, w * e
 
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0):
         """State (q_B, qdot_B) at the first sample >= tau + T after a decision at sample 0."""
         h, T = self.h, self.T
         k_start = int(math.floor(tau / h + 1e-9))
         n_end = int(math.ceil((tau + T) / h - 1e-9))
-        q = qB + wB * k_start * h                           # coast: constant velocity
-        w = wB
+        q, w = self._coast(qB, wB, k_start * h)             # coast: no coupling torque
         if v == 0.0:
-            return qB + wB * n_end * h, wB
+            return self._coast(qB, wB, n_end * h)
         x = xd = 0.0                                         # drive displacement from q^d
         m = self.substeps
         hs = h / m
@@ -245,7 +258,7 @@ class SampledCyclePredictor:
             xr1, vr1 = ref((k + 1) * h)
             a = (vr1 - vr0) / h - self.k1 * (x - xr0) - self.k2 * (xd - vr0)
             for i in range(m):
-                q, w = _rk4_free(f, q, w, xd + a * i * hs, a, hs)
+                q, w = _rk4_free(f, q, w, xd + a * i * hs, a, hs, self.beta)
             x += xd * h + 0.5 * a * h * h
             xd += a * h
             xr0, vr0 = xr1, vr1
@@ -266,7 +279,7 @@ class PredictiveLaw(Phase2Law):
     """
 
     name = "predictive"
-    creep_ratio = 30.0    # a landing brakes to |w|/creep_ratio first when |w| is large
+    creep_ratio = 8.0     # each braking stage ends at |w| / creep_ratio (>= w_creep)
 
     def __init__(self, coupling, qB_d, cfg, predictor=None):
         super().__init__(coupling, qB_d, cfg)
@@ -276,7 +289,7 @@ class PredictiveLaw(Phase2Law):
         self.k_d = k_d
         brake = abs(k_d) * cfg.v_max**2
         self.w_app = min(cfg.approach_velocity, 0.6 * brake) if brake > 0 else 0.0
-        self.w_creep = max(self.w_app / self.creep_ratio, 20 * cfg.tol_w)
+        self.w_creep = max(self.w_app / 100.0, 20 * cfg.tol_w)
 
     # ---------------------------------------------------------------- helpers
     def _target_ahead(self, qB: float, wB: float, margin: float = 0.0) -> float:
@@ -348,7 +361,32 @@ class PredictiveLaw(Phase2Law):
                 return None
             t0, g0, t1, g1, u1 = t1, g1, t2, g2, u2
         if abs(g1) > 1e-7:
-            return None
+            # secant lost (a kink, or a far start): bracket on a coarse grid, then bisect
+            grid = np.linspace(0.0, max(tau * 1.5, 2 * T), 24)
+            vals = []
+            for tg in grid:
+                gv, uv = g(float(tg))
+                vals.append((float(tg), gv, uv))
+            br = [(a, b) for a, b in zip(vals, vals[1:])
+                  if a[1] is not None and b[1] is not None and a[1] * b[1] <= 0]
+            if not br:
+                return None
+            (ta, ga, _), (tb, gb, ub) = br[0]
+            for _ in range(50):
+                tm = 0.5 * (ta + tb)
+                g.u = ub
+                gm, um = g(tm)
+                if gm is None:
+                    return None
+                if abs(gm) < 1e-9:
+                    break
+                if ga * gm < 0:
+                    tb, gb, ub = tm, gm, um
+                else:
+                    ta, ga = tm, gm
+            if abs(gm) > 1e-7:
+                return None
+            t1, u1 = tm, um
         tau, u = t1, u1
         if tau < -1e-9 or u > self.cfg.v_max**2 * (1 + 1e-9):
             return None
@@ -389,9 +427,10 @@ class PredictiveLaw(Phase2Law):
     def _landing_plan(self, t, qB, wB):
         T = self.cfg.T
         if abs(wB) > 3 * self.w_creep:
-            # brake to a slow creep that stops short of the target by a few cycles' travel
-            w_end = math.copysign(self.w_creep, wB)
-            margin = 3 * self.w_creep * T
+            # brake in stages to a slower creep short of the target, so that a model error
+            # of a fraction of the braking never reverses the link (it cannot be braked back)
+            w_end = math.copysign(max(abs(wB) / self.creep_ratio, self.w_creep), wB)
+            margin = 3 * abs(w_end) * T
             sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB, margin), w_end)
         else:
             sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB))
@@ -418,7 +457,12 @@ class PredictiveLaw(Phase2Law):
                 return plan
         w_goal = self.s_a * self.w_app
         if wB * self.s_a > 0 and self.w_creep < abs(wB) <= 1.5 * self.w_app + 1e-9:
-            w_goal = 0.5 * wB          # right side but no landing found: slow down first
+            # right side but no landing found: coast on (it is re-solved every cycle),
+            # unless the link is too fast for one braking cycle near the target
+            brake = abs(self.k_d) * cfg.v_max**2
+            if abs(wB) < 0.8 * brake:
+                return [Phase2Segment(t, T, 0.0, "coast")]
+            w_goal = 0.5 * wB
         if abs(wB) < self.w_creep and abs(err) < 4 * self.w_creep * T:
             w_goal = self.s_a * self.w_creep                 # touch-up: creep in again
         v = self.solve_velocity(qB, wB, w_goal)

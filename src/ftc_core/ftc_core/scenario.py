@@ -47,13 +47,13 @@ def controller_config(p: Params) -> ControllerConfig:
                             epsilon=p["phase2.epsilon"], v_max=p["phase2.max_velocity"],
                             approach_velocity=p["phase2.approach_velocity"]),
         law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
-        pole=p["control.pole"])
+        pole=p["control.pole"], integral_time=p["control.integral_time"])
 
 
 def detector_parts(p: Params, robot: Robot) -> tuple[MomentumObserver, FaultIsolator]:
     th = np.array(p["detector.thresholds"], dtype=float)
     return (MomentumObserver(robot, p["detector.gain"]),
-            FaultIsolator(th, p["detector.persistence"]))
+            FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"]))
 
 
 @dataclasses.dataclass

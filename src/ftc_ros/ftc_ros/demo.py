@@ -149,6 +149,7 @@ class Monitor(Collector):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
 
         from . import qos
@@ -156,11 +157,14 @@ class Monitor(Collector):
         self.node = rclpy.create_node(node_name, context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, qos.STATE)
-        self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, qos.COMMAND)
+        # an observer must not lose samples when it falls behind: a deep reader history
+        # (compatible with the writers' QoS; history depth is the reader's own choice)
+        deep = QoSProfile(depth=10000, reliability=qos.STATE.reliability,
+                          durability=qos.STATE.durability)
+        self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
+        self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
         self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
-        self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
-                                      qos.DIAGNOSTICS)
+        self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag, deep)
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

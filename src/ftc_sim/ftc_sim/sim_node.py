@@ -104,7 +104,8 @@ class SimNode(Node):
                           {"mode": self.p["sim.mode"], "step": self.k, "t": self.k * self.h,
                            "finished": self.finished, "late_steps": self.late_steps,
                            "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
-                           "brakes": self.plant.brakes_engaged},
+                           "brakes": self.plant.brakes_engaged,
+                           "achieved_hz": self._achieved_hz()},
                           stamp=time_to_msg(self.k * self.h))
 
     def _advance(self, tau: np.ndarray) -> None:
@@ -185,6 +186,12 @@ class SimNode(Node):
                        "re-publishing the state")
             self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)
             self._publish_state()
+
+    def _achieved_hz(self) -> float:
+        t0 = getattr(self, "t_wall0", None)
+        if self.lockstep or t0 is None or self.k == 0:
+            return 0.0
+        return self.k / max(time.monotonic() - t0, 1e-9)
 
     # ------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
