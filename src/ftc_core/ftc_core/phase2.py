@@ -438,6 +438,8 @@ class PredictiveLaw(Phase2Law):
             return None
         tau, v = sol
         if tau > 2 * T:  # coast one cycle, re-measure and re-solve (tau then stays > T)
+            if abs(wB) < 0.5 * self.w_app and tau > 6 * T:
+                return None  # a crawl far from the target: speed up first (shaping)
             return [Phase2Segment(t, T, 0.0, "coast")]
         segs = [Phase2Segment(t, tau, 0.0, "coast")] if tau > 0 else []
         return segs + [Phase2Segment(t + tau, T, v, "landing")]
@@ -459,10 +461,13 @@ class PredictiveLaw(Phase2Law):
         if wB * self.s_a > 0 and self.w_creep < abs(wB) <= 1.5 * self.w_app + 1e-9:
             # right side but no landing found: coast on (it is re-solved every cycle),
             # unless the link is too fast for one braking cycle near the target
-            brake = abs(self.k_d) * cfg.v_max**2
-            if abs(wB) < 0.8 * brake:
-                return [Phase2Segment(t, T, 0.0, "coast")]
-            w_goal = 0.5 * wB
+            ahead = abs(self._target_ahead(qB, wB) - qB)
+            if ahead > 3 * abs(wB) * T:
+                if abs(wB) >= 0.5 * self.w_app:
+                    return [Phase2Segment(t, T, 0.0, "coast")]
+                # a crawl far from the target: fall through and speed up toward w_app
+            else:
+                w_goal = 0.5 * wB      # near the target and no landing found: slow down
         if abs(wB) < self.w_creep and abs(err) < 4 * self.w_creep * T:
             w_goal = self.s_a * self.w_creep                 # touch-up: creep in again
         v = self.solve_velocity(qB, wB, w_goal)
