@@ -12,7 +12,6 @@ import time
 import numpy as np
 
 from ftc_core.controller import FaultTolerantController
-from ftc_core.detector import FaultIsolator, MomentumObserver  # noqa: F401 - same loop as offline
 from ftc_core.params import load
 from ftc_core.plant import Fault, Plant
 from ftc_core.robot import Robot

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -160,7 +158,6 @@ def test_bad_bags_are_clear_errors(recorded, tmp_path, case):
     elif case == "unknown_topic":
         path, tool, extra = bag, "ftc_replay", ["--topics", "/nonexistent"]
     else:
-        from ftc_ros.bag.tools import recover  # noqa: F401 - a bag with only /clock
         from ftc_ros.bag.reader import read_bag
         from ftc_ros.bag.writer import BagWriter
         src = read_bag(str(bag), ["/clock"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from sensor_msgs.msg import JointState
 
 from ftc_core.params import load

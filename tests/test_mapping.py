@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
-from sensor_msgs.msg import JointState
 
 from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
                              effort_command_to_msg, fault_from_msg, fault_to_msg,

@@ -123,7 +123,6 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_node_ends_cleanly_on_signal(tmp_path, sig):
-    import os
     import signal
     import subprocess
     import time

@@ -10,7 +10,6 @@ depend on which of those messages arrives first.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -46,7 +45,6 @@ class ControllerNode(Node):
         self.fault: tuple[int, str, float] | None = None   # joint, mode, detected_at
         self.handled = False
         self.last_phase = None
-        self._log_throttle: dict[str, float] = {}
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
         self.diag = Diagnostics(self, "ftc_controller")
         self.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
@@ -54,13 +52,6 @@ class ControllerNode(Node):
         self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
         self.create_service(Trigger, qos.SERVICE_REPLAN, self._on_replan)
         self.get_logger().info(f"ftc_controller: {p['sim.mode']}, phase-2 law {p['phase2.law']}")
-
-    def _warn(self, kind: str, text: str) -> None:
-        self.diag.count(kind)
-        now = time.monotonic()
-        if now - self._log_throttle.get(kind, 0.0) > 2.0:
-            self._log_throttle[kind] = now
-            self.get_logger().warning(text)
 
     # ---------------------------------------------------------------- faults
     def _learn_fault(self, joint: int, mode: str, detected_at: float) -> None:
@@ -106,7 +97,7 @@ class ControllerNode(Node):
         try:
             joint, mode, t_d, _ = fault_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped /ftc/fault: {exc}")
+            self.diag.warn(exc.kind, f"dropped /ftc/fault: {exc}")
             return
         self._learn_fault(joint, mode, t_d)
         if not self.lockstep:
@@ -134,7 +125,7 @@ class ControllerNode(Node):
         try:
             t, q, v, _ = joint_state_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped /joint_states sample: {exc}")
+            self.diag.warn(exc.kind, f"dropped /joint_states sample: {exc}")
             return
         k = step_of(t, self.h)
         t = k * self.h                   # the exact sample time, as the offline runner uses
@@ -142,7 +133,7 @@ class ControllerNode(Node):
             self.pub_cmd.publish(self.answers[k])
             return
         if self.states and k < max(self.states):
-            self._warn("stamp_backwards", f"state stamp {t:.3f} s is older than the last one")
+            self.diag.warn("stamp_backwards", f"state stamp {t:.3f} s is older than the last one")
             return
         self.states[k] = (t, q, v)
         self._try_answer(k)
@@ -151,7 +142,7 @@ class ControllerNode(Node):
         try:
             t, fault = verdict_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped verdict: {exc}")
+            self.diag.warn(exc.kind, f"dropped verdict: {exc}")
             return
         k = step_of(t, self.h)
         self.verdicts[k] = fault

@@ -187,7 +187,6 @@ class FaultTolerantController:
         return 0.0, 0.0
 
     def _phase2_step(self, t, q, v):
-        h = self.cfg.period
         B = self.failed
         self._history.append((t, float(q[B]), float(v[B]), self._driving_ref(t) == (0.0, 0.0)))
         if len(self._history) > 200:

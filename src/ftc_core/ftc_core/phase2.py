@@ -339,7 +339,7 @@ class PredictiveLaw(Phase2Law):
             return self.predict(qB, wB, math.sqrt(u_), tau_)[0] - target, u_
         g.u = u
 
-        t0, (g0, u0) = tau, g(tau)
+        t0, (g0, _) = tau, g(tau)
         if g0 is None:
             return None
         t1 = max(tau + 0.05 * T, 0.0) if tau == 0.0 else tau - 0.05 * T
@@ -371,7 +371,7 @@ class PredictiveLaw(Phase2Law):
                   if a[1] is not None and b[1] is not None and a[1] * b[1] <= 0]
             if not br:
                 return None
-            (ta, ga, _), (tb, gb, ub) = br[0]
+            (ta, ga, _), (tb, _, ub) = br[0]
             for _ in range(50):
                 tm = 0.5 * (ta + tb)
                 g.u = ub
@@ -381,7 +381,7 @@ class PredictiveLaw(Phase2Law):
                 if abs(gm) < 1e-9:
                     break
                 if ga * gm < 0:
-                    tb, gb, ub = tm, gm, um
+                    tb, ub = tm, um
                 else:
                     ta, ga = tm, gm
             if abs(gm) > 1e-7:

@@ -205,6 +205,10 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
             raise UnreachableTarget(
                 f"p^d = {p_d.tolist()} is reachable with {name}'s axis vertical only outside "
                 "the joint limits", 0.0)
+        if not np.isfinite(best_miss):
+            raise UnreachableTarget(
+                f"p^d = {p_d.tolist()}: no configuration makes {name}'s axis vertical (and the "
+                "driving joint's, if required) near the target; not reachable", float("inf"))
         raise UnreachableTarget(
             f"p^d = {p_d.tolist()} is out of reach by {best_miss * 1e3:.1f} mm with {name}'s "
             "axis vertical (tool_offset and joint limits as configured)", best_miss * 1e3)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from . import qos
@@ -16,9 +18,18 @@ class Diagnostics:
         self.name = name
         self.pub = node.create_publisher(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, qos.DIAGNOSTICS)
         self.counts: dict[str, int] = {}
+        self._last_log: dict[str, float] = {}
 
     def count(self, kind: str) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def warn(self, kind: str, text: str, every: float = 2.0) -> None:
+        """Count a problem for /diagnostics and log it, at most once per ``every`` s a kind."""
+        self.count(kind)
+        now = time.monotonic()
+        if now - self._last_log.get(kind, 0.0) > every:
+            self._last_log[kind] = now
+            self.node.get_logger().warning(text)
 
     def publish(self, level, message: str, values: dict | None = None, stamp=None) -> None:
         arr = DiagnosticArray()

@@ -69,7 +69,6 @@ class SimNode(Node):
         self.diag = Diagnostics(self, "ftc_sim")
         self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
         self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
-        self._log_throttle: dict[str, float] = {}
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         else:
@@ -86,13 +85,6 @@ class SimNode(Node):
         self.get_logger().info(f"fault set at run time: {f}")
 
     # -------------------------------------------------------------- helpers
-    def _warn(self, kind: str, text: str) -> None:
-        self.diag.count(kind)
-        now = time.monotonic()
-        if now - self._log_throttle.get(kind, 0.0) > 2.0:
-            self._log_throttle[kind] = now
-            self.get_logger().warning(text)
-
     def _publish_state(self) -> None:
         t = self.k * self.h
         self.pub_clock.publish(Clock(clock=time_to_msg(t)))
@@ -112,7 +104,7 @@ class SimNode(Node):
         tau, clamped = clamp_effort(tau, self.robot.effort_limit)
         if clamped:
             self.clamped += 1
-            self._warn("clamped", f"effort beyond the actuator limits on "
+            self.diag.warn("clamped", f"effort beyond the actuator limits on "
                        f"{[JOINT_NAMES[i] for i in clamped]}: clamped")
         self.plant.step(tau, self.h)
         self.k += 1
@@ -131,7 +123,7 @@ class SimNode(Node):
         try:
             t, tau = effort_command_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped effort command: {exc}")
+            self.diag.warn(exc.kind, f"dropped effort command: {exc}")
             return
         k = step_of(t, self.h)
         self.last_cmd = tau
@@ -144,7 +136,7 @@ class SimNode(Node):
         try:
             t, _ = verdict_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped verdict: {exc}")
+            self.diag.warn(exc.kind, f"dropped verdict: {exc}")
             return
         k = step_of(t, self.h)
         if self.lockstep and k >= self.k:
@@ -182,7 +174,7 @@ class SimNode(Node):
             missing = [n for n, ok in (("controller command", self.k in self.cmds),
                                        ("supervisor verdict",
                                         not self.wait_sup or self.k in self.verdicts)) if not ok]
-            self._warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
+            self.diag.warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
                        "re-publishing the state")
             self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)
             self._publish_state()
@@ -215,7 +207,7 @@ class SimNode(Node):
             tau = self.last_cmd
         else:
             if not self.plant.brakes_engaged and self.k > 0:
-                self._warn("stale_command", "no fresh effort command: brakes engaged")
+                self.diag.warn("stale_command", "no fresh effort command: brakes engaged")
             self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             self.stale_steps += 1
             tau = np.zeros(6)

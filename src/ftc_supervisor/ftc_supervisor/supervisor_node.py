@@ -10,7 +10,6 @@ transient_local: a late joiner still learns of it), gives the verdict of sample 
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -45,7 +44,6 @@ class SupervisorNode(Node):
         self.last_cmd = np.zeros(6)
         self.detection = None
         self.replan_outcome: str | None = None
-        self._log_throttle: dict[str, float] = {}
         self.pub_fault = self.create_publisher(DiagnosticStatus, qos.TOPIC_FAULT, qos.FAULT)
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
         self.diag = Diagnostics(self, "ftc_supervisor")
@@ -59,20 +57,13 @@ class SupervisorNode(Node):
         self.get_logger().info("ftc_supervisor: momentum residual, thresholds "
                                f"{p['detector.thresholds']} N m")
 
-    def _warn(self, kind: str, text: str) -> None:
-        self.diag.count(kind)
-        now = time.monotonic()
-        if now - self._log_throttle.get(kind, 0.0) > 2.0:
-            self._log_throttle[kind] = now
-            self.get_logger().warning(text)
-
     def _on_latched_fault(self, msg: DiagnosticStatus) -> None:
         if self.detection is not None:
             return
         try:
             joint, mode, t_d, r = fault_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped /ftc/fault: {exc}")
+            self.diag.warn(exc.kind, f"dropped /ftc/fault: {exc}")
             return
         from ftc_core.detector import Detection
         self.detection = Detection(joint, t_d, r, float("nan"), mode)
@@ -83,7 +74,7 @@ class SupervisorNode(Node):
         try:
             t, tau = effort_command_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped effort command: {exc}")
+            self.diag.warn(exc.kind, f"dropped effort command: {exc}")
             return
         self.cmds[step_of(t, self.h)] = tau
         self.last_cmd = tau
@@ -93,7 +84,7 @@ class SupervisorNode(Node):
         try:
             t, q, v, _ = joint_state_from_msg(msg)
         except MessageError as exc:
-            self._warn(exc.kind, f"dropped /joint_states sample: {exc}")
+            self.diag.warn(exc.kind, f"dropped /joint_states sample: {exc}")
             return
         k = step_of(t, self.h)
         t = k * self.h                   # the exact sample time, as the offline runner uses
@@ -103,7 +94,7 @@ class SupervisorNode(Node):
         if self.next_k is None:
             self.next_k = k
         if k < self.next_k:
-            self._warn("stamp_backwards", f"state stamp {t:.3f} s already processed")
+            self.diag.warn("stamp_backwards", f"state stamp {t:.3f} s already processed")
             return
         self.states[k] = (t, q, v)
         self._process()

@@ -9,7 +9,7 @@ import sys
 import time
 
 from .reader import Bag, BagError, read_bag
-from .schema import SchemaError, message_class, qos_from_yaml, ros2msg_schema
+from .schema import SchemaError, message_class, qos_from_yaml
 
 
 def _fail(prog: str, msg: str, code: int = 2) -> int:
