@@ -195,9 +195,12 @@ class SimNode(Node):
             return
         if self.finished:
             return
-        due = self.t_wall0 + self.k * self.h
-        if now - due > 0.5 * self.h:
-            self.late_steps += 1
+        # absolute deadlines: sim time k*h follows the wall clock; a late timer tick runs the
+        # steps that are due (holding the last command) and counts them as late
+        n_due = int(round((now - self.t_wall0) / self.h))   # the tick nearest to now
+        if n_due <= self.k:
+            return
+        late = n_due - self.k > 1          # a whole period was missed: catch up, and say so
         fresh = (self.last_cmd_wall is not None
                  and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
         if fresh:
@@ -209,9 +212,13 @@ class SimNode(Node):
             if not self.plant.brakes_engaged and self.k > 0:
                 self.diag.warn("stale_command", "no fresh effort command: brakes engaged")
             self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
-            self.stale_steps += 1
             tau = np.zeros(6)
-        self._advance(tau)
+        while self.k < n_due and not self.finished:
+            if late:
+                self.late_steps += 1
+            if not fresh:
+                self.stale_steps += 1
+            self._advance(tau)
 
 
 def main(argv=None) -> int:
