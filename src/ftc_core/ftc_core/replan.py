@@ -206,9 +206,12 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
                 f"p^d = {p_d.tolist()} is reachable with {name}'s axis vertical only outside "
                 "the joint limits", 0.0)
         if not np.isfinite(best_miss):
+            # no seed met h = 0 near the target: bound the shortfall by the unconstrained reach
+            lb = min(float(np.linalg.norm(robot.fk(_lm(robot, s, p_d, ())) - p_d))
+                     for s in seeds[:12])
             raise UnreachableTarget(
-                f"p^d = {p_d.tolist()}: no configuration makes {name}'s axis vertical (and the "
-                "driving joint's, if required) near the target; not reachable", float("inf"))
+                f"p^d = {p_d.tolist()} is out of reach by at least {lb * 1e3:.1f} mm (the arm "
+                f"cannot get closer even without the constraint on {name}'s axis)", lb * 1e3)
         raise UnreachableTarget(
             f"p^d = {p_d.tolist()} is out of reach by {best_miss * 1e3:.1f} mm with {name}'s "
             "axis vertical (tool_offset and joint limits as configured)", best_miss * 1e3)
