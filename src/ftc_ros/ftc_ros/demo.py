@@ -313,7 +313,17 @@ def main(argv: list[str] | None = None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
         return 1
-    res, traj = report(p, mon, wall)
+    source = mon
+    if args.record and os.path.exists(args.record):
+        # the finalized bag holds every sample (the live monitor may miss the answer to
+        # step 0 while its reader is still matching), so the table is computed from it
+        from .bag.reader import BagError, read_bag
+        from .bag.tools import collect
+        try:
+            source, _ = collect(read_bag(args.record))
+        except BagError as exc:
+            print(f"ftc_demo: warning: {exc}; reporting from the live monitor", file=sys.stderr)
+    res, traj = report(p, source, wall)
     res["exit_codes"] = codes
     mon.close()
     rclpy.shutdown()
