@@ -101,7 +101,7 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
               domain_id=dom)
     try:
         player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
-                                   "/ftc/effort_command", "--rate", "4", "--wait-subscribers", "2"],
+                                   "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2"],
                                   env=ros_env(dom), stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
         ok = g.mon.spin_until(lambda: bool(g.mon.faults), 60)

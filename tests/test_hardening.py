@@ -14,7 +14,7 @@ from ftc_ros.mapping import effort_command_to_msg, joint_state_to_msg
 
 from ros_graph import CONFIG, Graph
 
-T_F = 3.2
+T_F = 6.0
 NAMES = [f"joint_{i}" for i in range(1, 7)]
 
 

@@ -1,6 +1,6 @@
 """QoS chosen on purpose, one place for all nodes.
 
-* STATE / COMMAND / VERDICT: reliable + volatile, depth 50 -- lockstep must not lose a step,
+* STATE / COMMAND / VERDICT: reliable + volatile, depth 200 -- lockstep must not lose a step,
   and a late joiner must not be handed stale control data.
 * FAULT: reliable + transient_local, depth 1 -- a late joiner (a restarted controller)
   still learns of the failure.
@@ -9,7 +9,7 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 COMMAND = STATE
 VERDICT = STATE

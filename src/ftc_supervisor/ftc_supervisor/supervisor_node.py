@@ -103,9 +103,13 @@ class SupervisorNode(Node):
         while self.next_k is not None and self.next_k in self.states:
             k = self.next_k
             if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-                if self.lockstep:
+                later = [j for j in self.cmds if j >= k]
+                if self.lockstep and not later:
                     return                   # wait for the command that was held
-                tau_prev = self.last_cmd
+                # the command of k-1 was lost (later ones are in): hold the last one we had
+                self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
+                tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
+                                         self.last_cmd)
             else:
                 tau_prev = self.cmds.get(k - 1, np.zeros(6))
             t, q, v = self.states.pop(k)
