@@ -96,10 +96,16 @@ def test_runtime_fault_parameters_are_checked(tmp_path):
         client = AsyncParameterClient(g.mon.node, "ftc_sim")
         assert g.mon.spin_until(lambda: client.services_are_ready(), 30), g.logs()
 
+        def call(make):
+            # a service response can be lost while its reader is still matching: retry
+            for _ in range(4):
+                fut = make()
+                if g.mon.spin_until(fut.done, 5):
+                    return fut.result()
+            raise AssertionError("parameter service did not answer\n" + g.logs())
+
         def set_(name, value):
-            fut = client.set_parameters([Parameter(name, value=value)])
-            g.mon.spin_until(fut.done, 10)
-            return fut.result().results[0]
+            return call(lambda: client.set_parameters([Parameter(name, value=value)])).results[0]
 
         bad = set_("fault.mode", "melted")
         assert not bad.successful and "fault.mode" in bad.reason
@@ -109,9 +115,8 @@ def test_runtime_fault_parameters_are_checked(tmp_path):
         assert not ro.successful
         good = set_("fault.joint", 5)
         assert good.successful
-        fut = client.get_parameters(["fault.joint", "fault.mode"])
-        g.mon.spin_until(fut.done, 10)
-        vals = [v.integer_value if v.type == 2 else v.string_value for v in fut.result().values]
+        res = call(lambda: client.get_parameters(["fault.joint", "fault.mode"]))
+        vals = [v.integer_value if v.type == 2 else v.string_value for v in res.values]
     finally:
         g.close()
     assert vals == [5, "free_swinging"]   # the rejected change kept the old value
