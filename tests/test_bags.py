@@ -124,9 +124,9 @@ def test_sigkill_leaves_a_recoverable_bag(tmp_path):
     try:
         assert g.mon.spin_until(lambda: g.mon.last_time() >= 8.0 - 1e-9, 120), g.logs()
         time.sleep(0.3)
-        rec.send_signal(signal.SIGKILL)
-        rec.wait(10)
     finally:
+        rec.send_signal(signal.SIGKILL)   # always: the point of the test, and the clean-up
+        rec.wait(10)
         g.close()
     info = subprocess.run([executable("ftc_bag"), "info", str(bag)], capture_output=True, text=True)
     assert info.returncode == 0 and "TRUNCATED" in info.stdout, info.stdout + info.stderr
