@@ -23,7 +23,7 @@ from ftc_core.robot import Robot
 from ftc_core.scenario import controller_config, robot_config
 from ftc_ros import qos
 from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (MessageError, effort_command_to_msg, fault_from_msg,
+from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg,
                              joint_state_from_msg, step_of, time_to_msg, verdict_from_msg)
 from ftc_ros.parameters import declare_all
 from ftc_ros.runtime import run
@@ -94,11 +94,10 @@ class ControllerNode(Node):
         self._publish_status(force=True)
 
     def _on_fault(self, msg: DiagnosticStatus) -> None:
-        try:
-            joint, mode, t_d, _ = fault_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped /ftc/fault: {exc}")
+        parsed = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        if parsed is None:
             return
+        joint, mode, t_d, _ = parsed
         self._learn_fault(joint, mode, t_d)
         if not self.lockstep:
             self._handle_fault_if_possible()
@@ -122,11 +121,10 @@ class ControllerNode(Node):
         return self.states[max(self.states)]
 
     def _on_state(self, msg: JointState) -> None:
-        try:
-            t, q, v, _ = joint_state_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped /joint_states sample: {exc}")
+        parsed = self.diag.parse(joint_state_from_msg, msg, "/joint_states sample")
+        if parsed is None:
             return
+        t, q, v, _ = parsed
         k = step_of(t, self.h)
         t = k * self.h                   # the exact sample time, as the offline runner uses
         if k in self.answers:           # a re-send by the sim: answer the same again
@@ -139,11 +137,10 @@ class ControllerNode(Node):
         self._try_answer(k)
 
     def _on_verdict(self, msg: Header) -> None:
-        try:
-            t, fault = verdict_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped verdict: {exc}")
+        parsed = self.diag.parse(verdict_from_msg, msg, "verdict")
+        if parsed is None:
             return
+        t, fault = parsed
         k = step_of(t, self.h)
         self.verdicts[k] = fault
         if fault is not None:

@@ -31,6 +31,15 @@ class Diagnostics:
             self._last_log[kind] = now
             self.node.get_logger().warning(text)
 
+    def parse(self, from_msg, msg, what: str):
+        """from_msg(msg), or None after counting and logging why it was dropped."""
+        from .mapping import MessageError
+        try:
+            return from_msg(msg)
+        except MessageError as exc:
+            self.warn(exc.kind, f"dropped {what}: {exc}")
+            return None
+
     def publish(self, level, message: str, values: dict | None = None, stamp=None) -> None:
         arr = DiagnosticArray()
         if stamp is not None:

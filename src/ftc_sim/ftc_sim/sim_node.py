@@ -27,7 +27,7 @@ from ftc_core.robot import Robot
 from ftc_core.scenario import robot_config
 from ftc_ros import qos
 from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
+from ftc_ros.mapping import (clamp_effort, effort_command_from_msg,
                              joint_state_to_msg, step_of, time_to_msg, verdict_from_msg)
 from ftc_ros.parameters import declare_all, runtime_validator
 from ftc_ros.runtime import run
@@ -120,11 +120,10 @@ class SimNode(Node):
 
     # ------------------------------------------------------------- inputs
     def _on_command(self, msg: JointState) -> None:
-        try:
-            t, tau = effort_command_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped effort command: {exc}")
+        parsed = self.diag.parse(effort_command_from_msg, msg, "effort command")
+        if parsed is None:
             return
+        t, tau = parsed
         k = step_of(t, self.h)
         self.last_cmd = tau
         self.last_cmd_wall = time.monotonic()
@@ -133,11 +132,10 @@ class SimNode(Node):
             self._try_step()
 
     def _on_verdict(self, msg: Header) -> None:
-        try:
-            t, _ = verdict_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped verdict: {exc}")
+        parsed = self.diag.parse(verdict_from_msg, msg, "verdict")
+        if parsed is None:
             return
+        t, _ = parsed
         k = step_of(t, self.h)
         if self.lockstep and k >= self.k:
             self.verdicts.add(k)

@@ -23,7 +23,7 @@ from ftc_core.robot import Robot
 from ftc_core.scenario import detector_parts, robot_config
 from ftc_ros import qos
 from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (MessageError, effort_command_from_msg, fault_from_msg,
+from ftc_ros.mapping import (effort_command_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, step_of, time_to_msg,
                              verdict_to_msg)
 from ftc_ros.parameters import declare_all
@@ -60,32 +60,29 @@ class SupervisorNode(Node):
     def _on_latched_fault(self, msg: DiagnosticStatus) -> None:
         if self.detection is not None:
             return
-        try:
-            joint, mode, t_d, r = fault_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped /ftc/fault: {exc}")
+        parsed = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        if parsed is None:
             return
+        joint, mode, t_d, r = parsed
         from ftc_core.detector import Detection
         self.detection = Detection(joint, t_d, r, float("nan"), mode)
         self.isolator.detection = self.detection
         self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[joint]} ({mode})")
 
     def _on_command(self, msg: JointState) -> None:
-        try:
-            t, tau = effort_command_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped effort command: {exc}")
+        parsed = self.diag.parse(effort_command_from_msg, msg, "effort command")
+        if parsed is None:
             return
+        t, tau = parsed
         self.cmds[step_of(t, self.h)] = tau
         self.last_cmd = tau
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
-        try:
-            t, q, v, _ = joint_state_from_msg(msg)
-        except MessageError as exc:
-            self.diag.warn(exc.kind, f"dropped /joint_states sample: {exc}")
+        parsed = self.diag.parse(joint_state_from_msg, msg, "/joint_states sample")
+        if parsed is None:
             return
+        t, q, v, _ = parsed
         k = step_of(t, self.h)
         t = k * self.h                   # the exact sample time, as the offline runner uses
         if k in self.verdicts:               # a re-send: repeat the verdict
