@@ -68,6 +68,8 @@ class FaultTolerantController:
         self.cycles = 0
         self.landed_at: float | None = None
         self.replan_result: ReplanResult | None = None
+        self.second_failed: int | None = None
+        self.brakes_requested = False
         self.hold_q: np.ndarray | None = None
         self.events: list[tuple[float, str]] = [(0.0, "nominal")]
         self._history: list[tuple[float, float, float, bool]] = []
@@ -76,10 +78,21 @@ class FaultTolerantController:
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
                  mode: str = "free_swinging") -> ReplanResult:
         """Re-plan after a failure of ``joint`` (0-based) detected at t."""
-        if self.failed is not None and joint != self.failed:
+        if self.failed is not None:
+            if joint == self.failed or self.second_failed is not None:
+                return self.replan_result     # known already (a re-send), or stopped
+            # two free joints: phase 2 drives one free joint through the coupling of one
+            # actuated joint (eqs. 17-25); it has no law for two, so stop safely
+            self.passive = np.array(sorted({self.failed, joint}))
+            self.active = np.array([j for j in self.all if j not in self.passive])
+            self.second_failed = joint
+            # a second free link (joint 2 or 3 of the PUMA falls under gravity) cannot be held
+            # by the others: a category-1 stop -- hold, and ask the plant for its brakes
+            self.brakes_requested = True
             return self._stop(t, q, "second_failure",
-                              f"a second actuator (joint_{joint + 1}) failed after joint_"
-                              f"{self.failed + 1}: the method handles one free joint; holding")
+                              f"a second actuator (joint_{joint + 1}) failed during the "
+                              f"recovery from joint_{self.failed + 1}: the method recovers one "
+                              "free joint; safe stop: brakes requested, actuated joints held")
         self.failed = joint
         self.active = np.array([j for j in self.all if j != joint])
         self.passive = np.array([joint])

@@ -55,7 +55,10 @@ class MomentumObserver:
             return self.r
         # r_k = K (p_k - p_{k-1} - h tau - h/2 (beta_{k-1} + beta_k) - h/2 (r_{k-1} + r_k)) + r_{k-1}
         # written incrementally so p(0) and the integral need not be stored
-        rhs = p - self.p_prev - h * np.asarray(tau_held) - 0.5 * h * (self.beta_prev + beta)
+        # the actuators saturate at their known limits: a clamped command is not a fault
+        lim = self.robot.effort_limit
+        tau_held = np.clip(np.asarray(tau_held, dtype=float), -lim, lim)
+        rhs = p - self.p_prev - h * tau_held - 0.5 * h * (self.beta_prev + beta)
         K = self.K
         r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
@@ -63,12 +66,20 @@ class MomentumObserver:
 
 
 class FaultIsolator:
-    """Trips on the first joint whose |r| exceeds its threshold; latches the first detection.
+    """Trips on a joint whose |r| exceeds its threshold; each joint trips once.
+
+    After a trip the other joints stay watched, so a second failure during the recovery is
+    isolated too (``detections``); ``detection`` is the first.  A joint already reported
+    never trips again (its commanded torque is zero once the controller knows).
 
     threshold_i = base_i + relative |tau_cmd,i|: a model that is off by a fraction of the
     masses makes r off by about that fraction of the torque, while a lost actuator makes
     |r| ~ |tau_cmd| (free-swinging) or (1 - scale) |tau_cmd| (torque loss).
     """
+
+    # the controller stops safely (brakes) on a second failure: the brake torques make every
+    # residual trip, so a third "failure" would be an artefact of the stop
+    max_detections = 2
 
     def __init__(self, thresholds: np.ndarray, persistence: int = 1,
                  relative: float = 0.0) -> None:
@@ -76,14 +87,25 @@ class FaultIsolator:
         self.relative = float(relative)
         self.persistence = max(1, int(persistence))
         self._count = np.zeros(len(self.thresholds), dtype=int)
-        self.detection: Detection | None = None
+        self.detections: list[Detection] = []
+
+    @property
+    def detection(self) -> Detection | None:
+        return self.detections[0] if self.detections else None
+
+    def known(self, detection: Detection) -> None:
+        """A failure learnt elsewhere (a restart): never report that joint again."""
+        if all(d.joint != detection.joint for d in self.detections):
+            self.detections.append(detection)
 
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray) -> Detection | None:
-        if self.detection is not None:
+        if len(self.detections) >= self.max_detections:
             return None
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
         ratio = np.abs(r) / limit
         over = ratio > 1.0
+        for d in self.detections:
+            over[d.joint] = False
         self._count = np.where(over, self._count + 1, 0)
         ready = self._count >= self.persistence
         if not ready.any():
@@ -92,6 +114,8 @@ class FaultIsolator:
         # r ~ applied - commanded: -r/tau_cmd ~ 1 when nothing is delivered
         lost = -r[j] / tau_cmd[j] if abs(tau_cmd[j]) > 1e-12 else 1.0
         mode = "free_swinging" if lost > 0.8 else "torque_loss"
-        self.detection = Detection(joint=j, time=t, residual=float(r[j]),
-                                   threshold=float(limit[j]), mode=mode)
-        return self.detection
+        d = Detection(joint=j, time=t, residual=float(r[j]), threshold=float(limit[j]),
+                      mode=mode)
+        self.detections.append(d)
+        self._count[:] = 0
+        return d

@@ -84,6 +84,11 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("fault.mode", "string", "free_swinging", "fault mode", _one_of(FAULT_MODES)),
     ParamSpec("fault.scale", "double", 0.0, "torque_loss: delivered fraction of the command",
               _nonneg),
+    ParamSpec("fault.second_joint", "int", 0,
+              "a second joint 1..6 that fails free-swinging during the recovery (0: none)",
+              _int_range(0, 6)),
+    ParamSpec("fault.second_time", "double", 10.0, "injection time of the second failure [s]",
+              _nonneg),
     ParamSpec("control.period", "double", 0.01, "control sampling period [s]", _positive),
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
@@ -207,6 +212,8 @@ def check_consistency(p: dict[str, Any]) -> None:
     ratio = p["control.period"] / p["sim.dt"]
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError("sim.dt", "control.period must be a whole multiple of sim.dt")
+    if p["fault.second_joint"] and p["fault.second_joint"] == p["fault.joint"]:
+        raise ParameterError("fault.second_joint", "must differ from fault.joint")
     if p["phase2.driving_joint"] and p["phase2.driving_joint"] == p["fault.joint"]:
         raise ParameterError("phase2.driving_joint", "must differ from fault.joint")
 

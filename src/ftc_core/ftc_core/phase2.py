@@ -401,8 +401,14 @@ class PredictiveLaw(Phase2Law):
         vmax2 = self.cfg.v_max**2
         err0 = abs(wB - w_goal)
         best_u, best_err = 0.0, err0
-        for i in range(1, 13):
-            u = vmax2 * (i / 12) ** 2
+        # a linear grid in v for large changes, a geometric one in v^2 for the small
+        # touch-ups near the target (one step of the linear grid can overshoot them)
+        grid = [vmax2 * (i / 12) ** 2 for i in range(1, 13)]
+        grid += [vmax2 / 144 * 0.25**i for i in range(1, 8)]
+        k = self.c.authority(qB, self.cfg.T)
+        if k != 0 and 0 < (w_goal - wB) / k < vmax2:
+            grid.append((w_goal - wB) / k)
+        for u in grid:
             e = abs(self.predict(qB, wB, math.sqrt(u))[1] - w_goal)
             if e < best_err:
                 best_u, best_err = u, e
@@ -478,8 +484,9 @@ class PredictiveLaw(Phase2Law):
             # far inside the task tolerance, so hold rather than undo the landing
             self.landed = True
             return [Phase2Segment(t, T, 0.0, "hold")]
-        if abs(wB) < 1e-3:
-            # at rest where the coupling has the wrong sign: move the other way first
+        if abs(wB) < 0.5 * self.w_app:
+            # at rest or crawling where the coupling has the wrong sign (an overshoot at a
+            # creep ends here): move the way it can push, to where it has the other sign
             k = self.c.authority(qB, T)
             v = self.solve_velocity(qB, wB, math.copysign(self.w_app, k))
             if v is not None and v > 0:

@@ -75,14 +75,29 @@ class RunOutput:
     detection: Detection | None
 
 
-def run_offline(p: Params, progress: Callable[[float], None] | None = None) -> RunOutput:
+def plant_faults(p: Params) -> list[Fault]:
+    """The faults the plant gets from ``fault.*`` (the first, and an optional second)."""
+    out = [Fault(joint=p["fault.joint"] - 1, time=p["fault.time"],
+                 mode=p["fault.mode"] if p["fault.joint"] > 0 else "none",
+                 scale=p["fault.scale"])]
+    if p["fault.second_joint"] > 0:
+        out.append(Fault(joint=p["fault.second_joint"] - 1, time=p["fault.second_time"],
+                         mode="free_swinging"))
+    return out
+
+
+def run_offline(p: Params, progress: Callable[[float], None] | None = None,
+                restart_controller_at: float | None = None) -> RunOutput:
+    """The scenario in one process.  ``restart_controller_at``: replace the controller by a
+    fresh one at that time, told only the known failure (what a restarted node re-syncs)."""
     plant_robot = Robot(robot_config(p, True))
-    model_robot = Robot(robot_config(p, False))
     det_robot = Robot(robot_config(p, False))
-    fault = Fault(joint=p["fault.joint"] - 1, time=p["fault.time"], mode=p["fault.mode"],
-                  scale=p["fault.scale"])
-    plant = Plant(plant_robot, np.array(p["scenario.q0"]), dt=p["sim.dt"], faults=[fault])
-    ctrl = FaultTolerantController(model_robot, controller_config(p))
+    faults = plant_faults(p)
+    fault = faults[0]
+    plant = Plant(plant_robot, np.array(p["scenario.q0"]), dt=p["sim.dt"], faults=faults)
+    ctrl = FaultTolerantController(Robot(robot_config(p, False)), controller_config(p))
+    k_restart = (int(round(restart_controller_at / p["control.period"]))
+                 if restart_controller_at is not None else -1)
     observer, isolator = detector_parts(p, det_robot)
     h = p["control.period"]
     n_steps = int(round(p["scenario.t_final"] / h))
@@ -104,9 +119,14 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None) -> R
         r = observer.update(t, q_m, v_m, tau)
         d = isolator.update(t, r, tau)
         if d is not None:
-            detection = d
+            detection = detection or d
             ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)
+        if k == k_restart:
+            ctrl = FaultTolerantController(Robot(robot_config(p, False)), controller_config(p))
+            for known in isolator.detections:
+                ctrl.on_fault(known.joint, t, q_m, v_m, known.mode)
         tau = ctrl.step(t, q_m, v_m) if k < n_steps else tau
+        plant.brakes_engaged = plant.brakes_engaged or ctrl.brakes_requested
         T[k], Q[k], V[k], TC[k], R[k] = t, plant.q, plant.v, tau, r
         if k < n_steps:
             TA[k] = plant.actuator_output(tau, t)
@@ -119,7 +139,13 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None) -> R
             progress(t)
     traj = Trajectory(T, Q, V, TC, TA, R, phases)
     result = build_result(p, plant_robot, ctrl, traj, detection, fault)
+    result["detections"] = [detection_dict(d) for d in isolator.detections]
     return RunOutput(traj, result, ctrl, detection)
+
+
+def detection_dict(d: Detection) -> dict:
+    return {"joint": f"joint_{d.joint + 1}", "time": d.time, "mode": d.mode,
+            "residual": d.residual, "threshold": d.threshold}
 
 
 def build_result(p: Params, robot: Robot, ctrl: FaultTolerantController, traj: Trajectory,

@@ -214,9 +214,8 @@ def summary_from_diagnostics(vals: dict[str, str]):
 def report(p, mon: Monitor, wall: float | None = None) -> dict:
     """result.json of a DDS run, from what the monitor recorded."""
     from ftc_core.detector import Detection
-    from ftc_core.plant import Fault
     from ftc_core.robot import Robot
-    from ftc_core.scenario import Trajectory, build_result, robot_config
+    from ftc_core.scenario import Trajectory, build_result, plant_faults, robot_config
 
     keys = sorted(mon.states)
     t = np.array([mon.states[k][0] for k in keys])
@@ -231,9 +230,7 @@ def report(p, mon: Monitor, wall: float | None = None) -> dict:
     if mon.faults:
         j, mode, t_d, r = mon.faults[0]
         det = Detection(j, t_d, r, float("nan"), mode)
-    fault = Fault(joint=p["fault.joint"] - 1, time=p["fault.time"],
-                  mode=p["fault.mode"] if p["fault.joint"] > 0 else "none")
-    res = build_result(p, Robot(robot_config(p, True)), summary, traj, det, fault)
+    res = build_result(p, Robot(robot_config(p, True)), summary, traj, det, plant_faults(p)[0])
     res["transport"] = "dds-lockstep" if p["sim.mode"] == "lockstep" else "dds-realtime"
     sup = mon.diag.get("ftc_supervisor", {})
     res["supervisor_replan"] = sup.get("replan")

@@ -21,10 +21,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from ftc_core.plant import Fault, Plant
+from ftc_core.plant import Plant
 from ftc_core.puma600 import JOINT_NAMES
 from ftc_core.robot import Robot
-from ftc_core.scenario import robot_config
+from ftc_core.scenario import plant_faults, robot_config
 from ftc_ros import qos
 from ftc_ros.diagnostics import Diagnostics
 from ftc_ros.mapping import (clamp_effort, effort_command_from_msg,
@@ -32,12 +32,8 @@ from ftc_ros.mapping import (clamp_effort, effort_command_from_msg,
 from ftc_ros.parameters import declare_all, runtime_validator
 from ftc_ros.runtime import run
 
-RUNTIME_PARAMS = ("fault.joint", "fault.time", "fault.mode", "fault.scale")
-
-
-def fault_from_params(p) -> Fault:
-    return Fault(joint=p["fault.joint"] - 1, time=p["fault.time"],
-                 mode=p["fault.mode"] if p["fault.joint"] > 0 else "none", scale=p["fault.scale"])
+RUNTIME_PARAMS = ("fault.joint", "fault.time", "fault.mode", "fault.scale",
+                  "fault.second_joint", "fault.second_time")
 
 
 class SimNode(Node):
@@ -49,7 +45,7 @@ class SimNode(Node):
         self.h = p["control.period"]
         self.robot = Robot(robot_config(p, True))
         self.plant = Plant(self.robot, np.array(p["scenario.q0"]), dt=p["sim.dt"],
-                           faults=[fault_from_params(p)])
+                           faults=plant_faults(p))
         self.n_final = int(round(p["scenario.t_final"] / self.h))
         self.lockstep = p["sim.mode"] == "lockstep"
         self.wait_sup = p["sim.wait_for_supervisor"]
@@ -76,13 +72,12 @@ class SimNode(Node):
             self.create_timer(self.h, self._realtime_tick)
         self.get_logger().info(
             f"ftc_sim: {p['sim.mode']}, {self.n_final} steps of {self.h * 1e3:.0f} ms, fault "
-            f"{fault_from_params(p).mode} on joint_{p['fault.joint']} at {p['fault.time']} s")
+            f"{plant_faults(p)[0].mode} on joint_{p['fault.joint']} at {p['fault.time']} s")
 
     # ------------------------------------------------------------ parameters
     def _on_params(self, new) -> None:
-        f = fault_from_params(new)
-        self.plant.faults = [f]
-        self.get_logger().info(f"fault set at run time: {f}")
+        self.plant.faults = plant_faults(new)
+        self.get_logger().info(f"faults set at run time: {self.plant.faults}")
 
     # -------------------------------------------------------------- helpers
     def _publish_state(self) -> None:
