@@ -144,6 +144,7 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000)
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # as the nodes (runtime.dds_defaults)
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
     from ftc_ros.demo import ros_env
     from ros_graph import fresh_domain_id

@@ -25,6 +25,7 @@ class Graph:
         import rclpy
         self.domain_id = domain_id if domain_id is not None else fresh_domain_id()
         self.env = ros_env(self.domain_id)
+        self.env["ROS_HOME"] = str(tmp_path / "ros_home")     # the supervisor's state file
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.mon = Monitor(context=self.context)
@@ -32,6 +33,22 @@ class Graph:
         self.tmp = tmp_path
         kwargs = {} if which is None else {"which": which}
         self.procs = start_nodes(CONFIG, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
+
+    def start(self, exe: str, short: str, log_name: str) -> None:
+        """(Re)start one node process, logging to log_name in the test's directory."""
+        import subprocess
+
+        from ftc_ros.demo import executable, ros_args
+        out = open(os.path.join(self.tmp, log_name), "w")
+        cmd = [executable(exe)] + ros_args(CONFIG, self.overrides, sim_time=short != "ftc_sim")
+        self.procs[short] = subprocess.Popen(cmd, env=self.env, stdout=out,
+                                             stderr=subprocess.STDOUT)
+
+    def kill(self, short: str) -> None:
+        import signal
+        p = self.procs[short]
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
 
     def logs(self) -> str:
         out = []

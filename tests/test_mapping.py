@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Header
 
 from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
                              effort_command_to_msg, fault_from_msg, fault_to_msg,
@@ -81,6 +82,11 @@ def test_fault_message_fields():
 
 
 def test_verdict_and_time():
-    assert verdict_from_msg(verdict_to_msg(0.5, None)) == (0.5, None)
-    assert verdict_from_msg(verdict_to_msg(0.5, (4, "free_swinging")))[1] == (4, "free_swinging")
+    assert verdict_from_msg(verdict_to_msg(0.5)) == (0.5, [])
+    both = [(4, "free_swinging", 2.51), (0, "free_swinging", 10.01)]
+    assert verdict_from_msg(verdict_to_msg(10.5, both)) == (10.5, both)
+    for bad in ("fault joint_5", "fault joint_9 free_swinging 1.0", "fault joint_5 x nan",
+                "ok; fault"):
+        with pytest.raises(MessageError):
+            verdict_from_msg(Header(frame_id=bad))
     assert time_from_msg(time_to_msg(12345.678)) == pytest.approx(12345.678, abs=1e-9)

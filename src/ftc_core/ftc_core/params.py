@@ -123,6 +123,16 @@ SPECS: tuple[ParamSpec, ...] = (
               "peak velocity limit of the driving joint [rad/s]", _positive),
     ParamSpec("phase2.approach_velocity", "double", 0.4,
               "predictive law: free-joint speed of the final approach [rad/s]", _positive),
+    ParamSpec("supervisor.state_file", "string", "auto",
+              "where the supervisor keeps the failure state across a restart ('auto': "
+              "$ROS_HOME/ftc/supervisor_domain<ROS_DOMAIN_ID>.json; '': not kept)"),
+    ParamSpec("supervisor.restore_window", "double", 30.0,
+              "a kept failure state is restored only if the run's sim time resumed within "
+              "this long of when it was last written (else it is another run) [s]", _positive),
+    ParamSpec("control.resync_timeout", "double", 1.0,
+              "realtime: a controller that joins mid-run waits this long (wall) for the "
+              "supervisor's verdict before answering without failure information [s]",
+              _positive),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, 6),

@@ -26,6 +26,7 @@ NODES = (("ftc_sim_node", "ftc_sim"), ("ftc_supervisor_node", "ftc_supervisor"),
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # see runtime.dds_defaults
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 100))
     prefix = os.path.dirname(os.path.dirname(sys.executable))
     env.setdefault("AMENT_PREFIX_PATH", prefix)
@@ -91,6 +92,7 @@ class Collector:
         self.diag: dict[str, dict[str, str]] = {}
         self.events: list[tuple[float, str]] = []
         self.timeline: list[tuple[float, str, str]] = []
+        self.messages: dict[str, list[str]] = {}      # each node's /diagnostics messages
 
         self.dropped = 0
 
@@ -130,6 +132,10 @@ class Collector:
             vals = {kv.key: kv.value for kv in st.values}
             old = self.diag.get(st.name, {})
             self.diag[st.name] = vals
+            msgs = self.messages.setdefault(st.name, [])
+            if not msgs or msgs[-1] != st.message:
+                msgs.append(st.message)
+                del msgs[:-500]
             if st.name == "ftc_controller" and vals.get("phase") != old.get("phase"):
                 self.events.append((t, vals.get("phase")))
                 self.timeline.append((t, "phase", vals.get("phase", "")))
@@ -257,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ftc_demo: error: {exc}", file=sys.stderr)
         return 2
     env = ros_env(args.domain_id)
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                               "FASTDDS_BUILTIN_TRANSPORTS")})
     os.makedirs(args.out, exist_ok=True)
     import rclpy
     from rclpy.executors import ExternalShutdownException

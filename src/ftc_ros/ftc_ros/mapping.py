@@ -141,25 +141,37 @@ def fault_from_msg(msg: DiagnosticStatus, names: Sequence[str] = JOINT_NAMES
     return joint, mode, detected_at, residual
 
 
-# The supervisor's per-step verdict in lockstep: Header(stamp = state stamp, frame_id = text).
+# The supervisor's per-step verdict: Header(stamp = state stamp, frame_id = text), "ok" or
+# "fault joint_5 free_swinging 2.51; fault joint_1 free_swinging 10.01" (every known failure,
+# so a controller that joins mid-run learns them from the first verdict it gets).
 VERDICT_OK = "ok"
+Fault = tuple[int, str, float]       # joint (0-based), mode, detected_at
 
 
-def verdict_to_msg(t: float, fault: tuple[int, str] | None,
+def verdict_to_msg(t: float, faults: Sequence[Fault] = (),
                    names: Sequence[str] = JOINT_NAMES) -> Header:
-    frame = VERDICT_OK if fault is None else f"fault {names[fault[0]]} {fault[1]}"
-    return Header(stamp=time_to_msg(t), frame_id=frame)
+    frame = "; ".join(f"fault {names[j]} {mode} {float(t_d)!r}" for j, mode, t_d in faults)
+    return Header(stamp=time_to_msg(t), frame_id=frame or VERDICT_OK)
 
 
 def verdict_from_msg(msg: Header, names: Sequence[str] = JOINT_NAMES
-                     ) -> tuple[float, tuple[int, str] | None]:
+                     ) -> tuple[float, list[Fault]]:
     t = time_from_msg(msg.stamp)
     if msg.frame_id == VERDICT_OK:
-        return t, None
-    parts = msg.frame_id.split()
-    if len(parts) != 3 or parts[0] != "fault" or parts[1] not in names:
-        raise MessageError("bad_verdict", f"unreadable verdict {msg.frame_id!r}")
-    return t, (list(names).index(parts[1]), parts[2])
+        return t, []
+    out = []
+    for item in msg.frame_id.split(";"):
+        parts = item.split()
+        try:
+            if len(parts) != 4 or parts[0] != "fault" or parts[1] not in names:
+                raise ValueError
+            t_d = float(parts[3])
+            if not math.isfinite(t_d):
+                raise ValueError
+        except ValueError:
+            raise MessageError("bad_verdict", f"unreadable verdict {msg.frame_id!r}") from None
+        out.append((list(names).index(parts[1]), parts[2], t_d))
+    return t, out
 
 
 def kv(key: str, value) -> KeyValue:

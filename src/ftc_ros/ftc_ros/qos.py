@@ -2,8 +2,8 @@
 
 * STATE / COMMAND / VERDICT: reliable + volatile, depth 200 -- lockstep must not lose a step,
   and a late joiner must not be handed stale control data.
-* FAULT: reliable + transient_local, depth 1 -- a late joiner (a restarted controller)
-  still learns of the failure.
+* FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
+  still learns of every failure (a second one during the recovery, too).
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).
 """
 
@@ -13,7 +13,7 @@ STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 COMMAND = STATE
 VERDICT = STATE
-FAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+FAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
@@ -29,3 +29,4 @@ TOPIC_VERDICT = "/ftc/supervisor/step"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
 SERVICE_REPLAN = "/ftc_controller/replan"
+SERVICE_BRAKES = "/ftc_sim/brakes"

@@ -23,22 +23,35 @@ def make_executor():
     return SingleThreadedExecutor()
 
 
+def dds_defaults(env) -> None:
+    """Loopback discovery, and Fast DDS over UDP only: with its shared-memory transport a
+    process restarted after a crash (SIGKILL) is matched but never receives a sample
+    (eProsima/Fast-DDS#5053, seen here with 2.14) -- fatal for a node that must come back.
+    Both are defaults: a value already in the environment wins."""
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+
+
 def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = None) -> int:
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    dds_defaults(os.environ)      # read by the middleware when rclpy.init creates it
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
     executor = make_executor()   # before the node: a signal during start-up finds it whole
     node = None
     code = 0
     try:
-        node = make_node()
-        executor.add_node(node)
-        executor.spin()
+        try:
+            node = make_node()
+        except (ParameterError, PlanningError, ValueError) as exc:
+            # a bad configuration: one clear line (a ValueError later, while spinning, is
+            # a bug and keeps its traceback)
+            print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
+            code = 2
+        else:
+            executor.add_node(node)
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ParameterError, PlanningError, ValueError) as exc:
-        print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
-        code = 2
     except Exception:  # noqa: BLE001 - a signal can invalidate the context mid-call
         if rclpy.ok():
             raise
@@ -55,3 +68,10 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
         if rclpy.ok():
             rclpy.shutdown()
     return code
+
+
+def wall_timer(node, period: float, callback):
+    """A timer on the steady clock: watchdogs and retries must fire when /clock stops --
+    that is when they are needed (a node with use_sim_time would wait for sim time)."""
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

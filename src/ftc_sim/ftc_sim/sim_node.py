@@ -9,6 +9,9 @@ on state k.  The run is then deterministic and equals the offline ``ftc_scenario
 sim.mode = realtime: a wall timer at control.period; the last command is held; a command
 older than sim.command_timeout is lost and the brakes engage (the arm is held where it is,
 the industrial answer to a lost controller) until commands resume; late steps are counted.
+A missing controller (no publisher of /ftc/effort_command) is said so on /diagnostics in
+both modes.  /ftc_sim/brakes (std_srvs/SetBool) engages the brakes until released: the
+controller's safe stop after a second failure.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from std_srvs.srv import SetBool
 
 from ftc_core.plant import Plant
 from ftc_core.puma600 import JOINT_NAMES
@@ -59,12 +63,15 @@ class SimNode(Node):
         self.late_steps = 0
         self.stale_steps = 0
         self.clamped = 0
+        self.brake_hold = False
+        self.last_cmd_k = -1
         self.last_progress = time.monotonic()
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
         self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
         self.diag = Diagnostics(self, "ftc_sim")
         self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
         self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
+        self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         else:
@@ -78,6 +85,22 @@ class SimNode(Node):
     def _on_params(self, new) -> None:
         self.plant.faults = plant_faults(new)
         self.get_logger().info(f"faults set at run time: {self.plant.faults}")
+
+    def _on_brakes(self, request, response):
+        self.brake_hold = bool(request.data)
+        self.plant.brakes_engaged = self.brake_hold
+        response.success = True
+        response.message = (f"brakes {'engaged' if self.brake_hold else 'released'} at "
+                            f"t = {self.k * self.h:.3f} s")
+        self.get_logger().warn(response.message)
+        self._report(response.message, self.diag.WARN if self.brake_hold else None)
+        return response
+
+    def _controller_missing(self) -> str:
+        # a SIGKILLed controller stays matched until its DDS lease runs out (Fast DDS: 20 s)
+        n = self.count_publishers(qos.TOPIC_COMMAND)
+        return ("controller missing: nothing publishes " + qos.TOPIC_COMMAND if n == 0 else
+                f"controller missing: {n} {qos.TOPIC_COMMAND} publisher(s) matched, none answers")
 
     # -------------------------------------------------------------- helpers
     def _publish_state(self) -> None:
@@ -120,11 +143,23 @@ class SimNode(Node):
             return
         t, tau = parsed
         k = step_of(t, self.h)
-        self.last_cmd = tau
-        self.last_cmd_wall = time.monotonic()
-        if self.lockstep and k >= self.k:
-            self.cmds[k] = tau
-            self._try_step()
+        if self.lockstep:
+            # lockstep: the command of the current step only (an older one is a re-send,
+            # a newer one cannot be the controller's answer)
+            if k > self.k:
+                self.diag.warn("stamp_jump", f"command stamped {t:.3f} s ahead of step "
+                               f"{self.k}: dropped")
+            elif k == self.k:
+                self.cmds[k] = tau
+                self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
+                self._try_step()
+            return
+        if k < self.last_cmd_k:
+            self.diag.warn("stamp_backwards", f"command stamped {t:.3f} s is older than the "
+                           "last one: dropped")
+            return
+        self.last_cmd_k = k
+        self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
 
     def _on_verdict(self, msg: Header) -> None:
         parsed = self.diag.parse(verdict_from_msg, msg, "verdict")
@@ -132,7 +167,7 @@ class SimNode(Node):
             return
         t, _ = parsed
         k = step_of(t, self.h)
-        if self.lockstep and k >= self.k:
+        if self.lockstep and k == self.k:
             self.verdicts.add(k)
             self._try_step()
 
@@ -164,7 +199,8 @@ class SimNode(Node):
         # a lost sample or a restarted participant: offer the current state again
         if time.monotonic() - self.last_progress > 1.0:
             self.last_progress = time.monotonic()
-            missing = [n for n, ok in (("controller command", self.k in self.cmds),
+            missing = [n for n, ok in ((f"controller command ({self._controller_missing()})",
+                                        self.k in self.cmds),
                                        ("supervisor verdict",
                                         not self.wait_sup or self.k in self.verdicts)) if not ok]
             self.diag.warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
@@ -197,13 +233,16 @@ class SimNode(Node):
         fresh = (self.last_cmd_wall is not None
                  and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
         if fresh:
-            if self.plant.brakes_engaged:
+            if self.plant.brakes_engaged and not self.brake_hold:
                 self.get_logger().info("commands resumed: brakes released")
-            self.plant.brakes_engaged = False
+            self.plant.brakes_engaged = self.brake_hold
             tau = self.last_cmd
         else:
             if not self.plant.brakes_engaged and self.k > 0:
-                self.diag.warn("stale_command", "no fresh effort command: brakes engaged")
+                self.diag.warn("stale_command", f"no fresh effort command "
+                               f"({self._controller_missing()}): brakes engaged")
+                self._report(f"stale command ({self._controller_missing()}): brakes engaged",
+                             self.diag.WARN)
             self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             tau = np.zeros(6)
         while self.k < n_due and not self.finished:

@@ -1,0 +1,156 @@
+"""Failures of the system over DDS: a node killed and restarted, a second actuator failure,
+no /joint_states.  Each test injects the failure and checks what the system does."""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+from ftc_core.params import load
+from ftc_core.scenario import run_offline
+from ftc_ros.demo import report
+
+from ros_graph import CONFIG, Graph
+
+
+def _spin_to(g, t_sim, timeout=240.0):
+    ok = g.mon.spin_until(lambda: g.mon.last_time() >= t_sim - 1e-9, timeout)
+    assert ok, f"run stalled at {g.mon.last_time()} s\n{g.logs()}"
+
+
+def _messages(g, node):
+    return "\n".join(g.mon.messages.get(node, []))
+
+
+def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 35.0}
+    g = Graph(tmp_path, over)
+    try:
+        _spin_to(g, 12.0)                         # phase 2 (it starts at 5 s)
+        assert g.mon.diag["ftc_controller"]["phase"].startswith("phase2"), g.mon.diag
+        g.kill("ftc_controller")
+        t_kill = g.mon.last_time()
+        # the lockstep sim waits, and says why
+        assert g.mon.spin_until(lambda: "controller missing" in _messages(g, "ftc_sim"), 30), \
+            g.logs()
+        assert g.mon.last_time() <= t_kill + 0.011
+        g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log")
+        _spin_to(g, 35.0)
+        g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 5.0)
+        p = load(CONFIG).updated({k: v for k, v in over.items()})
+        res, _ = report(p, g.mon)
+    finally:
+        codes = g.close()
+    assert codes["ftc_controller"] == 0 and "Traceback" not in g.logs()
+    log = open(tmp_path / "ftc_controller.restarted.log").read()
+    assert "joined mid-run" in log and "re-planning from the arm's state" in log
+    # the whole run is there, no step missed across the restart
+    assert len(g.mon.states) == 3501
+    assert res["converged"], res.get("errors")
+    assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
+    assert res["errors"]["p_mm"] <= 0.5
+
+
+def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 8.0}
+    g = Graph(tmp_path, over)
+    try:
+        _spin_to(g, 4.0)                          # after the failure (2.51 s)
+        g.kill("ftc_supervisor")
+        assert g.mon.spin_until(lambda: "supervisor verdict" in _messages(g, "ftc_sim"), 30)
+        g.start("ftc_supervisor_node", "ftc_supervisor", "ftc_supervisor.restarted.log")
+        _spin_to(g, 8.0)
+        g.mon.spin_until(lambda: "restored" in g.mon.diag["ftc_supervisor"].get("replan", ""),
+                         5.0)
+        sup = dict(g.mon.diag["ftc_supervisor"])
+    finally:
+        codes = g.close()
+    assert codes["ftc_supervisor"] == 0 and "Traceback" not in g.logs()
+    log = open(tmp_path / "ftc_supervisor.restarted.log").read()
+    assert "restored failure state: joint_5" in log
+    # not forgotten: the new supervisor reports joint_5 failed at 2.51 s
+    assert sup["fault"] == "joint_5" and abs(float(sup["detected_at"]) - 2.51) < 1e-9
+    # not reported twice: one failure on /ftc/fault, one re-plan by the controller
+    assert [(f[0], round(f[2], 6)) for f in g.mon.faults] == [(4, 2.51)]
+    ctrl_log = open(tmp_path / "ftc_controller.log").read()
+    assert ctrl_log.count("supervisor reports joint_5 failed") == 1
+    assert sum(1 for _, ph in g.mon.events if ph == "phase1") == 1
+    # and the run is the offline run: the restart changed no command
+    off = run_offline(load(CONFIG).updated({"scenario.t_final": 8.0}))
+    q = np.array([g.mon.states[k][1] for k in sorted(g.mon.states)])
+    assert q.shape == off.traj.q.shape and np.max(np.abs(q - off.traj.q)) <= 1e-9
+
+
+def test_a_stale_state_file_from_another_run_is_ignored(tmp_path):
+    """A record left by an earlier run (last sample at 30 s) must not fake a failure now."""
+    from ftc_ros import persist
+    g = Graph(tmp_path, {"sim.expected_subscribers": 3, "scenario.t_final": 8.0,
+                         "fault.joint": 0})
+    path = persist.default_state_path("auto", g.env)
+    persist.save(path, [persist.fault_record("joint_5", "free_swinging", 2.51, 4e-3, 2e-3)],
+                 30.0)
+    try:
+        _spin_to(g, 8.0)          # long enough for the monitor's /diagnostics reader to match
+        g.mon.spin_until(lambda: "fault" in g.mon.diag.get("ftc_supervisor", {}), 10.0)
+        sup = dict(g.mon.diag["ftc_supervisor"])
+    finally:
+        g.close()
+    assert sup["fault"] == "none" and not g.mon.faults
+    assert "is from another run" in g.logs()
+
+
+def test_second_failure_stops_safely_over_dds(tmp_path):
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 12.0,
+            "fault.second_joint": 1, "fault.second_time": 10.0}
+    g = Graph(tmp_path, over)
+    try:
+        _spin_to(g, 12.0)
+        g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "holding",
+                         5.0)
+        ctrl = dict(g.mon.diag["ftc_controller"])
+        sup = dict(g.mon.diag["ftc_supervisor"])
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    assert [f[0] for f in g.mon.faults] == [4, 0]            # joint_5, then joint_1
+    assert sup["second_fault"] == "joint_1"
+    assert ctrl["phase"] == "holding" and ctrl["replan_reason"] == "second_failure"
+    assert "brakes engaged" in g.logs()
+    # the same safe stop as offline, to the step: brakes before the next step everywhere
+    off = run_offline(load(CONFIG).updated({k: v for k, v in over.items()
+                                            if k != "sim.expected_subscribers"}))
+    v = np.array([g.mon.states[k][2] for k in sorted(g.mon.states)])
+    q = np.array([g.mon.states[k][1] for k in sorted(g.mon.states)])
+    assert np.max(np.abs(q - off.traj.q)) <= 1e-9
+    assert np.abs(v[-100:]).max() == 0.0                     # the arm is at rest
+
+
+def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
+    from sensor_msgs.msg import JointState
+    from ftc_ros import qos
+    from ftc_ros.mapping import joint_state_to_msg
+    g = Graph(tmp_path, {"sim.mode": "realtime", "fault.joint": 0},
+              which=(("ftc_controller_node", "ftc_controller"),))
+    q0 = np.array(load(CONFIG)["scenario.q0"])
+    try:
+        pub = g.mon.node.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
+        assert g.mon.spin_until(lambda: pub.get_subscription_count() >= 2, 30), g.logs()
+        g.mon.spin_until(lambda: False, 0.5)
+
+        def feed(k0, n):
+            for k in range(k0, k0 + n):
+                pub.publish(joint_state_to_msg(k * 0.01, q0, np.zeros(6), np.zeros(6)))
+                g.mon.spin_until(lambda: False, 0.01)
+
+        feed(0, 50)
+        assert g.mon.spin_until(lambda: len(g.mon.cmds) >= 45, 10), g.logs()
+        n_before = len(g.mon.cmds)
+        # silence: the controller warns and sends nothing
+        assert g.mon.spin_until(lambda: "no /joint_states" in _messages(g, "ftc_controller"),
+                                10), g.logs()
+        assert len(g.mon.cmds) == n_before
+        feed(50, 20)                              # states resume: so do the commands
+        assert g.mon.spin_until(lambda: len(g.mon.cmds) >= n_before + 15, 10)
+    finally:
+        codes = g.close()
+    assert codes["ftc_controller"] == 0 and "Traceback" not in g.logs()
