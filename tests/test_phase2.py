@@ -83,3 +83,24 @@ def test_paper_law_coasts_when_sign_forbids(coupling):
         assert seg.v_max == 0.0
     else:
         assert seg.v_max > 0.0
+
+
+# Two campaign scenarios with a wrong model (masses/inertias off by up to 10 %): without the
+# on-line coupling gain neither landed (at t_f: 0.70 rad / 0.44 rad/s, and 0.022 rad /
+# 0.12 rad/s off).
+MODEL_ERROR_CASES = [
+    {"fault.time": 1.88, "scenario.p_desired": [0.4726, 0.3999, -0.4039],
+     "model.mass_scale": [0.943, 0.963, 0.952, 1.096, 1.088, 0.968]},
+    {"fault.time": 3.33, "scenario.p_desired": [0.7124, 0.0456, -0.3724],
+     "model.mass_scale": [1.06, 1.044, 1.061, 1.052, 0.953, 1.058]},
+]
+
+
+@pytest.mark.parametrize("case", MODEL_ERROR_CASES)
+def test_predictive_law_learns_the_coupling_gain_under_model_error(paper_params, case):
+    from ftc_core.scenario import run_offline
+    out = run_offline(paper_params.updated(case))
+    gain = out.controller.law.predict.gain
+    assert abs(gain - 1.0) > 0.01            # the wrong model was measured ...
+    r = out.result
+    assert r["converged"], r["errors"]      # ... and the landing used it

@@ -226,6 +226,7 @@ class SampledCyclePredictor:
         self.c, self.T, self.h, self.k1, self.k2 = coupling, T, period, k1, k2
         self.substeps = substeps
         self.beta = 0.0   # viscous decay of the free joint, estimated on line from coasts
+        self.gain = 1.0   # measured / modelled coupling, estimated on line from each cycle
 
     def _coast(self, q: float, w: float, t: float) -> tuple[float, float]:
         if self.beta <= 1e-9:
@@ -253,6 +254,9 @@ class SampledCyclePredictor:
             return xr, vr
 
         f = self.c.passive_accel
+        if self.gain != 1.0:
+            g, f0 = self.gain, f
+            f = lambda q_, v1, a1: g * f0(q_, v1, a1)   # noqa: E731
         xr0, vr0 = ref(k_start * h)
         for k in range(k_start, n_end):
             xr1, vr1 = ref((k + 1) * h)
@@ -452,6 +456,35 @@ class PredictiveLaw(Phase2Law):
 
     # ---------------------------------------------------------------- decision
     def decide(self, t, qB, wB):
+        """One decision; first learns the coupling gain from the cycle just driven."""
+        self._learn_gain(wB)
+        segs = self._decide(t, qB, wB)
+        self._pending = None
+        drive = [s for s in segs if s.v_max > 0]
+        if drive and hasattr(self.predict, "gain"):
+            s = drive[0]
+            tau = max(s.t0 - t, 0.0)
+            self._pending = (self.predict(qB, wB, 0.0, tau)[1],
+                             self.predict(qB, wB, s.v_max, tau)[1])
+        return segs
+
+    def _learn_gain(self, wB: float) -> None:
+        """A model off by some percent of the masses makes every cycle change qdot_B by
+        that much more or less than predicted: measure the ratio and use it from then on
+        (a filtered, bounded estimate; no change while the predicted effect is small)."""
+        pend = getattr(self, "_pending", None)
+        if pend is None:
+            return
+        w_coast, w_pred = pend
+        d_pred = w_pred - w_coast
+        if abs(d_pred) < 1e-3:
+            return
+        g_meas = self.predict.gain * (wB - w_coast) / d_pred
+        if not math.isfinite(g_meas):
+            return
+        self.predict.gain = float(np.clip(0.5 * self.predict.gain + 0.5 * g_meas, 0.5, 2.0))
+
+    def _decide(self, t, qB, wB):
         cfg = self.cfg
         T = cfg.T
         err = float(wrap_angle(qB - self.qB_d))
@@ -475,7 +508,12 @@ class PredictiveLaw(Phase2Law):
             else:
                 w_goal = 0.5 * wB      # near the target and no landing found: slow down
         if abs(wB) < self.w_creep and abs(err) < 4 * self.w_creep * T:
-            w_goal = self.s_a * self.w_creep                 # touch-up: creep in again
+            if err * self.s_a < 0:
+                w_goal = self.s_a * self.w_creep             # touch-up: creep in again
+            elif abs(err) < 4 * cfg.tol_q:
+                # just past the target: an approach from this side cannot be braked, so
+                # stop here (a drift left by the driver's settling under model error)
+                w_goal = 0.0
         v = self.solve_velocity(qB, wB, w_goal)
         if v is not None and v > 0:
             return [Phase2Segment(t, T, v, "cycle")]
@@ -484,9 +522,11 @@ class PredictiveLaw(Phase2Law):
             # far inside the task tolerance, so hold rather than undo the landing
             self.landed = True
             return [Phase2Segment(t, T, 0.0, "hold")]
-        if abs(wB) < 0.5 * self.w_app:
-            # at rest or crawling where the coupling has the wrong sign (an overshoot at a
-            # creep ends here): move the way it can push, to where it has the other sign
+        if abs(wB) < 1e-3 or (abs(wB) < 0.5 * self.w_app
+                              and abs(self._target_ahead(qB, wB) - qB) > math.pi):
+            # at rest, or crawling away from the target (an overshoot at a creep), where the
+            # coupling has the wrong sign: move the way it can push, to where it has the
+            # other sign (a crawl toward the target just coasts in)
             k = self.c.authority(qB, T)
             v = self.solve_velocity(qB, wB, math.copysign(self.w_app, k))
             if v is not None and v > 0:
