@@ -27,32 +27,35 @@ CONFIG = os.path.join(HERE, "..", "config", "paper_puma600.yaml")
 
 PONG = r"""
 import os, sys, rclpy
-from rclpy.executors import SingleThreadedExecutor, ExternalShutdownException
+from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 from ftc_ros import qos
+from ftc_ros.runtime import make_executor, spin
 rclpy.init()
 n = rclpy.create_node("bench_pong")
 pub = n.create_publisher(JointState, "/bench/pong", qos.STATE)
 n.create_subscription(JointState, "/bench/ping", pub.publish, qos.STATE)
-ex = SingleThreadedExecutor(); ex.add_node(n)
+ex = make_executor(sys.argv[1]); ex.add_node(n)
 try:
-    ex.spin()
+    spin(ex)
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 """
 
 
-def pingpong(env, n_round: int) -> float:
+def pingpong(env, n_round: int, kind: str = "single") -> float:
+    """Round trips/s between two processes with the nodes' QoS and executor ``kind``."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
     from ftc_ros import qos
     from ftc_ros.mapping import joint_state_to_msg
-    proc = subprocess.Popen([sys.executable, "-c", PONG], env=env)
+    proc = subprocess.Popen([sys.executable, "-c", PONG, kind], env=env)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("bench_ping", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = (EventsExecutor if kind == "events" else SingleThreadedExecutor)(context=ctx)
     ex.add_node(node)
     got = []
     pub = node.create_publisher(JointState, "/bench/ping", qos.STATE)
@@ -83,22 +86,24 @@ def pingpong(env, n_round: int) -> float:
         rclpy.shutdown(context=ctx)
 
 
-def lockstep(tmp, steps: int, record: bool) -> float:
+def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
     from ftc_ros.demo import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
+    os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
     dom = fresh_domain_id()
     rec = None
     if record:
         rec = subprocess.Popen([executable("ftc_record"), "-o", os.path.join(tmp, f"b{dom}.mcap")],
                                env=ros_env(dom), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t_f = steps * 0.01
-    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 4 if record else 3},
-              domain_id=dom)
+    # the product alone: the monitor reads /diagnostics only (not the 100 Hz streams, which
+    # would cost the 2 cores a 4th consumer); the sim reports its own steps per wall second
+    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record else 2},
+              domain_id=dom, streams=("diag",))
     try:
-        g.mon.spin_until(lambda: len(g.mon.states) > 0, 60)
-        t0 = time.perf_counter()
-        g.mon.spin_until(lambda: g.mon.last_time() >= t_f - 1e-9, 600)
-        rate = (len(g.mon.states) - 1) / (time.perf_counter() - t0)
+        sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
+        g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
+        rate = float(sim()["achieved_hz"])
     finally:
         g.close()
         if rec:
@@ -150,12 +155,22 @@ def main() -> None:
     from ros_graph import fresh_domain_id
     import tempfile
     tmp = tempfile.mkdtemp(prefix="ftc_bench_")
-    floor = pingpong(ros_env(fresh_domain_id()), args.pings)
-    ls = lockstep(tmp, args.steps, record=False)
-    ls_rec = lockstep(tmp, args.steps, record=True)
-    print(f"floor (rclpy ping-pong, 2 processes)   : {floor:8.0f} round trips/s")
-    print(f"lockstep 3 nodes (paper scenario)      : {ls:8.0f} steps/s  -> {ls / floor:.2f} of the floor (goal >= 0.70)")
-    print(f"lockstep + ftc_record                   : {ls_rec:8.0f} steps/s  -> recorder costs {100 * (1 - ls_rec / ls):.1f}% (goal <= 5%)")
+    rows = {}
+    for kind in ("single", "events"):
+        floor = pingpong(ros_env(fresh_domain_id()), args.pings, kind)
+        ls = lockstep(tmp, args.steps, record=False, kind=kind)
+        rows[kind] = (floor, ls)
+        print(f"[{kind:6}] floor (rclpy ping-pong, 2 processes): {floor:6.0f} round trips/s; "
+              f"lockstep 3 nodes: {ls:5.0f} steps/s -> {ls / floor:.2f} of the floor "
+              f"(goal >= 0.70)", flush=True)
+    print(f"lockstep events / single: {rows['events'][1] / rows['single'][1]:.2f}x "
+          f"(the nodes' default is FTC_EXECUTOR=single unless set)")
+    kind = os.environ.get("FTC_EXECUTOR_DEFAULT", "single")   # the nodes' default
+    a = lockstep(tmp, args.steps, record=False, kind=kind)
+    b = lockstep(tmp, args.steps, record=True, kind=kind)
+    print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} steps/s -> recorder "
+          f"costs {100 * (1 - b / a):.1f}% (goal <= 5%)")
+    os.environ["FTC_EXECUTOR"] = kind
     for period in (0.01, 0.001):
         r = realtime(tmp, period, args.rt_seconds)
         print(f"realtime {1 / period:5.0f} Hz for {args.rt_seconds:.0f} s: {r['rate']:7.1f} states/s, "

@@ -21,14 +21,15 @@ def fresh_domain_id() -> int:
 class Graph:
     """Start nodes on their own domain with an in-process monitor; always clean up."""
 
-    def __init__(self, tmp_path, overrides=None, which=None, domain_id=None):
+    def __init__(self, tmp_path, overrides=None, which=None, domain_id=None, streams=None):
         import rclpy
         self.domain_id = domain_id if domain_id is not None else fresh_domain_id()
         self.env = ros_env(self.domain_id)
-        self.env["ROS_HOME"] = str(tmp_path / "ros_home")     # the supervisor's state file
+        self.env["ROS_HOME"] = os.path.join(str(tmp_path), "ros_home")  # supervisor state file
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.mon = Monitor(context=self.context)
+        self.mon = (Monitor(context=self.context) if streams is None
+                    else Monitor(context=self.context, streams=streams))
         self.overrides = dict(overrides or {})
         self.tmp = tmp_path
         kwargs = {} if which is None else {"which": which}

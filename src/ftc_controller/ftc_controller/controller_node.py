@@ -238,9 +238,10 @@ class ControllerNode(Node):
         self.pending.discard(k)
         self.pub_cmd.publish(msg)
         self.answers[k] = msg
-        for d in (self.states, self.verdicts, self.answers):
-            for old in [j for j in d if j < k - BUFFER]:
-                del d[old]
+        if k % 50 == 0:                 # prune now and then: a scan per step cost 0.1 ms
+            for d in (self.states, self.verdicts, self.answers):
+                for old in [j for j in d if j < k - BUFFER]:
+                    del d[old]
         if self.ctrl.phase != self.last_phase or k % 50 == 0:
             self._publish_status(stamp=msg.header.stamp)
 

@@ -149,7 +149,8 @@ class Collector:
 class Monitor(Collector):
     """An in-process node that records the streams a report needs."""
 
-    def __init__(self, node_name: str = "ftc_monitor", context=None) -> None:
+    def __init__(self, node_name: str = "ftc_monitor", context=None,
+                 streams=("state", "cmd", "fault", "diag")) -> None:
         super().__init__()
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -166,10 +167,16 @@ class Monitor(Collector):
         # (compatible with the writers' QoS; history depth is the reader's own choice)
         deep = QoSProfile(depth=10000, reliability=qos.STATE.reliability,
                           durability=qos.STATE.durability)
-        self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
-        self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
-        self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
-        self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag, deep)
+        if "state" in streams:
+            self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
+        if "cmd" in streams:
+            self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
+        if "fault" in streams:
+            self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault,
+                                          qos.FAULT)
+        if "diag" in streams:
+            self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
+                                          deep)
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

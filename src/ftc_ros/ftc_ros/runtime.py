@@ -13,14 +13,27 @@ from ftc_core.params import ParameterError
 from ftc_core.replan import PlanningError
 
 
-def make_executor():
-    """FTC_EXECUTOR=single|events.  Default single: with EventsExecutor the sim never left
-    its start-up wait here (rclpy 7.1.6), so it is opt-in until that is understood."""
-    kind = os.environ.get("FTC_EXECUTOR", "single")
+def make_executor(kind: str | None = None):
+    """FTC_EXECUTOR=single|events.  Default single.  EventsExecutor (rclpy 7.1.6) runs the
+    lockstep 1.1-1.6x faster (bench/dds.py) but is not correct enough to be the default:
+    about one shutdown in three aborts ("Destroying callback manager with callbacks
+    remaining", exit -6) and its spin() busy-waits (see ``spin``)."""
+    kind = kind or os.environ.get("FTC_EXECUTOR", "single")
     if kind == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
+    if kind != "single":
+        raise ValueError(f"FTC_EXECUTOR must be 'single' or 'events', got {kind!r}")
     return SingleThreadedExecutor()
+
+
+def spin(executor) -> None:
+    """Spin until shutdown.  Not ``executor.spin()``: rclpy 7.1.6's EventsExecutor.spin()
+    busy-waits holding the GIL -- no timer fires and no other thread runs (this is why the
+    sim never left its start-up wait with it); bounded spin_once calls work for both."""
+    ctx = executor.context
+    while ctx.ok():
+        executor.spin_once(timeout_sec=0.1)
 
 
 def dds_defaults(env) -> None:
@@ -36,7 +49,12 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
     dds_defaults(os.environ)      # read by the middleware when rclpy.init creates it
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
-    executor = make_executor()   # before the node: a signal during start-up finds it whole
+    try:
+        executor = make_executor()   # before the node: a signal during start-up finds it whole
+    except ValueError as exc:
+        print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
+        rclpy.shutdown()
+        return 2
     node = None
     code = 0
     try:
@@ -49,7 +67,7 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             code = 2
         else:
             executor.add_node(node)
-            executor.spin()
+            spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - a signal can invalidate the context mid-call
@@ -61,8 +79,11 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
                 close = getattr(node, "close", None)
                 if close:
                     close()
-                node.destroy_node()
+                # the executor first: an EventsExecutor destroyed after its node aborts
+                # ("Destroying callback manager with callbacks remaining")
+                executor.remove_node(node)
                 executor.shutdown()
+                node.destroy_node()
             except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
                 pass
         if rclpy.ok():

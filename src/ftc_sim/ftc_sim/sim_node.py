@@ -190,7 +190,7 @@ class SimNode(Node):
             if self._participants_ready():
                 time.sleep(0.2)  # let the matched readers finish their own matching
                 self.started = True
-                self.last_progress = time.monotonic()
+                self.last_progress = self.t_wall0 = time.monotonic()
                 self._publish_state()
                 self._report("started")
             return
@@ -209,8 +209,9 @@ class SimNode(Node):
             self._publish_state()
 
     def _achieved_hz(self) -> float:
+        """Steps per wall second since step 0 (lockstep: the protocol's throughput)."""
         t0 = getattr(self, "t_wall0", None)
-        if self.lockstep or t0 is None or self.k == 0:
+        if t0 is None or self.k == 0:
             return 0.0
         return self.k / max(time.monotonic() - t0, 1e-9)
 

@@ -36,6 +36,7 @@ from ftc_ros.runtime import run, wall_timer
 
 
 HISTORY = 200   # samples: the depth of the state and command streams
+LOST_AFTER = 10  # later states buffered before a missing command counts as lost
 
 
 class SupervisorNode(Node):
@@ -176,10 +177,11 @@ class SupervisorNode(Node):
         while self.next_k is not None and self.next_k in self.states:
             k = self.next_k
             if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-                # a live lockstep sim offers state k+1 only after our verdict on k, so a
-                # later state means command k-1 is lost (a replay): hold the last one
+                # a live lockstep sim offers state k+1 only after our verdict on k, so later
+                # states mean command k-1 is lost (a replay): hold the last one -- after a
+                # few, since a replay's topics may be delivered slightly out of order
                 later = [j for j in self.states if j > k]
-                if self.lockstep and not later:
+                if self.lockstep and len(later) < LOST_AFTER:
                     return                   # wait for the command that was held
                 # the command of k-1 was lost (later ones are in): hold the last one we had
                 self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
@@ -204,10 +206,11 @@ class SupervisorNode(Node):
             self.verdicts[k] = verdict
             if d is not None:
                 self._request_replan()
-            for old in [j for j in self.verdicts if j < k - HISTORY]:
-                del self.verdicts[old]
-            for old in [j for j in self.cmds if j < k - HISTORY]:
-                del self.cmds[old]
+            if k % 50 == 0:             # prune now and then, not a scan per step
+                for old in [j for j in self.verdicts if j < k - HISTORY]:
+                    del self.verdicts[old]
+                for old in [j for j in self.cmds if j < k - HISTORY]:
+                    del self.cmds[old]
             self.next_k = k + 1
             if k % 100 == 0:
                 self._publish_status(stamp=time_to_msg(t), residual=r)
