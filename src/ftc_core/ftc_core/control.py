@@ -15,6 +15,19 @@ from .plant import rk4_hold
 from .robot import Robot
 
 
+_IX: dict[tuple, tuple] = {}
+
+
+def _blocks(active: np.ndarray, passive: np.ndarray) -> tuple:
+    """np.ix_ index grids of the AA, AB, BA, BB blocks, cached (np.ix_ costs ~20 us)."""
+    key = (tuple(int(j) for j in active), tuple(int(j) for j in passive))
+    out = _IX.get(key)
+    if out is None:
+        out = _IX[key] = (np.ix_(active, active), np.ix_(active, passive),
+                          np.ix_(passive, active), np.ix_(passive, passive))
+    return out
+
+
 def pfl_torque(robot: Robot, q: np.ndarray, v: np.ndarray, a_A: np.ndarray,
                active: np.ndarray, passive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reduced-order inverse dynamics (eqs. 14-16 with Pi_A = I): tau with tau_B = 0.
@@ -24,16 +37,22 @@ def pfl_torque(robot: Robot, q: np.ndarray, v: np.ndarray, a_A: np.ndarray,
     M = robot.mass_matrix(q)
     n = robot.nle(q, v)
     tau = np.zeros(robot.nv)
+    aa, ab, ba, bb = _blocks(active, passive)
     if passive.size == 0:
-        tau[active] = M[np.ix_(active, active)] @ a_A + n[active]
-        return tau, M[np.ix_(active, active)]
-    M_AA = M[np.ix_(active, active)]
-    M_AB = M[np.ix_(active, passive)]
-    M_BA = M[np.ix_(passive, active)]
-    M_BB = M[np.ix_(passive, passive)]
-    a_B = -np.linalg.solve(M_BB, M_BA @ a_A + n[passive])      # passive row of eq. 2
+        tau[active] = M[aa] @ a_A + n[active]
+        return tau, M[aa]
+    M_AA = M[aa]
+    M_AB = M[ab]
+    M_BA = M[ba]
+    M_BB = M[bb]
+    if passive.size == 1:                # one free joint: a division, not two LAPACK calls
+        inv_BB = 1.0 / M_BB[0, 0]
+        a_B = -inv_BB * (M_BA @ a_A + n[passive])               # passive row of eq. 2
+        S = M_AA - inv_BB * (M_AB @ M_BA)
+    else:
+        a_B = -np.linalg.solve(M_BB, M_BA @ a_A + n[passive])
+        S = M_AA - M_AB @ np.linalg.solve(M_BB, M_BA)
     tau[active] = M_AA @ a_A + M_AB @ a_B + n[active]
-    S = M_AA - M_AB @ np.linalg.solve(M_BB, M_BA)
     return tau, S
 
 

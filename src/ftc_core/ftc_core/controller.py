@@ -50,7 +50,7 @@ class FaultTolerantController:
             raise ValueError(f"phase2.law must be 'paper' or 'predictive', got {cfg.law!r}")
         self.robot = robot
         self.cfg = cfg
-        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole, integral_time=cfg.integral_time)
+        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole, integral_time=cfg.integral_time, predict_substeps=1)
         self.n = robot.nv
         self.all = np.arange(self.n)
         self.nominal = Fig2Profile(np.asarray(cfg.q0, float), np.asarray(cfg.q_nominal_goal, float),

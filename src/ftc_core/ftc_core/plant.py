@@ -56,7 +56,8 @@ class Plant:
 
     def actuator_output(self, tau_cmd: np.ndarray, t: float) -> np.ndarray:
         """The torque the actuators really give at time t (before friction)."""
-        tau = np.clip(tau_cmd, -self.robot.effort_limit, self.robot.effort_limit)
+        lim = self.robot.effort_limit
+        tau = np.minimum(np.maximum(tau_cmd, -lim), lim)   # (np.clip's wrapper costs 7 us)
         for f in self.faults:
             if f.active(t):
                 if f.mode == "free_swinging" or f.mode == "locked":

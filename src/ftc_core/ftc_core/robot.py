@@ -86,6 +86,7 @@ class Robot:
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
+        self._lower_tri = np.tril_indices(self.nv, -1)
 
     # ---------------------------------------------------------------- kinematics
     def fk(self, q: np.ndarray) -> np.ndarray:
@@ -112,8 +113,10 @@ class Robot:
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """D(q) of eq. 1, symmetric (crba fills the upper triangle only)."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q).copy()
+        il = self._lower_tri                 # (np.triu twice cost 4x the crba call itself)
+        M[il] = M.T[il]
+        return M
 
     def nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q, qdot) qdot + G(q) of eq. 1."""
