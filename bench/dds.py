@@ -27,7 +27,6 @@ CONFIG = os.path.join(HERE, "..", "config", "paper_puma600.yaml")
 
 PONG = r"""
 import os, sys, rclpy
-from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 from ftc_ros import qos
 from ftc_ros.runtime import make_executor, spin
@@ -38,7 +37,7 @@ n.create_subscription(JointState, "/bench/ping", pub.publish, qos.STATE)
 ex = make_executor(sys.argv[1]); ex.add_node(n)
 try:
     spin(ex)
-except (KeyboardInterrupt, ExternalShutdownException):
+except Exception:  # noqa: BLE001 - terminated by the bench (any shutdown error is fine)
     pass
 """
 
