@@ -154,3 +154,18 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
     finally:
         codes = g.close()
     assert codes["ftc_controller"] == 0 and "Traceback" not in g.logs()
+
+
+def test_braked_arm_without_controller_is_not_a_failure(tmp_path):
+    """Realtime sim and supervisor, no controller: the sim holds the arm on its brakes, whose
+    torque the momentum residual would read as a failure (it reported joint_2 at 0.09 s)."""
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0},
+              which=(("ftc_sim_node", "ftc_sim"), ("ftc_supervisor_node", "ftc_supervisor")))
+    try:
+        _spin_to(g, 2.0)
+        assert g.mon.spin_until(lambda: "fault" in g.mon.diag.get("ftc_supervisor", {}), 10)
+        sup = dict(g.mon.diag["ftc_supervisor"])
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    assert sup["fault"] == "none" and not g.mon.faults, (sup, g.mon.faults)

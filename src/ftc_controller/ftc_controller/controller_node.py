@@ -49,7 +49,7 @@ class ControllerNode(Node):
         self.lockstep = p["sim.mode"] == "lockstep"
         self.ctrl = FaultTolerantController(Robot(robot_config(p, False)), controller_config(p))
         self.states: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
-        self.verdicts: dict[int, tuple[int, str] | None] = {}
+        self.verdicts: dict[int, list[tuple[int, str, float]]] = {}  # step -> known faults
         self.answers: dict[int, JointState] = {}
         self.pending: set[int] = set()
         self.faults: list[tuple[int, str, float]] = []     # joint, mode, detected_at
@@ -157,12 +157,12 @@ class ControllerNode(Node):
                 self.diag.warn("stamp_backwards",
                                f"state stamp {t:.3f} s is older than the last one")
                 return
-            if k > last + 1 and self.lockstep:
-                # lockstep offers one step at a time: a stamp ahead is not the sim's
-                self.diag.warn("stamp_jump", f"state stamp {t:.3f} s jumps ahead of "
-                               f"{last * self.h:.3f} s in lockstep: dropped")
-                return
             if k > last + 1:
+                if self.lockstep:
+                    # lockstep offers one step at a time: a stamp ahead is not the sim's
+                    self.diag.warn("stamp_jump", f"state stamp {t:.3f} s jumps ahead of "
+                                   f"{last * self.h:.3f} s in lockstep: dropped")
+                    return
                 self.diag.warn("stamp_jump", f"{k - last - 1} samples missing before "
                                f"{t:.3f} s: answering the newest")
         if self.first_k is None:
@@ -190,7 +190,8 @@ class ControllerNode(Node):
         """A controller that joined mid-run commands only once it knows the failure state."""
         if self.first_k is None or self.first_k == 0 or self.verdict_seen:
             return True
-        if not self.lockstep and time.monotonic() - self.first_wall > self.p["control.resync_timeout"]:
+        waited = time.monotonic() - self.first_wall
+        if not self.lockstep and waited > self.p["control.resync_timeout"]:
             self.diag.warn("resync_timeout", "joined mid-run and no supervisor verdict within "
                            f"{self.p['control.resync_timeout']} s: commanding without failure "
                            "information")
@@ -212,10 +213,8 @@ class ControllerNode(Node):
         elif age <= limit and self.stale_reported:
             self.stale_reported = False
             self.get_logger().info("/joint_states resumed")
-        if not self._resynced() and not self.lockstep:
-            return
-        for k in sorted(self.states)[-1:]:
-            self._try_answer(k)
+        if self.states:                 # a re-sync that timed out answers the newest state
+            self._try_answer(max(self.states))
 
     def _try_answer(self, k: int) -> None:
         if k in self.answers or k not in self.states or k in self.pending:

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from .params import ParameterError, load
+from .params import ParameterError, load_for_cli
 from .replan import PlanningError
 
 PAPER = {  # the paper's own figures, for the table
@@ -72,10 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
-    try:
-        p = load(args.params_file, args.set)
-    except ParameterError as exc:
-        print(f"ftc_scenario: error: {exc}", file=sys.stderr)
+    p = load_for_cli("ftc_scenario", args.params_file, args.set)
+    if p is None:
         return 2
     from .scenario import run_offline
 

@@ -93,10 +93,13 @@ class FaultIsolator:
     def detection(self) -> Detection | None:
         return self.detections[0] if self.detections else None
 
-    def known(self, detection: Detection) -> None:
-        """A failure learnt elsewhere (a restart): never report that joint again."""
-        if all(d.joint != detection.joint for d in self.detections):
-            self.detections.append(detection)
+    def known(self, detection: Detection) -> bool:
+        """A failure learnt elsewhere (a restart): never report that joint again.
+        True if it was not known yet."""
+        if any(d.joint == detection.joint for d in self.detections):
+            return False
+        self.detections.append(detection)
+        return True
 
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray) -> Detection | None:
         if len(self.detections) >= self.max_detections:

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from .controller import FaultTolerantController
-from .params import ParameterError, load
+from .params import load_for_cli
 from .replan import PlanningError, max_verticality
 from .robot import Robot
 from .scenario import controller_config, robot_config
@@ -67,10 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args(argv)
-    try:
-        p = load(args.params_file, args.set)
-    except ParameterError as exc:
-        print(f"ftc_feasibility: error: {exc}", file=sys.stderr)
+    p = load_for_cli("ftc_feasibility", args.params_file, args.set)
+    if p is None:
         return 2
     rows = assess(p)
     if args.json:

@@ -270,6 +270,16 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
     return out
 
 
+def load_for_cli(prog: str, path: str | None, sets: Iterable[str] = ()) -> "Params | None":
+    """load() for a command-line tool: None after printing the error (the tool exits 2)."""
+    import sys
+    try:
+        return load(path, sets)
+    except ParameterError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return None
+
+
 def load(path: str | None, sets: Iterable[str] = (), node_name: str | None = None,
          strict: bool = True) -> Params:
     values = read_params_file(path, node_name) if path else {}

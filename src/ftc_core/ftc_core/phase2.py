@@ -287,6 +287,7 @@ class PredictiveLaw(Phase2Law):
 
     def __init__(self, coupling, qB_d, cfg, predictor=None):
         super().__init__(coupling, qB_d, cfg)
+        self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
         self.predict = predictor or (lambda q, w, v, tau=0.0: _continuous(coupling, cfg.T, q, w, v, tau))
         k_d = coupling.authority(qB_d, cfg.T)
         self.s_a = -1.0 if k_d > 0 else 1.0              # approach direction that can brake
@@ -472,7 +473,7 @@ class PredictiveLaw(Phase2Law):
         """A model off by some percent of the masses makes every cycle change qdot_B by
         that much more or less than predicted: measure the ratio and use it from then on
         (a filtered, bounded estimate; no change while the predicted effect is small)."""
-        pend = getattr(self, "_pending", None)
+        pend = self._pending
         if pend is None:
             return
         w_coast, w_pred = pend

@@ -240,10 +240,9 @@ class SimNode(Node):
             tau = self.last_cmd
         else:
             if not self.plant.brakes_engaged and self.k > 0:
-                self.diag.warn("stale_command", f"no fresh effort command "
-                               f"({self._controller_missing()}): brakes engaged")
-                self._report(f"stale command ({self._controller_missing()}): brakes engaged",
-                             self.diag.WARN)
+                why = self._controller_missing()
+                self.diag.warn("stale_command", f"no fresh effort command ({why}): brakes engaged")
+                self._report(f"stale command ({why}): brakes engaged", self.diag.WARN)
             self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             tau = np.zeros(6)
         while self.k < n_due and not self.finished:

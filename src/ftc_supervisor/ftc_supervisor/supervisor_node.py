@@ -15,6 +15,8 @@ The failure state is kept in ``supervisor.state_file``: a restarted supervisor r
 from __future__ import annotations
 
 
+import math
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
@@ -51,6 +53,8 @@ class SupervisorNode(Node):
         self.cmds: dict[int, np.ndarray] = {}
         self.next_k: int | None = None
         self.last_cmd = np.zeros(6)
+        self.newest_cmd: int | None = None
+        self.stale_steps = int(math.ceil(p["sim.command_timeout"] / self.h))
         self.replan_outcome: str | None = None
         self.state_path = persist.default_state_path(p["supervisor.state_file"])
         self.restore_checked = False
@@ -77,10 +81,8 @@ class SupervisorNode(Node):
         if parsed is None:
             return
         joint, mode, t_d, r = parsed
-        if any(d.joint == joint for d in self.isolator.detections):
-            return
-        self.isolator.known(Detection(joint, t_d, r, float("nan"), mode))
-        self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[joint]} ({mode})")
+        if self.isolator.known(Detection(joint, t_d, r, float("nan"), mode)):
+            self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[joint]} ({mode})")
 
     # ------------------------------------------------------------ persistence
     def _restore(self, t_first: float) -> None:
@@ -101,9 +103,8 @@ class SupervisorNode(Node):
             d = Detection(JOINT_NAMES.index(f["joint"]), float(f["detected_at"]),
                           float(f.get("residual", float("nan"))),
                           float(f.get("threshold", float("nan"))), f["mode"])
-            if any(x.joint == d.joint for x in self.isolator.detections):
+            if not self.isolator.known(d):
                 continue
-            self.isolator.known(d)
             msg = fault_to_msg(d.joint, d.mode, d.time, d.residual, d.threshold)
             msg.values.append(kv("restored", "true"))   # the same failure, not a new one
             self.pub_fault.publish(msg)
@@ -143,6 +144,7 @@ class SupervisorNode(Node):
             return
         self.cmds[j] = tau
         self.last_cmd = tau
+        self.newest_cmd = j if self.newest_cmd is None else max(self.newest_cmd, j)
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
@@ -173,25 +175,38 @@ class SupervisorNode(Node):
         self.states[k] = (t, q, v)
         self._process()
 
+    def _judge(self, k: int):
+        """(t, residual, new detection) for state k, or None to wait for its command."""
+        if not self.lockstep and (self.newest_cmd is None
+                                  or k - 1 - self.newest_cmd > self.stale_steps):
+            # realtime without a fresh command: the sim holds the arm on its brakes
+            # (sim.command_timeout), whose torque the residual would read as a failure
+            t, _, _ = self.states.pop(k)
+            self.observer.reset()
+            return t, np.zeros(6), None
+        if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
+            # a live lockstep sim offers state k+1 only after our verdict on k, so later
+            # states mean command k-1 is lost (a replay): hold the last one -- after a
+            # few, since a replay's topics may be delivered slightly out of order
+            later = [j for j in self.states if j > k]
+            if self.lockstep and len(later) < LOST_AFTER:
+                return None                  # wait for the command that was held
+            self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
+            tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
+                                     self.last_cmd)
+        else:
+            tau_prev = self.cmds.get(k - 1, np.zeros(6))
+        t, q, v = self.states.pop(k)
+        r = self.observer.update(t, q, v, tau_prev)
+        return t, r, self.isolator.update(t, r, tau_prev)
+
     def _process(self) -> None:
         while self.next_k is not None and self.next_k in self.states:
             k = self.next_k
-            if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-                # a live lockstep sim offers state k+1 only after our verdict on k, so later
-                # states mean command k-1 is lost (a replay): hold the last one -- after a
-                # few, since a replay's topics may be delivered slightly out of order
-                later = [j for j in self.states if j > k]
-                if self.lockstep and len(later) < LOST_AFTER:
-                    return                   # wait for the command that was held
-                # the command of k-1 was lost (later ones are in): hold the last one we had
-                self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
-                tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
-                                         self.last_cmd)
-            else:
-                tau_prev = self.cmds.get(k - 1, np.zeros(6))
-            t, q, v = self.states.pop(k)
-            r = self.observer.update(t, q, v, tau_prev)
-            d = self.isolator.update(t, r, tau_prev)
+            judged = self._judge(k)
+            if judged is None:
+                return
+            t, r, d = judged
             if d is not None:
                 self._save(t)
                 self.pub_fault.publish(fault_to_msg(d.joint, d.mode, d.time, d.residual,

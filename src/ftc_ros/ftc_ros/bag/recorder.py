@@ -112,12 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(raw[:ros_split])
     params = None
     if args.params_file:
-        from ftc_core.params import ParameterError, load
-        try:
-            params = dict(load(args.params_file, args.set))
-        except ParameterError as exc:
-            print(f"ftc_record: error: {exc}", file=sys.stderr)
+        from ftc_core.params import load_for_cli
+        params = load_for_cli("ftc_record", args.params_file, args.set)
+        if params is None:
             return 2
+        params = dict(params)
     out_dir = os.path.dirname(os.path.abspath(args.output))
     if not os.path.isdir(out_dir):
         print(f"ftc_record: error: no such directory {out_dir}", file=sys.stderr)
