@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from ftc_core.params import ParameterError
 from ftc_core.replan import PlanningError
@@ -27,13 +30,29 @@ def make_executor(kind: str | None = None):
     return SingleThreadedExecutor()
 
 
-def spin(executor) -> None:
-    """Spin until shutdown.  Not ``executor.spin()``: rclpy 7.1.6's EventsExecutor.spin()
-    busy-waits holding the GIL -- no timer fires and no other thread runs (this is why the
-    sim never left its start-up wait with it); bounded spin_once calls work for both."""
+def spin(executor, stop: threading.Event | None = None) -> None:
+    """Spin until shutdown or ``stop``.  Not ``executor.spin()``: rclpy 7.1.6's
+    EventsExecutor.spin() busy-waits holding the GIL -- no timer fires and no other thread
+    runs (this is why the sim never left its start-up wait with it); bounded spin_once
+    calls work for both, and bound the reaction to a signal to 0.1 s."""
     ctx = executor.context
-    while ctx.ok():
+    while ctx.ok() and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=0.1)
+
+
+def stop_on_signals() -> threading.Event:
+    """SIGINT / SIGTERM set the returned event instead of raising KeyboardInterrupt.
+    rclpy's own handling raises it wherever the interpreter happens to be -- once inside a
+    garbage-collected Task.__del__, where it is "ignored" with a traceback on stderr and
+    the node spins on (seen in CI).  A flag checked between spin_once calls ends cleanly."""
+    stop = threading.Event()
+
+    def handler(signum, frame):  # noqa: ARG001 - signal API
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    return stop
 
 
 def dds_defaults(env) -> None:
@@ -48,7 +67,8 @@ def dds_defaults(env) -> None:
 def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = None) -> int:
     dds_defaults(os.environ)      # read by the middleware when rclpy.init creates it
     argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
+    stop = stop_on_signals()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         executor = make_executor()   # before the node: a signal during start-up finds it whole
     except ValueError as exc:
@@ -66,8 +86,9 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
             code = 2
         else:
-            executor.add_node(node)
-            spin(executor)
+            if not stop.is_set():
+                executor.add_node(node)
+                spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - a signal can invalidate the context mid-call
