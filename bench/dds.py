@@ -29,11 +29,12 @@ PONG = r"""
 import os, sys, rclpy
 from sensor_msgs.msg import JointState
 from ftc_ros import qos
-from ftc_ros.runtime import make_executor, spin
+from ftc_ros.runtime import drop_event_handlers, make_executor, spin
 rclpy.init()
 n = rclpy.create_node("bench_pong")
 pub = n.create_publisher(JointState, "/bench/pong", qos.STATE)
 n.create_subscription(JointState, "/bench/ping", pub.publish, qos.STATE)
+drop_event_handlers(n)      # as the nodes, unless FTC_QOS_EVENTS=1
 ex = make_executor(sys.argv[1]); ex.add_node(n)
 try:
     spin(ex)
@@ -50,6 +51,7 @@ def pingpong(env, n_round: int, kind: str = "single") -> float:
     from sensor_msgs.msg import JointState
     from ftc_ros import qos
     from ftc_ros.mapping import joint_state_to_msg
+    from ftc_ros.runtime import drop_event_handlers
     proc = subprocess.Popen([sys.executable, "-c", PONG, kind], env=env)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
@@ -59,6 +61,7 @@ def pingpong(env, n_round: int, kind: str = "single") -> float:
     got = []
     pub = node.create_publisher(JointState, "/bench/ping", qos.STATE)
     node.create_subscription(JointState, "/bench/pong", got.append, qos.STATE)
+    drop_event_handlers(node)
     try:
         while pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1:
             ex.spin_once(timeout_sec=0.05)
@@ -155,15 +158,20 @@ def main() -> None:
     import tempfile
     tmp = tempfile.mkdtemp(prefix="ftc_bench_")
     rows = {}
-    for kind in ("single", "events"):
+    # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
+    for kind, qos_events in (("single", True), ("single", False), ("events", False)):
+        os.environ["FTC_QOS_EVENTS"] = "1" if qos_events else "0"
         floor = pingpong(ros_env(fresh_domain_id()), args.pings, kind)
         ls = lockstep(tmp, args.steps, record=False, kind=kind)
-        rows[kind] = (floor, ls)
-        print(f"[{kind:6}] floor (rclpy ping-pong, 2 processes): {floor:6.0f} round trips/s; "
+        name = f"{kind}{' +qos-events' if qos_events else ''}"
+        rows[name] = (floor, ls)
+        print(f"[{name:18}] floor (rclpy ping-pong, 2 processes): {floor:6.0f} round trips/s; "
               f"lockstep 3 nodes: {ls:5.0f} steps/s -> {ls / floor:.2f} of the floor "
               f"(goal >= 0.70)", flush=True)
-    print(f"lockstep events / single: {rows['events'][1] / rows['single'][1]:.2f}x "
-          f"(the nodes' default is FTC_EXECUTOR=single unless set)")
+    base = rows["single +qos-events"][1]
+    print("lockstep vs rclpy's defaults (single +qos-events): "
+          + ", ".join(f"{k} {v[1] / base:.2f}x" for k, v in rows.items() if k != "single +qos-events"))
+    os.environ["FTC_QOS_EVENTS"] = "0"
     kind = os.environ.get("FTC_EXECUTOR_DEFAULT", "single")   # the nodes' default
     a = lockstep(tmp, args.steps, record=False, kind=kind)
     b = lockstep(tmp, args.steps, record=True, kind=kind)

@@ -10,6 +10,35 @@ from . import qos
 from .mapping import kv
 
 
+def _core(profile):
+    """Reliability and durability only: the graph reports a peer's infinite deadline and
+    lease duration as finite DDS maxima, which rcl then calls incompatible with our
+    unspecified ones (the nodes set neither)."""
+    from rclpy.qos import QoSProfile
+    return QoSProfile(depth=max(1, profile.depth), reliability=profile.reliability,
+                      durability=profile.durability)
+
+
+def qos_problems(own_qos, own_type: str, peers, we_publish: bool) -> list[tuple[tuple, str]]:
+    """Why each peer endpoint cannot talk to ours: [((peer gid, topic type), reason)].
+    ``peers`` are rclpy TopicEndpointInfo (or anything with node_name, topic_type,
+    qos_profile, endpoint_gid).  The same checks as rclpy's default incompatible-QoS and
+    incompatible-type event handlers, done from the graph (see ``QosWatch``)."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    out = []
+    for peer in peers:
+        key = (tuple(peer.endpoint_gid), peer.topic_type)
+        who = f"{'subscription' if we_publish else 'publisher'} of node {peer.node_name!r}"
+        if peer.topic_type != own_type:
+            out.append((key, f"{who} uses type {peer.topic_type}, not {own_type}"))
+            continue
+        pub, sub = (own_qos, peer.qos_profile) if we_publish else (peer.qos_profile, own_qos)
+        compat, reason = qos_check_compatible(_core(pub), _core(sub))
+        if compat == QoSCompatibility.ERROR:
+            out.append((key, f"{who} has incompatible QoS: {reason.strip()}"))
+    return out
+
+
 class Diagnostics:
     OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
@@ -19,6 +48,34 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, qos.DIAGNOSTICS)
         self.counts: dict[str, int] = {}
         self._last_log: dict[str, float] = {}
+        self._qos_reported: set[tuple] = set()
+        # rclpy's per-endpoint QoS event handlers are dropped (ftc_ros.runtime); this check
+        # from the graph replaces them at a fraction of the cost (one steady timer)
+        from .runtime import wall_timer
+        wall_timer(node, 2.0, self.check_qos)
+
+    def check_qos(self) -> list[str]:
+        """Log and count (``incompatible_qos``) each peer that cannot match one of the node's
+        publishers or subscriptions, once per peer; returns the new reasons."""
+        new = []
+        node = self.node
+        ents = [(p, True) for p in node.publishers] + [(s, False) for s in node.subscriptions]
+        for ent, we_publish in ents:
+            topic = ent.topic_name
+            try:
+                peers = (node.get_subscriptions_info_by_topic(topic) if we_publish
+                         else node.get_publishers_info_by_topic(topic))
+                own_type = ent.msg_type.__module__.split(".")[0] + "/msg/" + ent.msg_type.__name__
+            except Exception:  # noqa: BLE001 - a graph query during shutdown
+                return new
+            for key, reason in qos_problems(ent.qos_profile, own_type, peers, we_publish):
+                if (topic,) + key in self._qos_reported:
+                    continue
+                self._qos_reported.add((topic,) + key)
+                self.count("incompatible_qos")
+                node.get_logger().warning(f"{topic}: {reason}")
+                new.append(f"{topic}: {reason}")
+        return new
 
     def count(self, kind: str) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + 1

@@ -55,6 +55,25 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
+def drop_event_handlers(node, entities=None) -> int:
+    """Remove the default QoS event handlers (incompatible QoS / type) rclpy attaches to every
+    publisher and subscription: two waitables each, which SingleThreadedExecutor walks on
+    every wait -- 16 of them on the supervisor, a large share of its per-message overhead.
+    ``Diagnostics.check_qos`` reports incompatible peers instead.  FTC_QOS_EVENTS=1 keeps
+    rclpy's handlers.  Returns how many were removed."""
+    if os.environ.get("FTC_QOS_EVENTS", "0") == "1":
+        return 0
+    ents = entities if entities is not None else list(node.publishers) + list(node.subscriptions)
+    n = 0
+    for ent in ents:
+        for h in list(getattr(ent, "event_handlers", ())):
+            node.remove_waitable(h)
+            h.destroy()
+            n += 1
+        ent.event_handlers = []
+    return n
+
+
 def dds_defaults(env) -> None:
     """Loopback discovery, and Fast DDS over UDP only: with its shared-memory transport a
     process restarted after a crash (SIGKILL) is matched but never receives a sample
@@ -87,6 +106,7 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             code = 2
         else:
             if not stop.is_set():
+                drop_event_handlers(node)
                 executor.add_node(node)
                 spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):

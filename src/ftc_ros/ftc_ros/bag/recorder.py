@@ -20,6 +20,7 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from ..runtime import drop_event_handlers
 from .schema import SchemaError, message_class, qos_yaml, ros2msg_schema, stamp_field, type_hash
 from .writer import BagWriter
 
@@ -90,7 +91,9 @@ class RecorderNode(Node):
                 self.writer.write(ch, now, bytes(data), pub if pub is not None else now)
                 self.count += 1
 
-            self.subs[topic] = self.create_subscription(cls, topic, cb, qos, raw=True)
+            sub = self.create_subscription(cls, topic, cb, qos, raw=True)
+            drop_event_handlers(self, [sub])     # its QoS is adapted to the publishers above
+            self.subs[topic] = sub
             self.get_logger().info(f"recording {topic} [{type_name}]")
 
     def close(self) -> None:

@@ -1,0 +1,83 @@
+"""Process plumbing in ftc_ros.runtime / diagnostics: lean executors, QoS checks, signals."""
+
+from __future__ import annotations
+
+import types
+
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from ftc_ros import qos
+from ftc_ros.diagnostics import qos_problems
+
+from ros_graph import Graph
+
+
+def _peer(reliability, topic_type="sensor_msgs/msg/JointState", gid=(1, 2, 3)):
+    return types.SimpleNamespace(node_name="other", topic_type=topic_type, endpoint_gid=gid,
+                                 qos_profile=QoSProfile(depth=10, reliability=reliability))
+
+
+def test_qos_problems_names_incompatible_reliability_and_type():
+    best_effort = _peer(ReliabilityPolicy.BEST_EFFORT)
+    reliable = _peer(ReliabilityPolicy.RELIABLE, gid=(4,))
+    wrong_type = _peer(ReliabilityPolicy.RELIABLE, "std_msgs/msg/Header", gid=(5,))
+    # our reliable subscription: the best-effort publisher cannot serve it
+    got = qos_problems(qos.STATE, "sensor_msgs/msg/JointState",
+                       [best_effort, reliable, wrong_type], we_publish=False)
+    assert [k[0] for k, _ in got] == [(1, 2, 3), (5,)]
+    assert "publisher of node 'other' has incompatible QoS" in got[0][1]
+    assert "best effort publisher and reliable subscription" in got[0][1].lower()
+    assert "uses type std_msgs/msg/Header" in got[1][1]
+    # our reliable publisher serves a best-effort subscription: compatible
+    assert qos_problems(qos.STATE, "sensor_msgs/msg/JointState", [best_effort],
+                        we_publish=True) == []
+
+
+def test_drop_event_handlers_removes_every_qos_event_waitable(monkeypatch):
+    import rclpy
+    from ftc_ros.runtime import drop_event_handlers
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=0)
+    try:
+        node = rclpy.create_node("ftc_lean_test", context=ctx,
+                                 start_parameter_services=False)
+        node.create_publisher(JointState, "/lean/a", qos.STATE)
+        node.create_subscription(JointState, "/lean/b", lambda m: None, qos.STATE)
+        before = len(list(node.waitables))
+        assert before >= 4                       # 2 per endpoint (+ /parameter_events)
+        monkeypatch.setenv("FTC_QOS_EVENTS", "1")
+        assert drop_event_handlers(node) == 0 and len(list(node.waitables)) == before
+        monkeypatch.delenv("FTC_QOS_EVENTS")
+        assert drop_event_handlers(node) == before
+        assert list(node.waitables) == []
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_node_reports_peers_it_cannot_match(tmp_path):
+    """With rclpy's QoS event handlers dropped, the graph check still names an incompatible
+    publisher (best effort on the reliable /joint_states) and a wrong type, once each."""
+    g = Graph(tmp_path, which=(("ftc_supervisor_node", "ftc_supervisor"),), streams=("diag",))
+    try:
+        node = g.mon.node
+        node.create_publisher(JointState, qos.TOPIC_STATE,
+                              QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        node.create_publisher(Header, qos.TOPIC_COMMAND, qos.COMMAND)
+        log = tmp_path / "ftc_supervisor.log"
+
+        def reported():
+            text = log.read_text()
+            return ("/joint_states: publisher of node" in text and "incompatible QoS" in text
+                    and "/ftc/effort_command: publisher of node" in text
+                    and "uses type std_msgs/msg/Header" in text)
+        assert g.mon.spin_until(reported, 30), log.read_text()
+        g.mon.spin_until(lambda: False, 4.5)     # two more checks: nothing reported twice
+        text = log.read_text()
+    finally:
+        codes = g.close()
+    assert codes["ftc_supervisor"] == 0
+    assert text.count("incompatible QoS") == 1 and text.count("uses type") == 1, text
+    assert "Traceback" not in text
