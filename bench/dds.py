@@ -157,6 +157,8 @@ def main() -> None:
     from ros_graph import fresh_domain_id
     import tempfile
     tmp = tempfile.mkdtemp(prefix="ftc_bench_")
+    from ftc_ros.runtime import DEFAULT_EXECUTOR
+    node_kind = os.environ.get("FTC_EXECUTOR", DEFAULT_EXECUTOR)   # what the nodes run
     rows = {}
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
     for kind, qos_events in (("single", True), ("single", False), ("events", False)):
@@ -172,11 +174,15 @@ def main() -> None:
     print("lockstep vs rclpy's defaults (single +qos-events): "
           + ", ".join(f"{k} {v[1] / base:.2f}x" for k, v in rows.items() if k != "single +qos-events"))
     os.environ["FTC_QOS_EVENTS"] = "0"
-    kind = os.environ.get("FTC_EXECUTOR_DEFAULT", "single")   # the nodes' default
-    a = lockstep(tmp, args.steps, record=False, kind=kind)
-    b = lockstep(tmp, args.steps, record=True, kind=kind)
-    print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} steps/s -> recorder "
-          f"costs {100 * (1 - b / a):.1f}% (goal <= 5%)")
+    kind = node_kind
+    costs = []
+    for _ in range(3):        # alternating pairs: the machine's drift cancels in the median
+        a = lockstep(tmp, args.steps, record=False, kind=kind)
+        b = lockstep(tmp, args.steps, record=True, kind=kind)
+        costs.append(100 * (1 - b / a))
+        print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} steps/s -> "
+              f"recorder costs {costs[-1]:.1f}%", flush=True)
+    print(f"recorder cost, median of 3 pairs: {np.median(costs):.1f}% (goal <= 5%)")
     os.environ["FTC_EXECUTOR"] = kind
     for period in (0.01, 0.001):
         r = realtime(tmp, period, args.rt_seconds)

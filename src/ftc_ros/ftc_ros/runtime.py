@@ -16,12 +16,18 @@ from ftc_core.params import ParameterError
 from ftc_core.replan import PlanningError
 
 
+DEFAULT_EXECUTOR = "events"
+
+
 def make_executor(kind: str | None = None):
-    """FTC_EXECUTOR=single|events.  Default single.  EventsExecutor (rclpy 7.1.6) runs the
-    lockstep 1.1-1.6x faster (bench/dds.py) but is not correct enough to be the default:
-    about one shutdown in three aborts ("Destroying callback manager with callbacks
-    remaining", exit -6) and its spin() busy-waits (see ``spin``)."""
-    kind = kind or os.environ.get("FTC_EXECUTOR", "single")
+    """FTC_EXECUTOR=events|single, default events: rclpy's EventsExecutor runs the lockstep
+    1.3-1.5x faster than SingleThreadedExecutor (bench/dds.py), which rebuilds its wait set
+    from every entity on every wait.  An earlier version saw one shutdown in three abort
+    with it ("Destroying callback manager with callbacks remaining", exit -6); with the
+    QoS event handlers dropped and signals turned into a stop flag (below) none did in two
+    full test runs and 60 stress starts/stops, and ``single`` is kept as the fallback.
+    Its ``spin()`` busy-waits (see ``spin``)."""
+    kind = kind or os.environ.get("FTC_EXECUTOR", DEFAULT_EXECUTOR)
     if kind == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
