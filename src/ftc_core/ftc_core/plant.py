@@ -72,7 +72,8 @@ class Plant:
         return [f.joint for f in self.faults if f.mode == "locked" and f.active(t)]
 
     def _accel(self, q, v, tau, locked):
-        tau = tau + self.robot.friction(v)
+        if self.robot.has_friction:
+            tau = tau + self.robot.friction(v)
         if not locked:
             return self.robot.aba(q, v, tau)
         if len(locked) == self.robot.nv:
@@ -96,14 +97,27 @@ class Plant:
                     self._locked_at[j] = self.t
                 self.v[j] = 0.0
             self.applied = tau
-            q, v = self.q, self.v
-            k1q, k1v = v, self._accel(q, v, tau, locked)
-            k2q, k2v = v + 0.5 * h * k1v, self._accel(q + 0.5 * h * k1q, v + 0.5 * h * k1v, tau, locked)
-            k3q, k3v = v + 0.5 * h * k2v, self._accel(q + 0.5 * h * k2q, v + 0.5 * h * k2v, tau, locked)
-            k4q, k4v = v + h * k3v, self._accel(q + h * k3q, v + h * k3v, tau, locked)
-            self.q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
-            self.v = v + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+            self.q, self.v = rk4_step(lambda q, v: self._accel(q, v, tau, locked),
+                                      self.q, self.v, h)
             self.t += h
+
+
+def rk4_step(accel, q: np.ndarray, v: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """One classical RK4 step of q'' = accel(q, v), on the stacked state y = [q, v]: 16 numpy
+    calls instead of 32 on 6-vectors (their call overhead, not the arithmetic, was 2/3 of
+    the plant's time).  Returns fresh arrays (views into one new y)."""
+    n = q.shape[0]
+    cat = np.concatenate
+    y = cat((q, v))
+    k1 = cat((v, accel(q, v)))
+    y2 = y + (0.5 * h) * k1
+    k2 = cat((y2[n:], accel(y2[:n], y2[n:])))
+    y3 = y + (0.5 * h) * k2
+    k3 = cat((y3[n:], accel(y3[:n], y3[n:])))
+    y4 = y + h * k3
+    k4 = cat((y4[n:], accel(y4[:n], y4[n:])))
+    y = y + (h / 6) * (k1 + k4 + 2 * (k2 + k3))
+    return y[:n], y[n:]
 
 
 def rk4_hold(robot: Robot, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float,
