@@ -24,7 +24,7 @@ def make_executor(kind: str | None = None):
     1.3-1.5x faster than SingleThreadedExecutor (bench/dds.py), which rebuilds its wait set
     from every entity on every wait.  An earlier version saw one shutdown in three abort
     with it ("Destroying callback manager with callbacks remaining", exit -6); with the
-    QoS event handlers dropped and signals turned into a stop flag (below) none did in two
+    QoS event handlers dropped and signals turned into a stop flag (below) none did in four
     full test runs and 60 stress starts/stops, and ``single`` is kept as the fallback.
     Its ``spin()`` busy-waits (see ``spin``)."""
     kind = kind or os.environ.get("FTC_EXECUTOR", DEFAULT_EXECUTOR)
