@@ -158,3 +158,42 @@ def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
                          env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
     assert "fault.mode" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
+    """A stall of the sim's timer (330 ms, seen once in CI) makes it catch up the missed
+    steps; a report sent in that tick (here the stale-command one) must already count them
+    as late -- CI caught achieved_hz 89 with late_steps 0."""
+    import rclpy
+    from ftc_sim import sim_node
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime"],
+               domain_id=fresh_domain_id())
+    try:
+        node = sim_node.SimNode()
+        wall = [1000.0]
+        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        reports = []
+        orig = node._report
+
+        def report(message, level=None):
+            reports.append((message, node._achieved_hz(), node.late_steps))
+            orig(message, level)
+        monkeypatch.setattr(node, "_report", report)
+        node._realtime_tick()                                  # start: step 0 out
+        for k in range(1, 6):                                  # five steps on time
+            node.last_cmd_wall = wall[0]
+            wall[0] = 1000.0 + 0.01 * k
+            node._realtime_tick()
+        assert node.k == 5 and node.late_steps == 0
+        wall[0] = 1000.0 + 0.38                                # the stall, no fresh command
+        node._realtime_tick()
+        monkeypatch.undo()
+        assert node.k == 38
+        assert any("stale command" in m for m, _, _ in reports), reports
+        for message, hz, late in reports:
+            assert 90.0 <= hz <= 110.0 or late > 0, (message, hz, late)
+        assert node.late_steps == 33 and node.stale_steps == 33
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
