@@ -169,3 +169,43 @@ def test_braked_arm_without_controller_is_not_a_failure(tmp_path):
         codes = g.close()
     assert set(codes.values()) == {0} and "Traceback" not in g.logs()
     assert sup["fault"] == "none" and not g.mon.faults, (sup, g.mon.faults)
+
+
+def test_supervisor_never_judges_a_step_with_a_guessed_command(tmp_path, monkeypatch):
+    """A replay (or a busy reader) gets commands behind the states, or loses one.  Judging a
+    step with a guessed torque (the last one, or none) made false failures -- CI once saw a
+    replay report joint_1 'torque_loss'.  The supervisor waits for a command that is only
+    behind, restarts its residual after one that is lost, and still finds joint_5 at 2.51 s."""
+    import rclpy
+    from ftc_ros.mapping import effort_command_to_msg, joint_state_to_msg
+    from ftc_supervisor import supervisor_node
+    from ros_graph import fresh_domain_id
+    p = load(CONFIG, ["scenario.t_final=4.0"])
+    tr = run_offline(p).traj
+    n = len(tr.t)
+    monkeypatch.setenv("ROS_HOME", str(tmp_path))
+    rclpy.init(args=["ftc_supervisor", "--ros-args", "--params-file", CONFIG],
+               domain_id=fresh_domain_id())
+    try:
+        node = supervisor_node.SupervisorNode()
+        state = lambda k: joint_state_to_msg(tr.t[k], tr.q[k], tr.v[k], tr.tau_applied[k])  # noqa: E731
+        command = lambda k: effort_command_to_msg(tr.t[k], tr.tau_cmd[k])               # noqa: E731
+        behind = 40                  # the first 40 states arrive before any command
+        for k in range(behind):
+            node._on_state(state(k))
+        for k in range(behind):
+            node._on_command(command(k))
+        lost = {100, 101}            # two commands never arrive; later ones do
+        for k in range(behind, n):
+            node._on_state(state(k))
+            if k not in lost and k < n - 1:
+                node._on_command(command(k))
+        found = [(d.joint, d.mode, round(d.time, 3)) for d in node.isolator.detections]
+        lost_count = node.diag.counts.get("lost_command", 0)
+        judged = len(node.verdicts)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    assert found == [(4, "free_swinging", 2.51)], found
+    assert lost_count == 2           # states 101 and 102, each restarting the residual
+    assert judged >= 200             # a verdict for every step (the last 200 are kept)

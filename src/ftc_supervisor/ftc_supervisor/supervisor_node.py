@@ -38,7 +38,6 @@ from ftc_ros.runtime import run, wall_timer
 
 
 HISTORY = 200   # samples: the depth of the state and command streams
-LOST_AFTER = 10  # later states buffered before a missing command counts as lost
 
 
 class SupervisorNode(Node):
@@ -185,15 +184,26 @@ class SupervisorNode(Node):
             self.observer.reset()
             return t, np.zeros(6), None
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-            # a live lockstep sim offers state k+1 only after our verdict on k, so later
-            # states mean command k-1 is lost (a replay): hold the last one -- after a
-            # few, since a replay's topics may be delivered slightly out of order
-            later = [j for j in self.states if j > k]
-            if self.lockstep and len(later) < LOST_AFTER:
-                return None                  # wait for the command that was held
-            self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
-            tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
-                                     self.last_cmd)
+            if not self.lockstep:
+                # realtime: the sim itself holds the last command it got
+                self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
+                tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
+                                         self.last_cmd)
+            else:
+                # lockstep (live, or a replay): one writer's samples arrive in order, so
+                # command k-1 is lost only once a later one is here; until then the command
+                # stream is just behind the states (a replay, a busy reader) -- wait
+                behind = self.newest_cmd is None or self.newest_cmd < k - 1
+                if behind and len(self.states) < HISTORY:
+                    return None
+                # never judge a step with a guessed torque (a held or a zero one made false
+                # failures): restart the observer at this state instead
+                t, q, v = self.states.pop(k)
+                self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
+                               f"restarted at {t:.3f} s, not judged with a guessed torque")
+                self.observer.reset()
+                self.observer.update(t, q, v, np.zeros(6))
+                return t, np.zeros(6), None
         else:
             tau_prev = self.cmds.get(k - 1, np.zeros(6))
         t, q, v = self.states.pop(k)
