@@ -38,8 +38,9 @@ def test_qos_problems_names_incompatible_reliability_and_type():
 def test_drop_event_handlers_removes_every_qos_event_waitable(monkeypatch):
     import rclpy
     from ftc_ros.runtime import drop_event_handlers
+    from ros_graph import fresh_domain_id
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=0)
+    rclpy.init(context=ctx, domain_id=fresh_domain_id())
     try:
         node = rclpy.create_node("ftc_lean_test", context=ctx,
                                  start_parameter_services=False)

@@ -124,15 +124,7 @@ def rk4_hold(robot: Robot, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period
              n_sub: int) -> tuple[np.ndarray, np.ndarray]:
     """The model's own one-period prediction under a held torque (used by the controller)."""
     h = period / n_sub
-    aba = robot.aba
+    accel = lambda q, v: robot.aba(q, v, tau)  # noqa: E731
     for _ in range(n_sub):
-        k1v = aba(q, v, tau)
-        k2q = v + 0.5 * h * k1v
-        k2v = aba(q + 0.5 * h * v, k2q, tau)
-        k3q = v + 0.5 * h * k2v
-        k3v = aba(q + 0.5 * h * k2q, k3q, tau)
-        k4q = v + h * k3v
-        k4v = aba(q + h * k3q, k4q, tau)
-        q = q + (h / 6) * (v + 2 * k2q + 2 * k3q + k4q)
-        v = v + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+        q, v = rk4_step(accel, q, v, h)
     return q, v

@@ -23,7 +23,7 @@ def qos_problems(own_qos, own_type: str, peers, we_publish: bool) -> list[tuple[
     """Why each peer endpoint cannot talk to ours: [((peer gid, topic type), reason)].
     ``peers`` are rclpy TopicEndpointInfo (or anything with node_name, topic_type,
     qos_profile, endpoint_gid).  The same checks as rclpy's default incompatible-QoS and
-    incompatible-type event handlers, done from the graph (see ``QosWatch``)."""
+    incompatible-type event handlers, done from the graph (``Diagnostics.check_qos``)."""
     from rclpy.qos import QoSCompatibility, qos_check_compatible
     out = []
     for peer in peers:

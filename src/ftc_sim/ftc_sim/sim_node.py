@@ -233,7 +233,7 @@ class SimNode(Node):
         late = n_due - self.k > 1          # a whole period was missed: catch up, and say so
         fresh = (self.last_cmd_wall is not None
                  and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
-        engaged = None
+        stale_why = None
         if fresh:
             if self.plant.brakes_engaged and not self.brake_hold:
                 self.get_logger().info("commands resumed: brakes released")
@@ -241,8 +241,8 @@ class SimNode(Node):
             tau = self.last_cmd
         else:
             if not self.plant.brakes_engaged and self.k > 0:
-                engaged = self._controller_missing()
-                self.diag.warn("stale_command", f"no fresh effort command ({engaged}): brakes engaged")
+                stale_why = self._controller_missing()
+                self.diag.warn("stale_command", f"no fresh effort command ({stale_why}): brakes engaged")
             self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             tau = np.zeros(6)
         while self.k < n_due and not self.finished:
@@ -251,9 +251,9 @@ class SimNode(Node):
             if not fresh:
                 self.stale_steps += 1
             self._advance(tau)
-        if engaged is not None:
+        if stale_why is not None:
             # after the catch-up: a report of achieved_hz must carry the late steps behind it
-            self._report(f"stale command ({engaged}): brakes engaged", self.diag.WARN)
+            self._report(f"stale command ({stale_why}): brakes engaged", self.diag.WARN)
 
 
 def main(argv=None) -> int:
