@@ -11,21 +11,18 @@ import time
 
 import numpy as np
 
-from ftc_core.controller import FaultTolerantController
+from ftc_core import build
 from ftc_core.params import load
-from ftc_core.plant import Fault, Plant
-from ftc_core.robot import Robot
-from ftc_core.scenario import controller_config, detector_parts, robot_config
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
 
 
 def main() -> None:
     p = load(CONFIG)
-    plant = Plant(Robot(robot_config(p, True)), np.array(p["scenario.q0"]), dt=p["sim.dt"],
-                  faults=[Fault(p["fault.joint"] - 1, p["fault.time"], p["fault.mode"])])
-    ctrl = FaultTolerantController(Robot(robot_config(p, False)), controller_config(p))
-    obs, iso = detector_parts(p, Robot(robot_config(p, False)))
+    plant = build.simulated_arm(p).plant
+    model = build.model_robot(p)
+    ctrl = build.controller(p, model)
+    obs, iso = build.detector(p, model)
     h = p["control.period"]
     n = int(round(p["scenario.t_final"] / h))
     step_t, det_t, phases = [], [], []
@@ -44,7 +41,7 @@ def main() -> None:
         tau = ctrl.step(t, plant.q, plant.v)
         step_t.append(time.perf_counter() - t2)
         det_t.append(t1 - t0)
-        phases.append(ctrl.phase.split(" ")[0])
+        phases.append(ctrl.phase.value)
         plant.step(tau, h)
     s = np.array(step_t) * 1e3
     dt_ = np.array(det_t) * 1e3

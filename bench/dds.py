@@ -89,7 +89,7 @@ def pingpong(env, n_round: int, kind: str = "single") -> float:
 
 
 def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
-    from ftc_ros.demo import executable, ros_env
+    from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
     os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
     dom = fresh_domain_id()
@@ -153,7 +153,7 @@ def main() -> None:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # as the nodes (runtime.dds_defaults)
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
-    from ftc_ros.demo import ros_env
+    from ftc_ros.procs import ros_env
     from ros_graph import fresh_domain_id
     import tempfile
     tmp = tempfile.mkdtemp(prefix="ftc_bench_")

@@ -9,8 +9,8 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
 RUN pip3 install --break-system-packages pin==4.1.0 mcap==1.6.0
 WORKDIR /ftc
 COPY src ./src
-COPY config ./config
-RUN mkdir -p ros2_ws && ln -s ../src ros2_ws/src \
+# config/ is src/ftc_core/config (installed to share/ftc_core/config by colcon)
+RUN ln -s src/ftc_core/config config && mkdir -p ros2_ws && ln -s ../src ros2_ws/src \
     && . /opt/ros/jazzy/setup.sh && cd ros2_ws && colcon build
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]

@@ -6,7 +6,8 @@ import itertools
 import os
 import random
 
-from ftc_ros.demo import Monitor, ros_env, start_nodes, stop_nodes
+from ftc_ros.collect import Monitor
+from ftc_ros.procs import ros_env, start_nodes, stop_nodes
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
 _ids = itertools.count(random.randint(0, 40))
@@ -39,7 +40,7 @@ class Graph:
         """(Re)start one node process, logging to log_name in the test's directory."""
         import subprocess
 
-        from ftc_ros.demo import executable, ros_args
+        from ftc_ros.procs import executable, ros_args
         out = open(os.path.join(self.tmp, log_name), "w")
         cmd = [executable(exe)] + ros_args(CONFIG, self.overrides, sim_time=short != "ftc_sim")
         self.procs[short] = subprocess.Popen(cmd, env=self.env, stdout=out,

@@ -12,7 +12,7 @@ import pytest
 
 from ftc_core.params import load
 from ftc_core.scenario import run_offline
-from ftc_ros.demo import executable, ros_env
+from ftc_ros.procs import executable, ros_env
 
 from ros_graph import CONFIG, Graph, fresh_domain_id
 
@@ -109,8 +109,9 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
     finally:
         g.close()
     assert ok, out + g.logs()
-    joint, mode, t_d, _ = g.mon.faults[0]
-    assert (joint, mode) == (live[0], live[1]) and t_d == pytest.approx(live[2], abs=1e-9)
+    d = g.mon.faults[0]
+    assert (d.joint, d.mode) == (live.joint, live.mode)
+    assert d.time == pytest.approx(live.time, abs=1e-9)
 
 
 def test_sigkill_leaves_a_recoverable_bag(tmp_path):

@@ -26,6 +26,8 @@ def test_colcon_build_installs_ament_layout(tmp_path):
     exe = inst / "ftc_core" / "lib" / "ftc_core" / "ftc_scenario"
     assert exe.exists()
     assert (inst / "ftc_core" / "share" / "ftc_core" / "data" / "puma600.urdf").exists()
+    # the params file the README's native commands name
+    assert (inst / "ftc_core" / "share" / "ftc_core" / "config" / "paper_puma600.yaml").exists()
     # the installed script runs (with the venv's interpreter, thanks to colcon in the venv)
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=60, env=env)
     assert out.returncode == 0 and "--params-file" in out.stdout

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from ftc_core.controller import Phase
 from ftc_core.params import Params
 from ftc_core.scenario import run_offline
 
@@ -19,7 +20,7 @@ def test_no_false_alarm_fault_free(fault_free):
     r = np.abs(fault_free.traj.residual)
     assert r[:, 4].max() < 5e-4      # errata: ~2e-4 on joint 5
     assert r.max() < 1e-2            # errata: ~2e-3 elsewhere
-    assert fault_free.controller.phase == "nominal"
+    assert fault_free.controller.phase is Phase.NOMINAL
 
 
 @pytest.mark.parametrize("t_fault", [1.2, 2.5, 3.7])
@@ -30,7 +31,7 @@ def test_detects_and_isolates_joint5(t_fault):
     assert out.detection.joint == 4
     assert 0 < out.detection.time - t_fault <= 0.030 + 1e-9
     assert out.detection.mode == "free_swinging"
-    assert out.controller.phase == "phase1"  # re-planned on the detection, not the injection
+    assert out.controller.phase is Phase.PHASE1  # re-planned on the detection, not the injection
 
 
 def test_torque_loss_is_isolated_on_joint2():

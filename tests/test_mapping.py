@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+
+from ftc_core.detector import Detection
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Header
@@ -71,11 +73,14 @@ def test_effort_command_round_trip_and_clamp():
 
 
 def test_fault_message_fields():
-    msg = fault_to_msg(4, "free_swinging", 2.51, -3.8e-3, 1e-3)
+    d = Detection(4, 2.51, -3.8e-3, 1e-3, "free_swinging")
+    msg = fault_to_msg(d)
     assert msg.level == DiagnosticStatus.ERROR and msg.hardware_id == "joint_5"
     vals = {kv.key: kv.value for kv in msg.values}
-    assert {"joint", "mode", "detected_at", "residual"} <= set(vals)
-    assert fault_from_msg(msg) == (4, "free_swinging", 2.51, -3.8e-3)
+    assert {"joint", "mode", "detected_at", "residual", "threshold"} <= set(vals)
+    assert "restored" not in vals
+    assert fault_from_msg(msg) == d                      # one record end to end
+    assert {kv.key: kv.value for kv in fault_to_msg(d, restored=True).values}["restored"] == "true"
     bad = DiagnosticStatus(values=[])
     with pytest.raises(MessageError):
         fault_from_msg(bad)
@@ -83,10 +88,29 @@ def test_fault_message_fields():
 
 def test_verdict_and_time():
     assert verdict_from_msg(verdict_to_msg(0.5)) == (0.5, [])
-    both = [(4, "free_swinging", 2.51), (0, "free_swinging", 10.01)]
-    assert verdict_from_msg(verdict_to_msg(10.5, both)) == (10.5, both)
+    both = [Detection(4, 2.51, mode="free_swinging"), Detection(0, 10.01, mode="torque_loss")]
+    t, got = verdict_from_msg(verdict_to_msg(10.5, both))
+    assert t == 10.5
+    assert [(d.joint, d.time, d.mode) for d in got] == [(4, 2.51, "free_swinging"),
+                                                        (0, 10.01, "torque_loss")]
     for bad in ("fault joint_5", "fault joint_9 free_swinging 1.0", "fault joint_5 x nan",
                 "ok; fault"):
         with pytest.raises(MessageError):
             verdict_from_msg(Header(frame_id=bad))
     assert time_from_msg(time_to_msg(12345.678)) == pytest.approx(12345.678, abs=1e-9)
+
+
+def test_controller_summary_round_trips_through_diagnostics(paper_run):
+    """The node's /diagnostics values and the demo's reading of them are one mapping."""
+    from ftc_core.controller import Phase
+    from ftc_ros.mapping import kv, summary_from_values, summary_to_values
+    s = paper_run.controller.summary()
+    text = {k: kv(k, v).value for k, v in summary_to_values(s).items()}
+    back = summary_from_values(text, events=s.events)
+    assert back.phase is Phase.LANDED and back.label == s.label
+    assert (back.failed, back.driving_joint, back.cycles) == (s.failed, s.driving_joint, s.cycles)
+    assert back.landed_at == s.landed_at and back.t_phase1_end == s.t_phase1_end
+    assert np.array_equal(back.q_desired, s.q_desired)
+    assert back.replan.success and back.replan.coupling.a2bar == s.replan.coupling.a2bar
+    with pytest.raises(MessageError):
+        summary_from_values({"phase": "dancing"})

@@ -10,6 +10,7 @@ from ftc_core.scenario import run_offline
 
 from ros_graph import CONFIG, Graph
 
+NODES = {"ftc_sim", "ftc_supervisor", "ftc_controller"}
 T_FULL = 35.0   # the whole paper scenario: nominal, failure, phase 1, phase 2, landing
 
 
@@ -29,8 +30,11 @@ def _run(tmp_path, overrides, t_wall=300.0, late_join=False):
     t_f = overrides.get("scenario.t_final", 35.0)
     try:
         ok = g.mon.spin_until(lambda: g.mon.last_time() >= t_f - 1e-9, t_wall)
-        g.mon.spin_until(lambda: "replan" in g.mon.diag.get("ftc_supervisor", {}), 5.0)
         assert ok, f"run stalled at {g.mon.last_time()} s\n{g.logs()}"
+        # every node's status (its 1 Hz heartbeat reaches a reader that matched late), and
+        # after a failure the supervisor's account of the re-plan
+        assert g.mon.spin_until(lambda: NODES <= set(g.mon.diag) and (
+            not g.mon.faults or "replan" in g.mon.diag["ftc_supervisor"]), 10.0), g.mon.diag
         g.late = _late_fault(g) if late_join else None
     except BaseException:
         g.close()
@@ -61,9 +65,10 @@ def test_streams_flow_and_nodes_exit_cleanly(lockstep_run):
 def test_fault_published_once_latched_with_joint(lockstep_run):
     g, _ = lockstep_run
     assert len(g.mon.faults) == 1
-    joint, mode, t_d, residual = g.mon.faults[0]
-    assert joint == 4 and mode == "free_swinging"
-    assert t_d == pytest.approx(2.51, abs=1e-9) and abs(residual) > 1e-3
+    d = g.mon.faults[0]
+    assert d.joint == 4 and d.mode == "free_swinging"
+    assert d.time == pytest.approx(2.51, abs=1e-9) and abs(d.residual) > 1e-3
+    assert d.threshold > 0                                   # the whole record crossed DDS
 
 
 def test_replan_service_answers_success(lockstep_run):
@@ -92,7 +97,7 @@ def test_late_joiner_learns_latched_fault(lockstep_run):
 
 
 def test_dds_run_converges_like_offline(lockstep_run):
-    from ftc_ros.demo import report
+    from ftc_ros.collect import report
     g, _ = lockstep_run
     res, _ = report(load(CONFIG), g.mon)
     assert res["converged"] is True
@@ -130,7 +135,7 @@ def test_node_ends_cleanly_on_signal(tmp_path, sig):
     import signal
     import subprocess
     import time
-    from ftc_ros.demo import executable, ros_args, ros_env
+    from ftc_ros.procs import executable, ros_args, ros_env
     from ros_graph import fresh_domain_id
     env = ros_env(fresh_domain_id())
     proc = subprocess.Popen([executable("ftc_controller_node")] + ros_args(CONFIG),
@@ -151,7 +156,7 @@ def test_node_ends_cleanly_on_signal(tmp_path, sig):
 
 def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
     import subprocess
-    from ftc_ros.demo import executable, ros_args, ros_env
+    from ftc_ros.procs import executable, ros_args, ros_env
     from ros_graph import fresh_domain_id
     env = ros_env(fresh_domain_id())
     res = subprocess.run([executable("ftc_supervisor_node")] + ros_args(CONFIG, {"fault.mode": "melted"}),
@@ -197,3 +202,26 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path):
+    """One simulated arm for both runners: the sim node reads sim.noise_* as ftc_scenario
+    does, so the noisy measurements, the true state and the detection agree to 1e-9."""
+    over = {"scenario.t_final": 6.0, "sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5,
+            "sim.noise_seed": 7}
+    g, codes = _run(tmp_path, over)
+    assert codes == {"ftc_sim": 0, "ftc_supervisor": 0, "ftc_controller": 0}
+    off = run_offline(load(CONFIG).updated(over))
+    keys = sorted(g.mon.states)
+    assert len(keys) == len(off.traj.t) and sorted(g.mon.truth) == keys
+    q_m = np.array([g.mon.states[k][1] for k in keys])
+    v_m = np.array([g.mon.states[k][2] for k in keys])
+    q = np.array([g.mon.truth[k][1] for k in keys])
+    v = np.array([g.mon.truth[k][2] for k in keys])
+    assert np.max(np.abs(q_m - off.traj.q)) > 1e-7          # the noise is really there
+    assert np.max(np.abs(q_m - off.traj.q_measured)) <= 1e-9
+    assert np.max(np.abs(v_m - off.traj.v_measured)) <= 1e-9
+    assert np.max(np.abs(q - off.traj.q)) <= 1e-9
+    assert np.max(np.abs(v - off.traj.v)) <= 1e-9
+    assert [(d.joint, d.time) for d in g.mon.faults] == [
+        (d.joint, d.time) for d in [off.detection]]

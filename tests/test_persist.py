@@ -2,15 +2,16 @@
 
 import os
 
+from ftc_core.detector import Detection
 from ftc_ros import persist
 
 
 def test_round_trip_and_same_run_only(tmp_path):
     path = str(tmp_path / "ftc" / "s.json")
-    rec = [persist.fault_record("joint_5", "free_swinging", 2.51, 3.8e-3, 1.9e-3)]
+    rec = [Detection(4, 2.51, 3.8e-3, 1.9e-3, "free_swinging")]
     persist.save(path, rec, 4.0)
     got = persist.load(path)
-    assert got["faults"] == rec and got["last_t"] == 4.0
+    assert got.faults == tuple(rec) and got.last_t == 4.0
     assert persist.restorable(got, 5.2, 30.0)          # the run went on: restore
     assert not persist.restorable(got, 0.0, 30.0)      # a new run (before the failure)
     assert not persist.restorable(got, 40.0, 30.0)     # far after the last sample seen
@@ -23,6 +24,8 @@ def test_unreadable_records_are_none(tmp_path):
     assert persist.load(str(p)) is None                 # missing
     for junk in ("", "{", "[]", '{"faults": 3, "last_t": 1}',
                  '{"faults": [{"joint": "joint_5"}], "last_t": 1}',
+                 '{"faults": [{"joint": "joint_9", "time": 1, "mode": "x"}], "last_t": 1}',
+                 '{"faults": [{"joint": "joint_5", "time": "nan", "mode": "x"}], "last_t": 1}',
                  '{"faults": [], "last_t": "nan"}'):
         p.write_text(junk)
         assert persist.load(str(p)) is None, junk

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ftc_core.detector import Detection
 from ftc_core.params import load
 from ftc_core.scenario import run_offline
-from ftc_ros.demo import report
+from ftc_ros.collect import report
 
 from ros_graph import CONFIG, Graph
 
@@ -71,7 +72,7 @@ def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
     # not forgotten: the new supervisor reports joint_5 failed at 2.51 s
     assert sup["fault"] == "joint_5" and abs(float(sup["detected_at"]) - 2.51) < 1e-9
     # not reported twice: one failure on /ftc/fault, one re-plan by the controller
-    assert [(f[0], round(f[2], 6)) for f in g.mon.faults] == [(4, 2.51)]
+    assert [(f.joint, round(f.time, 6)) for f in g.mon.faults] == [(4, 2.51)]
     ctrl_log = open(tmp_path / "ftc_controller.log").read()
     assert ctrl_log.count("supervisor reports joint_5 failed") == 1
     assert sum(1 for _, ph in g.mon.events if ph == "phase1") == 1
@@ -87,7 +88,7 @@ def test_a_stale_state_file_from_another_run_is_ignored(tmp_path):
     g = Graph(tmp_path, {"sim.expected_subscribers": 3, "scenario.t_final": 8.0,
                          "fault.joint": 0})
     path = persist.default_state_path("auto", g.env)
-    persist.save(path, [persist.fault_record("joint_5", "free_swinging", 2.51, 4e-3, 2e-3)],
+    persist.save(path, [Detection(4, 2.51, 4e-3, 2e-3, "free_swinging")],
                  30.0)
     try:
         _spin_to(g, 8.0)          # long enough for the monitor's /diagnostics reader to match
@@ -105,16 +106,16 @@ def test_second_failure_stops_safely_over_dds(tmp_path):
     g = Graph(tmp_path, over)
     try:
         _spin_to(g, 12.0)
-        g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "holding",
+        g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "stopped",
                          5.0)
         ctrl = dict(g.mon.diag["ftc_controller"])
         sup = dict(g.mon.diag["ftc_supervisor"])
     finally:
         codes = g.close()
     assert set(codes.values()) == {0} and "Traceback" not in g.logs()
-    assert [f[0] for f in g.mon.faults] == [4, 0]            # joint_5, then joint_1
+    assert [f.joint for f in g.mon.faults] == [4, 0]            # joint_5, then joint_1
     assert sup["second_fault"] == "joint_1"
-    assert ctrl["phase"] == "holding" and ctrl["replan_reason"] == "second_failure"
+    assert ctrl["phase"] == "stopped" and ctrl["replan_reason"] == "second_failure"
     assert "brakes engaged" in g.logs()
     # the same safe stop as offline, to the step: brakes before the next step everywhere
     off = run_offline(load(CONFIG).updated({k: v for k, v in over.items()

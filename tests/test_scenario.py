@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from ftc_core.controller import Phase
 from ftc_core.params import ParameterError, Params, load
 from ftc_core.scenario import run_offline
 
@@ -60,7 +61,7 @@ def test_unrecoverable_joint_gives_clear_reason(paper_params, joint):
     rr = out.result["replan"]
     assert rr["success"] is False and rr["reason"] == "not_recoverable"
     assert "never vertical" in rr["message"]
-    assert out.controller.phase == "holding"
+    assert out.controller.phase is Phase.HOLDING
 
 
 def test_bad_parameters_are_named():

@@ -4,6 +4,7 @@ saturated commands.  (The same cases over DDS are in test_restart.py.)"""
 import numpy as np
 import pytest
 
+from ftc_core.controller import Phase
 from ftc_core.detector import FaultIsolator, MomentumObserver
 from ftc_core.plant import Plant
 from ftc_core.robot import Robot
@@ -20,7 +21,7 @@ def test_second_failure_is_isolated_and_stops_safely(paper_params, joint, t2):
     assert [d["joint"] for d in dets] == ["joint_5", f"joint_{joint}"]
     assert 0 < dets[1]["time"] - t2 <= 0.5
     c = out.controller
-    assert c.phase == "holding" and c.brakes_requested
+    assert c.phase is Phase.STOPPED and c.brakes_requested
     assert c.replan_result.reason == "second_failure"
     assert f"joint_{joint}" in c.replan_result.message
     # a safe stop: the whole arm is at rest, not falling

@@ -1,3 +1,5 @@
+import glob
+
 from setuptools import find_packages, setup
 
 package_name = "ftc_core"
@@ -11,6 +13,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/data", ["ftc_core/data/puma600.urdf"]),
+        # the scenario params files, for `ros2 run ... --params-file $(ros2 pkg prefix
+        # ftc_core)/share/ftc_core/config/paper_puma600.yaml` on a native install
+        ("share/" + package_name + "/config", sorted(glob.glob("config/*.yaml"))),
     ],
     install_requires=["setuptools", "numpy", "pyyaml"],
     zip_safe=True,

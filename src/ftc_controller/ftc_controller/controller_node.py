@@ -17,42 +17,42 @@ the sim brakes after sim.command_timeout) and says so on /diagnostics.
 
 from __future__ import annotations
 
-
 import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
-from ftc_core.controller import FaultTolerantController
-from ftc_core.robot import Robot
-from ftc_core.scenario import controller_config, robot_config
+from ftc_core import build
+from ftc_core.detector import Detection
+from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import qos
-from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg,
-                             joint_state_from_msg, step_of, verdict_from_msg)
-from ftc_ros.parameters import declare_all
+from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg, joint_state_from_msg,
+                             step_of, summary_to_values, verdict_from_msg)
+from ftc_ros.node_kit import INF, FtcNode, RetryingCall, StepBuffer
 from ftc_ros.runtime import run, wall_timer
 
-BUFFER = 200  # samples kept for re-plans and re-sends
+# no /joint_states for this long means the sim is gone (lockstep: it re-offers a waiting
+# state every second, so three missed re-offers; realtime: 20 periods, at least 0.5 s)
+STALE_STATE_LOCKSTEP_S = 3.0
+STALE_STATE_PERIODS = 20
+STALE_STATE_MIN_S = 0.5
+WATCHDOG_S = 0.25
+STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on every change)
 
 
-class ControllerNode(Node):
+class ControllerNode(FtcNode):
     def __init__(self) -> None:
         super().__init__("ftc_controller")
-        self.p = declare_all(self)
         p = self.p
-        self.h = p["control.period"]
-        self.lockstep = p["sim.mode"] == "lockstep"
-        self.ctrl = FaultTolerantController(Robot(robot_config(p, False)), controller_config(p))
-        self.states: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
-        self.verdicts: dict[int, list[tuple[int, str, float]]] = {}  # step -> known faults
-        self.answers: dict[int, JointState] = {}
+        self.ctrl = build.controller(p, build.model_robot(p))
+        self.states: StepBuffer[tuple[float, np.ndarray, np.ndarray]] = StepBuffer()
+        self.verdicts: StepBuffer[list[Detection]] = StepBuffer()   # step -> known faults
+        self.answers: StepBuffer[JointState] = StepBuffer()
         self.pending: set[int] = set()
-        self.faults: list[tuple[int, str, float]] = []     # joint, mode, detected_at
+        self.faults: list[Detection] = []
         self.handled = 0                                    # how many re-planned for
         self.last_phase = None
         self.first_k: int | None = None
@@ -61,34 +61,36 @@ class ControllerNode(Node):
         self.last_state_wall: float | None = None
         self.stale_reported = False
         self.brakes_called = False
+        self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
+                            else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
-        self.diag = Diagnostics(self, "ftc_controller")
         self.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
         self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
         self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
         self.create_service(Trigger, qos.SERVICE_REPLAN, self._on_replan)
         self.brake_client = self.create_client(SetBool, qos.SERVICE_BRAKES)
-        wall_timer(self, 0.25, self._watchdog)
+        wall_timer(self, WATCHDOG_S, self._watchdog)
         self.get_logger().info(f"ftc_controller: {p['sim.mode']}, phase-2 law {p['phase2.law']}")
 
     @property
-    def fault(self) -> tuple[int, str, float] | None:
+    def fault(self) -> Detection | None:
         return self.faults[0] if self.faults else None
 
     # ---------------------------------------------------------------- faults
-    def _learn_fault(self, joint: int, mode: str, detected_at: float) -> None:
-        if any(f[0] == joint for f in self.faults):
+    def _learn_fault(self, d: Detection) -> None:
+        if any(f.joint == d.joint for f in self.faults):
             return
-        self.faults.append((joint, mode, detected_at))
-        self.get_logger().error(f"supervisor reports joint_{joint + 1} failed ({mode}) "
-                                f"at {detected_at:.3f} s")
+        self.faults.append(d)
+        self.get_logger().error(f"supervisor reports {JOINT_NAMES[d.joint]} failed ({d.mode}) "
+                                f"at {d.time:.3f} s")
 
     def _handle_faults(self, k_now: int | None = None) -> bool:
         """Re-plan for every known failure, from the state stamped detected_at (or, for a
         failure older than anything this controller has seen -- it joined mid-run -- from the
         state it is answering now); True once all are handled."""
         while self.handled < len(self.faults):
-            joint, mode, t_d = self.faults[self.handled]
+            d = self.faults[self.handled]
+            joint, mode, t_d = d.joint, d.mode, d.time
             k = step_of(t_d, self.h)
             if k not in self.states:
                 if not self.states:
@@ -107,6 +109,7 @@ class ControllerNode(Node):
             self.handled += 1
             self._report_replan()
         return True
+
     def _report_replan(self) -> None:
         rr = self.ctrl.replan_result
         if rr is None:
@@ -118,11 +121,10 @@ class ControllerNode(Node):
         self._publish_status(force=True)
 
     def _on_fault(self, msg: DiagnosticStatus) -> None:
-        parsed = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
-        if parsed is None:
+        d = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        if d is None:
             return
-        joint, mode, t_d, _ = parsed
-        self._learn_fault(joint, mode, t_d)
+        self._learn_fault(d)
         if not self.lockstep:
             self._handle_faults()
 
@@ -142,28 +144,22 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- states
     def _on_state(self, msg: JointState) -> None:
-        parsed = self.diag.parse(joint_state_from_msg, msg, "/joint_states sample")
-        if parsed is None:
+        got = self.stamped(joint_state_from_msg, msg, "/joint_states sample")
+        if got is None:
             return
-        t, q, v, _ = parsed
-        k = step_of(t, self.h)
-        t = k * self.h                   # the exact sample time, as the offline runner uses
+        k, (t, q, v, _) = got
         if k in self.answers:           # a re-send by the sim: answer the same again
             self.pub_cmd.publish(self.answers[k])
             return
         if self.states:
             last = max(self.states)
-            if k < last:
-                self.diag.warn("stamp_backwards",
-                               f"state stamp {t:.3f} s is older than the last one")
+            # lockstep offers one step at a time (a stamp ahead is not the sim's); realtime
+            # answers the newest state, whatever was lost before it
+            if k != last and not self.stamp_ok(k, last + 1, 0 if self.lockstep else INF,
+                                               "state"):
                 return
             if k > last + 1:
-                if self.lockstep:
-                    # lockstep offers one step at a time: a stamp ahead is not the sim's
-                    self.diag.warn("stamp_jump", f"state stamp {t:.3f} s jumps ahead of "
-                                   f"{last * self.h:.3f} s in lockstep: dropped")
-                    return
-                self.diag.warn("stamp_jump", f"{k - last - 1} samples missing before "
+                self.diag.warn("samples_missing", f"{k - last - 1} samples missing before "
                                f"{t:.3f} s: answering the newest")
         if self.first_k is None:
             self.first_k, self.first_wall = k, time.monotonic()
@@ -175,15 +171,14 @@ class ControllerNode(Node):
         self._try_answer(k)
 
     def _on_verdict(self, msg: Header) -> None:
-        parsed = self.diag.parse(verdict_from_msg, msg, "verdict")
-        if parsed is None:
+        got = self.stamped(verdict_from_msg, msg, "verdict")
+        if got is None:
             return
-        t, faults = parsed
-        k = step_of(t, self.h)
+        k, (_, faults) = got
         self.verdict_seen = True
         self.verdicts[k] = faults
-        for joint, mode, t_d in faults:
-            self._learn_fault(joint, mode, t_d)
+        for d in faults:
+            self._learn_fault(d)
         self._try_answer(k)
 
     def _resynced(self) -> bool:
@@ -203,13 +198,13 @@ class ControllerNode(Node):
         if self.last_state_wall is None:
             return
         age = time.monotonic() - self.last_state_wall
-        limit = 3.0 if self.lockstep else max(0.5, 20 * self.h)
+        limit = self.stale_after
         if age > limit and not self.stale_reported:
             self.stale_reported = True
             self.diag.warn("stale_state", f"no /joint_states for {age:.2f} s: not commanding "
                            "(the sim brakes on a stale command)")
             self.diag.publish(self.diag.WARN, f"no /joint_states for {age:.2f} s",
-                              {"phase": self.ctrl.phase, "state_age": age})
+                              {"phase": self.ctrl.label, "state_age": age})
         elif age <= limit and self.stale_reported:
             self.stale_reported = False
             self.get_logger().info("/joint_states resumed")
@@ -237,65 +232,45 @@ class ControllerNode(Node):
         self.pending.discard(k)
         self.pub_cmd.publish(msg)
         self.answers[k] = msg
-        if k % 50 == 0:                 # prune now and then: a scan per step cost 0.1 ms
-            for d in (self.states, self.verdicts, self.answers):
-                for old in [j for j in d if j < k - BUFFER]:
-                    del d[old]
-        if self.ctrl.phase != self.last_phase or k % 50 == 0:
+        for buf in (self.states, self.verdicts, self.answers):
+            buf.prune(k)
+        if self.ctrl.label != self.last_phase or k % STATUS_EVERY == 0:
             self._publish_status(stamp=msg.header.stamp)
 
     def _request_brakes(self, k: int, msg: JointState) -> None:
         """Safe stop: brakes on before this step's command goes out (lockstep: before the
         sim computes the next step), so the stop is the same in every run."""
         self.brakes_called = True
-        if not self.brake_client.service_is_ready():
-            self.diag.warn("no_brakes", f"{qos.SERVICE_BRAKES} not available: holding the "
-                           "actuated joints only")
-            self._publish_answer(k, msg)
-            return
         self.pending.add(k)
-        fut = self.brake_client.call_async(SetBool.Request(data=True))
 
-        def done(f):
-            try:
-                res = f.result()
-                self.get_logger().error(f"safe stop: brakes {'on' if res.success else 'refused'}"
-                                        f": {res.message}")
-            except Exception as exc:  # noqa: BLE001 - report, never die
-                self.diag.warn("no_brakes", f"brake request failed: {exc}")
+        def done(res):
+            self.get_logger().error(f"safe stop: brakes {'on' if res.success else 'refused'}"
+                                    f": {res.message}")
             self._publish_answer(k, msg)
 
-        fut.add_done_callback(done)
+        def give_up(why):
+            self.diag.warn("no_brakes", f"no brakes ({why}): holding the actuated joints only")
+            self._publish_answer(k, msg)
+
+        # one attempt: a stop must not wait; without brakes the actuated joints still hold
+        RetryingCall(self, self.brake_client, lambda: SetBool.Request(data=True), done, give_up,
+                     retry_delay=0.0, max_attempts=1).start()
+
+    def heartbeat(self) -> None:
+        self._publish_status(force=True)
 
     def _publish_status(self, force: bool = False, stamp=None) -> None:
-        c = self.ctrl
-        changed = c.phase != self.last_phase
-        self.last_phase = c.phase
-        rr = c.replan_result
-        values = {"phase": c.phase, "cycles": c.cycles,
-                  "landed_at": c.landed_at if c.landed_at is not None else "",
-                  "driving_joint": f"joint_{c.nz + 1}" if c.nz is not None else "",
-                  "failed_joint": f"joint_{c.failed + 1}" if c.failed is not None else "",
-                  "phase1_end": c.t_phase1_end if c.t_phase1_end is not None else "",
-                  "second_failed_joint": (f"joint_{c.second_failed + 1}"
-                                          if c.second_failed is not None else ""),
-                  "brakes_requested": c.brakes_requested}
-        if c.q_desired is not None:
-            values["q_desired"] = c.q_desired
-        if rr is not None:
-            values.update({"replan_success": rr.success, "replan_reason": rr.reason,
-                           "replan_message": rr.message})
-            if rr.coupling is not None:
-                values.update({"a2bar": rr.coupling.a2bar, "a3bar": rr.coupling.a3bar,
-                               "m_bb": rr.coupling.m_bb,
-                               "qB_offset": rr.coupling.qB_offset})
+        s = self.ctrl.summary()
+        changed = s.label != self.last_phase
+        self.last_phase = s.label
+        rr = s.replan
         level = self.diag.OK
         if rr is not None and not rr.success:
             level = self.diag.ERROR
-        elif c.failed is not None:
+        elif s.failed is not None:
             level = self.diag.WARN
         if changed or force or stamp is not None:
-            self.diag.publish(level, f"phase: {c.phase}", values, stamp=stamp)
+            self.diag.publish(level, f"phase: {s.label}", summary_to_values(s), stamp=stamp)
 
 
 def main(argv=None) -> int:

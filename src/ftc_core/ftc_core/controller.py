@@ -2,20 +2,53 @@
 
 ROS-free: ``step(t, q, v)`` once per control period returns the torque to hold;
 ``on_fault(...)`` is called when the supervisor (or the offline detector) reports a failure.
+Its life is a small state machine (:class:`Phase`, :data:`TRANSITIONS`); ``summary()`` is the
+one frozen view of it that results, the node's /diagnostics and the demo all use.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 
 import numpy as np
 
 from .control import SampledPFL
 from .phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, SampledCyclePredictor,
-                     coupling_constants)
+                     coupling_constants, fit_coast)
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
-from .replan import NotRecoverable, PlanningError, always_vertical, plan_final_configuration
+from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
+                     plan_final_configuration)
 from .robot import Robot
+
+
+class Phase(enum.Enum):
+    """The controller's states; the value is the wire text (phase 2 adds its cycle label)."""
+
+    NOMINAL = "nominal"      # no failure known: the nominal motion (Fig. 2)
+    PHASE1 = "phase1"        # re-planned: actuated joints to q_A^d, reduced model (eqs. 12-16)
+    PHASE2 = "phase2"        # cycles of the driving joint walk q_B to q_B^d (eqs. 17-25)
+    LANDED = "landed"        # q_B at q_B^d within tolerance: holding the final configuration
+    HOLDING = "holding"      # no recovery possible (mode, plan): the actuated joints held
+    STOPPED = "stopped"      # a second failure: safe stop, brakes requested
+
+
+# The allowed transitions, all in one place.  LANDED -> PHASE2: a drift (model error) out of
+# the landing tolerance is taken up again by the law.
+TRANSITIONS: dict[Phase, frozenset[Phase]] = {
+    Phase.NOMINAL: frozenset({Phase.PHASE1, Phase.HOLDING}),
+    Phase.PHASE1: frozenset({Phase.PHASE2, Phase.STOPPED}),
+    Phase.PHASE2: frozenset({Phase.LANDED, Phase.STOPPED}),
+    Phase.LANDED: frozenset({Phase.PHASE2, Phase.STOPPED}),
+    Phase.HOLDING: frozenset({Phase.STOPPED}),
+    Phase.STOPPED: frozenset(),
+}
+
+PHASE2_PHASES = frozenset({Phase.PHASE2, Phase.LANDED})
+
+
+class TransitionError(RuntimeError):
+    pass
 
 
 @dataclasses.dataclass
@@ -34,7 +67,7 @@ class ControllerConfig:
     integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class ReplanResult:
     success: bool
     reason: str                      # "ok" | "unreachable" | "not_recoverable" | ...
@@ -44,19 +77,95 @@ class ReplanResult:
     coupling: Coupling | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class RecoveryPlan:
+    """A re-plan's choice: q^d (eqs. 10-11), the phase-2 driving joint and its coupling."""
+
+    final: Plan
+    driving_joint: int
+    coupling: Coupling
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSummary:
+    """What the controller is doing, frozen: results, /diagnostics and the demo read this."""
+
+    phase: Phase
+    label: str                       # wire text: "phase2 cycle 3 (coast/landing)", ...
+    n_joints: int
+    failed: int | None = None        # 0-based
+    second_failed: int | None = None
+    q_desired: np.ndarray | None = None
+    t_phase1_end: float | None = None
+    driving_joint: int | None = None
+    cycles: int = 0
+    landed_at: float | None = None
+    replan: ReplanResult | None = None
+    events: tuple[tuple[float, str], ...] = ()
+
+    @property
+    def active(self) -> np.ndarray:
+        return np.array([j for j in range(self.n_joints)
+                         if j != self.failed and j != self.second_failed])
+
+    @property
+    def brakes_requested(self) -> bool:
+        return self.phase is Phase.STOPPED
+
+
+def plan_recovery(robot: Robot, p_desired: np.ndarray, joint: int, q: np.ndarray,
+                  driving_joint: int | None = None) -> RecoveryPlan:
+    """The re-plan after a free-swinging failure of ``joint`` (0-based) at configuration q:
+    q^d with the failed axis vertical (eqs. 10-11) and the driving joint of phase 2 with the
+    most coupling authority (Appendix II).  Raises :class:`PlanningError` with the reason."""
+    cands = ([driving_joint] if driving_joint is not None else [j for j in range(joint)])
+    if not cands:
+        raise NotRecoverable(
+            f"joint_{joint + 1} cannot be recovered by this method: phase 2 needs an actuated "
+            "joint between the base and the free joint to drive it (Section 4.3)")
+    best = None
+    errors = []
+    # structurally vertical drivers (joint 1) need no extra constraint: try them first
+    cands.sort(key=lambda j: not always_vertical(robot, j))
+    for nz in cands:
+        if nz == joint:
+            raise NotRecoverable(f"phase2.driving_joint joint_{nz + 1} is the failed joint")
+        try:
+            plan = plan_final_configuration(robot, p_desired, joint, q, driving_joint=nz)
+        except PlanningError as exc:
+            errors.append(exc)
+            continue
+        c = coupling_constants(robot, plan.q_desired, joint, nz)
+        if best is None or c.ratio > best.coupling.ratio + 1e-9:
+            best = RecoveryPlan(plan, nz, c)
+        if always_vertical(robot, nz):
+            break
+    if best is None:
+        raise errors[0]
+    if best.coupling.ratio < 1e-3:
+        raise NotRecoverable(
+            f"joint_{joint + 1} has no coupling authority from joint_{best.driving_joint + 1}: "
+            f"a2bar/M_BB = {best.coupling.ratio:.2e} (the COM of the links it carries lies on "
+            "its axis; an off-axis payload would give it some)")
+    return best
+
+
 class FaultTolerantController:
     def __init__(self, robot: Robot, cfg: ControllerConfig) -> None:
         if cfg.law not in ("paper", "predictive"):
             raise ValueError(f"phase2.law must be 'paper' or 'predictive', got {cfg.law!r}")
         self.robot = robot
         self.cfg = cfg
-        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole, integral_time=cfg.integral_time, predict_substeps=1)
+        self.pfl = SampledPFL(robot, cfg.period, pole=cfg.pole, integral_time=cfg.integral_time,
+                              predict_substeps=1)
         self.n = robot.nv
         self.all = np.arange(self.n)
         self.nominal = Fig2Profile(np.asarray(cfg.q0, float), np.asarray(cfg.q_nominal_goal, float),
                                    0.0, cfg.T1)
-        self.phase = "nominal"
+        self.phase = Phase.NOMINAL
+        self.cycle_label = ""        # phase 2: "cycle 3 (coast/landing)"
         self.failed: int | None = None
+        self.second_failed: int | None = None
         self.active = self.all
         self.passive = np.zeros(0, dtype=int)
         self.profile: Profile = self.nominal
@@ -68,11 +177,36 @@ class FaultTolerantController:
         self.cycles = 0
         self.landed_at: float | None = None
         self.replan_result: ReplanResult | None = None
-        self.second_failed: int | None = None
-        self.brakes_requested = False
-        self.hold_q: np.ndarray | None = None
-        self.events: list[tuple[float, str]] = [(0.0, "nominal")]
+        self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
         self._history: list[tuple[float, float, float, bool]] = []
+
+    # ------------------------------------------------------------- the state
+    @property
+    def label(self) -> str:
+        """The phase as published: the state, and in phase 2 its cycle label."""
+        if self.phase is Phase.PHASE2 and self.cycle_label:
+            return f"phase2 {self.cycle_label}"
+        return self.phase.value
+
+    @property
+    def brakes_requested(self) -> bool:
+        return self.phase is Phase.STOPPED
+
+    def _enter(self, t: float, phase: Phase, cycle_label: str = "") -> None:
+        if phase is not self.phase and phase not in TRANSITIONS[self.phase]:
+            raise TransitionError(f"controller: {self.phase.value} -> {phase.value} is not allowed")
+        before = self.label
+        self.phase, self.cycle_label = phase, cycle_label
+        if self.label != before:
+            self.events.append((t, self.label))
+
+    def summary(self) -> ControllerSummary:
+        return ControllerSummary(
+            phase=self.phase, label=self.label, n_joints=self.n, failed=self.failed,
+            second_failed=self.second_failed,
+            q_desired=None if self.q_desired is None else self.q_desired.copy(),
+            t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
+            landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events))
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
@@ -88,8 +222,7 @@ class FaultTolerantController:
             self.second_failed = joint
             # a second free link (joint 2 or 3 of the PUMA falls under gravity) cannot be held
             # by the others: a category-1 stop -- hold, and ask the plant for its brakes
-            self.brakes_requested = True
-            return self._stop(t, q, "second_failure",
+            return self._stop(t, q, Phase.STOPPED, "second_failure",
                               f"a second actuator (joint_{joint + 1}) failed during the "
                               f"recovery from joint_{self.failed + 1}: the method recovers one "
                               "free joint; safe stop: brakes requested, actuated joints held")
@@ -97,13 +230,14 @@ class FaultTolerantController:
         self.active = np.array([j for j in self.all if j != joint])
         self.passive = np.array([joint])
         if mode != "free_swinging":
-            return self._stop(t, q, "unsupported_mode",
+            return self._stop(t, q, Phase.HOLDING, "unsupported_mode",
                               f"joint_{joint + 1} fault mode {mode!r}: the two-phase method "
                               "is for free-swinging failures; holding the actuated joints")
         try:
-            plan, nz, coupling = self._plan(joint, q)
+            rp = plan_recovery(self.robot, self.cfg.p_desired, joint, q, self.cfg.driving_joint)
         except PlanningError as exc:
-            return self._stop(t, q, exc.reason, str(exc))
+            return self._stop(t, q, Phase.HOLDING, exc.reason, str(exc))
+        plan, nz, coupling = rp.final, rp.driving_joint, rp.coupling
         self.q_desired = plan.q_desired
         self.nz = nz
         t_end = max(self.cfg.T1, t + self.cfg.phase1_min_remaining)
@@ -118,7 +252,7 @@ class FaultTolerantController:
             self.law = PredictiveLaw(coupling, qB_d, self.cfg.phase2, predictor=pred)
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
-        self._set_phase(t, "phase1")
+        self._enter(t, Phase.PHASE1)
         self.replan_result = ReplanResult(
             True, "ok",
             f"re-planned for free joint_{joint + 1}: q^d = {np.round(plan.q_desired, 4).tolist()},"
@@ -127,44 +261,9 @@ class FaultTolerantController:
             plan.q_desired, nz, coupling)
         return self.replan_result
 
-    def _plan(self, joint: int, q: np.ndarray):
-        cands = ([self.cfg.driving_joint] if self.cfg.driving_joint is not None
-                 else [j for j in range(joint)])
-        if not cands:
-            raise NotRecoverable(
-                f"joint_{joint + 1} cannot be recovered by this method: phase 2 needs an actuated "
-                "joint between the base and the free joint to drive it (Section 4.3)")
-        best = None
-        errors = []
-        # structurally vertical drivers (joint 1) need no extra constraint: try them first
-        cands.sort(key=lambda j: not always_vertical(self.robot, j))
-        for nz in cands:
-            if nz == joint:
-                raise NotRecoverable(f"phase2.driving_joint joint_{nz + 1} is the failed joint")
-            try:
-                plan = plan_final_configuration(self.robot, self.cfg.p_desired, joint, q,
-                                                driving_joint=nz)
-            except PlanningError as exc:
-                errors.append(exc)
-                continue
-            c = coupling_constants(self.robot, plan.q_desired, joint, nz)
-            if best is None or c.ratio > best[2].ratio + 1e-9:
-                best = (plan, nz, c)
-            if always_vertical(self.robot, nz):
-                break
-        if best is None:
-            raise errors[0]
-        if best[2].ratio < 1e-3:
-            raise NotRecoverable(
-                f"joint_{joint + 1} has no coupling authority from joint_{best[1] + 1}: "
-                f"a2bar/M_BB = {best[2].ratio:.2e} (the COM of the links it carries lies on "
-                "its axis; an off-axis payload would give it some)")
-        return best
-
-    def _stop(self, t, q, reason, message) -> ReplanResult:
-        self.hold_q = q.copy()
+    def _stop(self, t, q, phase: Phase, reason, message) -> ReplanResult:
         self.profile = _Hold(q[self.active].copy())
-        self._set_phase(t, "holding")
+        self._enter(t, phase)
         self.replan_result = ReplanResult(False, reason, message)
         return self.replan_result
 
@@ -176,16 +275,11 @@ class FaultTolerantController:
             return active
         return slice(None)
 
-    def _set_phase(self, t: float, phase: str) -> None:
-        if phase != self.phase:
-            self.phase = phase
-            self.events.append((t, phase))
-
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         h = self.cfg.period
-        if self.phase == "phase1" and t >= self.t_phase1_end - 1e-9:
-            self._set_phase(t, "phase2")
-        if self.phase in ("phase2", "coast", "cycle", "landed") or self.phase.startswith("phase2"):
+        if self.phase is Phase.PHASE1 and t >= self.t_phase1_end - 1e-9:
+            self._enter(t, Phase.PHASE2)
+        if self.phase in PHASE2_PHASES:
             return self._phase2_step(t, q, v)
         idx = self._idx(self.profile, self.active)
         q_r, v_r, _ = self.profile.sample(t)
@@ -218,34 +312,26 @@ class FaultTolerantController:
             if self.law.landed:
                 if self.landed_at is None:
                     self.landed_at = t
-                self._set_phase(t, "landed")
+                self._enter(t, Phase.LANDED)
             else:
-                label = "/".join(s.kind for s in self.segments)
-                self._set_phase(t, f"phase2 cycle {self.cycles} ({label})")
+                kinds = "/".join(s.kind for s in self.segments)
+                self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
         return self._hold_driving(t, q, v)
 
     def _estimate_free_state(self, t: float, qB: float, wB: float) -> tuple[float, float]:
-        """(q_B, qdot_B) at t from the samples since the driver stopped (noise averaging),
-        and the viscous decay of the free joint from a long enough coast."""
+        """(q_B, qdot_B) at t fitted over the samples since the driver stopped (averages
+        sensor noise); the fit's velocity slope is offered to the law (viscous decay)."""
         rest = []
         for s in reversed(self._history):
             if not s[3]:
                 break
-            rest.append(s)
-        rest = rest[::-1][-30:]
-        if len(rest) < 5:
+            rest.append(s[:3])
+        fit = fit_coast(rest[::-1], t)
+        if fit is None:
             return qB, wB
-        ts = np.array([r[0] for r in rest]) - t
-        qs = np.array([r[1] for r in rest])
-        ws = np.array([r[2] for r in rest])
-        A = np.column_stack([np.ones_like(ts), ts])
-        (w0, dw), *_ = np.linalg.lstsq(A, ws, rcond=None)     # qdot_B(t) ~ w0 + dw (t - t_k)
-        (q0, _), *_ = np.linalg.lstsq(A, qs - 0.5 * dw * ts**2, rcond=None)
-        pred = getattr(self.law, "predict", None)
-        if len(rest) >= 20 and abs(w0) > 1e-3 and hasattr(pred, "beta"):
-            beta = float(np.clip(-dw / w0, 0.0, 2.0))
-            pred.beta = 0.7 * pred.beta + 0.3 * beta
-        return float(q0), float(w0)
+        q0, w0, dw, n = fit
+        self.law.observe_coast(w0, dw, n)
+        return q0, w0
 
     def _hold_driving(self, t, q, v):
         h = self.cfg.period

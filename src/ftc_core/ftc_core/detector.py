@@ -10,6 +10,8 @@ to ~9e-2 N m); the commanded torque is held over the sample, so its integral is 
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import Sequence
 
 import numpy as np
 
@@ -18,11 +20,28 @@ from .robot import Robot
 
 @dataclasses.dataclass(frozen=True)
 class Detection:
+    """One isolated actuator failure: the record every layer passes on (the supervisor's
+    /ftc/fault and verdict, the controller's re-plan, the state file, result.json).
+    residual / threshold are NaN where the carrier does not hold them (the verdict)."""
+
     joint: int            # 0-based
     time: float           # sample time at which the residual tripped [s]
-    residual: float       # the residual value that tripped [N m]
-    threshold: float
-    mode: str             # classification: "free_swinging" | "torque_loss" | "locked"
+    residual: float = float("nan")   # the residual value that tripped [N m]
+    threshold: float = float("nan")
+    mode: str = "free_swinging"      # "free_swinging" | "torque_loss" | "locked"
+
+    def to_dict(self, names: Sequence[str]) -> dict:
+        return {"joint": names[self.joint], "time": float(self.time), "mode": self.mode,
+                "residual": float(self.residual), "threshold": float(self.threshold)}
+
+    @classmethod
+    def from_dict(cls, d: dict, names: Sequence[str]) -> "Detection":
+        """The inverse of :meth:`to_dict` (raises KeyError / ValueError on a bad record)."""
+        t = float(d["time"])
+        if not math.isfinite(t):
+            raise ValueError(f"detection time {t} is not finite")
+        return cls(list(names).index(d["joint"]), t, float(d.get("residual", "nan")),
+                   float(d.get("threshold", "nan")), str(d["mode"]))
 
 
 class MomentumObserver:
@@ -93,9 +112,9 @@ class FaultIsolator:
     def detection(self) -> Detection | None:
         return self.detections[0] if self.detections else None
 
-    def known(self, detection: Detection) -> bool:
-        """A failure learnt elsewhere (a restart): never report that joint again.
-        True if it was not known yet."""
+    def adopt(self, detection: Detection) -> bool:
+        """Take over a failure learnt elsewhere (a restart, another supervisor's /ftc/fault):
+        that joint is never reported again.  True if it was new to this isolator."""
         if any(d.joint == detection.joint for d in self.detections):
             return False
         self.detections.append(detection)

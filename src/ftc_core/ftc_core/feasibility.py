@@ -15,11 +15,10 @@ import sys
 
 import numpy as np
 
-from .controller import FaultTolerantController
+from . import build
+from .controller import plan_recovery
 from .params import load_for_cli
 from .replan import PlanningError, max_verticality
-from .robot import Robot
-from .scenario import controller_config, robot_config
 
 
 @dataclasses.dataclass
@@ -34,20 +33,21 @@ class Feasibility:
 
 
 def assess(p, q_current: np.ndarray | None = None) -> list[Feasibility]:
-    robot = Robot(robot_config(p, False))
+    robot = build.model_robot(p)
+    cfg = build.controller_config(p)
     q = np.array(p["scenario.q_nominal_goal"] if q_current is None else q_current, dtype=float)
     out = []
     for j in range(robot.nv):
         name = f"joint_{j + 1}"
         vertical = max_verticality(robot, j) > 1 - 1e-9
-        ctrl = FaultTolerantController(robot, controller_config(p))
         try:
-            plan, nz, c = ctrl._plan(j, q)
+            rp = plan_recovery(robot, cfg.p_desired, j, q, cfg.driving_joint)
         except PlanningError as exc:
             out.append(Feasibility(name, False, f"{exc.reason}: {exc}", vertical))
             continue
-        out.append(Feasibility(name, True, "ok", vertical, f"joint_{nz + 1}", c.ratio,
-                               [round(float(x), 6) for x in plan.q_desired]))
+        out.append(Feasibility(name, True, "ok", vertical, f"joint_{rp.driving_joint + 1}",
+                               rp.coupling.ratio,
+                               [round(float(x), 6) for x in rp.final.q_desired]))
     return out
 
 

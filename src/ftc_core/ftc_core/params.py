@@ -115,7 +115,6 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("phase2.cycle", "double", 1.0, "T: length of a phase-2 cycle [s]", _positive),
     ParamSpec("phase2.w1", "double", 2.0, "W1 of eq. 20 (paper law)", _nonneg),
     ParamSpec("phase2.w2", "double", 1.0, "W2 of eq. 20 (paper law)", _nonneg),
-    ParamSpec("phase2.epsilon", "double", 1e-3, "epsilon of Section 4.3", _positive),
     ParamSpec("phase2.law", "string", "predictive", "phase-2 law: paper or predictive",
               _one_of(("paper", "predictive"))),
     ParamSpec("phase2.driving_joint", "int", 0, "i_nz 1..6 (0: automatic)", _int_range(0, 6)),
@@ -199,6 +198,16 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
     return out
 
 
+# Parameters that were in the table and are gone, with the reason (a params file naming one
+# gets that reason, not just "unknown").
+REMOVED: dict[str, str] = {
+    "phase2.epsilon": "removed: the paper's epsilon ends the pseudospace velocity nu_nz^d of "
+                      "eq. 24; ftc realises the reduced-order model by collocated partial "
+                      "feedback linearisation (errata), which has no nu, so it never had an "
+                      "effect -- delete it from the params file",
+}
+
+
 class Params(dict):
     """name -> value, every SPECS entry present and checked."""
 
@@ -210,6 +219,8 @@ class Params(dict):
         out = Params(self)
         for k, v in values.items():
             if k not in SPEC_BY_NAME:
+                if strict and k in REMOVED:
+                    raise ParameterError(k, REMOVED[k])
                 if strict:
                     raise ParameterError(k, "unknown parameter")
                 continue
@@ -286,3 +297,25 @@ def load(path: str | None, sets: Iterable[str] = (), node_name: str | None = Non
     values.update(parse_set(sets))
     values.pop("use_sim_time", None)
     return Params.defaults().updated(values, strict=strict)
+
+
+RUNTIME_CHANGEABLE = ("fault.joint", "fault.time", "fault.mode", "fault.scale",
+                      "fault.second_joint", "fault.second_time")
+
+
+def markdown_table() -> str:
+    """The parameter table for the README, generated from SPECS (a test keeps them equal)."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return str(v).lower()
+        if isinstance(v, str):
+            return f"`{v!r}`" if v else "`''`"
+        if isinstance(v, list):
+            return "`[" + ", ".join(f"{x:g}" for x in v) + "]`"
+        return f"`{v:g}`" if isinstance(v, float) else f"`{v}`"
+    lines = ["| parameter | type | default | meaning [unit] |", "|---|---|---|---|"]
+    for s in SPECS:
+        star = " (run time, sim)" if s.name in RUNTIME_CHANGEABLE else ""
+        desc = s.description.replace("|", "\\|")
+        lines.append(f"| `{s.name}`{star} | {s.kind} | {fmt(s.default)} | {desc} |")
+    return "\n".join(lines)

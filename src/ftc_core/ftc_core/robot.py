@@ -88,6 +88,14 @@ class Robot:
         self.effort_limit = model.effortLimit.copy()
         self._lower_tri = np.tril_indices(self.nv, -1)
 
+    def with_own_data(self) -> "Robot":
+        """The same (immutable) model with a data buffer of its own: one model per role,
+        one data per user (Pinocchio's model/data split)."""
+        twin = object.__new__(Robot)
+        twin.__dict__.update(self.__dict__)
+        twin.data = self.model.createData()
+        return twin
+
     # ---------------------------------------------------------------- kinematics
     def fk(self, q: np.ndarray) -> np.ndarray:
         """Task point p = f(q) (eq. 5), world frame [m]."""

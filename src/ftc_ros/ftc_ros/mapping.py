@@ -15,6 +15,9 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
+from ftc_core.controller import ControllerSummary, Phase, ReplanResult
+from ftc_core.detector import Detection
+from ftc_core.phase2 import Coupling
 from ftc_core.puma600 import JOINT_NAMES
 
 
@@ -111,51 +114,54 @@ def clamp_effort(tau: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, list[i
     return out, [i for i in range(len(tau)) if out[i] != tau[i]]
 
 
-def fault_to_msg(joint: int, mode: str, detected_at: float, residual: float,
-                 threshold: float, names: Sequence[str] = JOINT_NAMES) -> DiagnosticStatus:
-    """/ftc/fault: ERROR, hardware_id = failed joint, values joint/mode/detected_at/residual."""
-    name = names[joint]
+def fault_to_msg(d: Detection, names: Sequence[str] = JOINT_NAMES,
+                 restored: bool = False) -> DiagnosticStatus:
+    """/ftc/fault: ERROR, hardware_id = failed joint, values joint/mode/detected_at/residual/
+    threshold (+ restored: a restarted supervisor re-offers a known failure)."""
+    name = names[d.joint]
+    values = [KeyValue(key="joint", value=name), KeyValue(key="mode", value=d.mode),
+              KeyValue(key="detected_at", value=repr(float(d.time))),
+              KeyValue(key="residual", value=repr(float(d.residual))),
+              KeyValue(key="threshold", value=repr(float(d.threshold)))]
+    if restored:
+        values.append(KeyValue(key="restored", value="true"))
     return DiagnosticStatus(
         level=DiagnosticStatus.ERROR, name="ftc_supervisor: actuator fault",
-        message=f"{name} actuator failed ({mode}) at t = {detected_at:.3f} s",
-        hardware_id=name,
-        values=[KeyValue(key="joint", value=name), KeyValue(key="mode", value=mode),
-                KeyValue(key="detected_at", value=repr(float(detected_at))),
-                KeyValue(key="residual", value=repr(float(residual))),
-                KeyValue(key="threshold", value=repr(float(threshold)))])
+        message=f"{name} actuator failed ({d.mode}) at t = {d.time:.3f} s",
+        hardware_id=name, values=values)
 
 
-def fault_from_msg(msg: DiagnosticStatus, names: Sequence[str] = JOINT_NAMES
-                   ) -> tuple[int, str, float, float]:
-    """(joint 0-based, mode, detected_at, residual) of a /ftc/fault message."""
+def fault_from_msg(msg: DiagnosticStatus, names: Sequence[str] = JOINT_NAMES) -> Detection:
+    """The Detection carried by a /ftc/fault message."""
     vals = {kv.key: kv.value for kv in msg.values}
     try:
         joint = list(names).index(vals["joint"])
         detected_at = float(vals["detected_at"])
         residual = float(vals.get("residual", "nan"))
+        threshold = float(vals.get("threshold", "nan"))
         mode = vals["mode"]
     except (KeyError, ValueError) as exc:
         raise MessageError("bad_fault", f"/ftc/fault message lacks a valid {exc}") from None
     if not math.isfinite(detected_at):
         raise MessageError("bad_fault", "/ftc/fault detected_at is not finite")
-    return joint, mode, detected_at, residual
+    return Detection(joint, detected_at, residual, threshold, mode)
 
 
 # The supervisor's per-step verdict: Header(stamp = state stamp, frame_id = text), "ok" or
 # "fault joint_5 free_swinging 2.51; fault joint_1 free_swinging 10.01" (every known failure,
 # so a controller that joins mid-run learns them from the first verdict it gets).
 VERDICT_OK = "ok"
-Fault = tuple[int, str, float]       # joint (0-based), mode, detected_at
 
 
-def verdict_to_msg(t: float, faults: Sequence[Fault] = (),
+def verdict_to_msg(t: float, faults: Sequence[Detection] = (),
                    names: Sequence[str] = JOINT_NAMES) -> Header:
-    frame = "; ".join(f"fault {names[j]} {mode} {float(t_d)!r}" for j, mode, t_d in faults)
+    frame = "; ".join(f"fault {names[d.joint]} {d.mode} {float(d.time)!r}" for d in faults)
     return Header(stamp=time_to_msg(t), frame_id=frame or VERDICT_OK)
 
 
 def verdict_from_msg(msg: Header, names: Sequence[str] = JOINT_NAMES
-                     ) -> tuple[float, list[Fault]]:
+                     ) -> tuple[float, list[Detection]]:
+    """(stamp, every known failure); residual and threshold are not carried (NaN)."""
     t = time_from_msg(msg.stamp)
     if msg.frame_id == VERDICT_OK:
         return t, []
@@ -170,8 +176,72 @@ def verdict_from_msg(msg: Header, names: Sequence[str] = JOINT_NAMES
                 raise ValueError
         except ValueError:
             raise MessageError("bad_verdict", f"unreadable verdict {msg.frame_id!r}") from None
-        out.append((list(names).index(parts[1]), parts[2], t_d))
+        out.append(Detection(list(names).index(parts[1]), t_d, mode=parts[2]))
     return t, out
+
+
+# ------------------------------------------------- the controller's status on /diagnostics
+def summary_to_values(s: ControllerSummary, names: Sequence[str] = JOINT_NAMES) -> dict:
+    """The controller's ControllerSummary as /diagnostics key/values (see summary_from_values)."""
+    def joint(j):
+        return names[j] if j is not None else ""
+    values: dict = {"phase": s.label, "cycles": s.cycles,
+                    "landed_at": s.landed_at if s.landed_at is not None else "",
+                    "driving_joint": joint(s.driving_joint), "failed_joint": joint(s.failed),
+                    "phase1_end": s.t_phase1_end if s.t_phase1_end is not None else "",
+                    "second_failed_joint": joint(s.second_failed),
+                    "brakes_requested": s.brakes_requested}
+    if s.q_desired is not None:
+        values["q_desired"] = s.q_desired
+    rr = s.replan
+    if rr is not None:
+        values.update({"replan_success": rr.success, "replan_reason": rr.reason,
+                       "replan_message": rr.message})
+        if rr.coupling is not None:
+            values.update({"a2bar": rr.coupling.a2bar, "a3bar": rr.coupling.a3bar,
+                           "m_bb": rr.coupling.m_bb, "qB_offset": rr.coupling.qB_offset})
+    return values
+
+
+def phase_of_label(label: str) -> Phase:
+    """'phase2 cycle 3 (coast)' -> Phase.PHASE2; raises MessageError for an unknown one."""
+    try:
+        return Phase(label.split(" ")[0])
+    except ValueError:
+        raise MessageError("bad_status", f"unknown controller phase {label!r}") from None
+
+
+def summary_from_values(vals: dict[str, str], names: Sequence[str] = JOINT_NAMES,
+                        events: Sequence[tuple[float, str]] = ()) -> ControllerSummary:
+    """The inverse of summary_to_values, from the text values a /diagnostics reader gets."""
+    def opt(key, conv=float):
+        v = vals.get(key, "")
+        return conv(v) if v not in ("", "None") else None
+
+    def joint(text):
+        return list(names).index(text)
+
+    rr = None
+    if "replan_success" in vals:
+        coupling = None
+        if "a2bar" in vals:
+            coupling = Coupling(float(vals["a2bar"]), float(vals["a3bar"]),
+                                float(vals.get("m_bb", vals["a3bar"])), float(vals["qB_offset"]),
+                                float("nan"), float("nan"))
+        rr = ReplanResult(vals["replan_success"] == "True", vals.get("replan_reason", ""),
+                          vals.get("replan_message", ""), coupling=coupling)
+    label = vals.get("phase", Phase.NOMINAL.value)
+    return ControllerSummary(
+        phase=phase_of_label(label), label=label, n_joints=len(names),
+        failed=opt("failed_joint", joint), second_failed=opt("second_failed_joint", joint),
+        q_desired=_floats(vals["q_desired"]) if "q_desired" in vals else None,
+        t_phase1_end=opt("phase1_end"), driving_joint=opt("driving_joint", joint),
+        cycles=int(vals.get("cycles", 0)), landed_at=opt("landed_at"), replan=rr,
+        events=tuple(events))
+
+
+def _floats(text: str) -> np.ndarray:
+    return np.array([float(x) for x in text.strip("[]").split(",") if x.strip()])
 
 
 def kv(key: str, value) -> KeyValue:

@@ -1,7 +1,8 @@
 """The supervisor's failure state on disk, so a restarted supervisor neither forgets a failure
 nor reports it twice.
 
-A record is {"faults": [...], "last_t": sim time of the last sample seen}.  It is restored only
+A record is {"faults": [Detection.to_dict(), ...], "last_t": sim time of the last sample
+seen}.  It is restored only
 into the same run: the first sample after the restart must be no older than the newest fault
 and no later than last_t + window (a new run starts again at t = 0, before its faults).
 Writes are atomic (temp file + rename): a supervisor killed mid-write leaves the old record.
@@ -9,11 +10,15 @@ Writes are atomic (temp file + rename): a supervisor killed mid-write leaves the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import tempfile
-from typing import Any
+from typing import Sequence
+
+from ftc_core.detector import Detection
+from ftc_core.puma600 import JOINT_NAMES
 
 
 def default_state_path(setting: str, environ: dict[str, str] | None = None) -> str | None:
@@ -27,18 +32,20 @@ def default_state_path(setting: str, environ: dict[str, str] | None = None) -> s
     return os.path.join(home, "ftc", f"supervisor_domain{env.get('ROS_DOMAIN_ID', '0')}.json")
 
 
-def fault_record(joint: str, mode: str, detected_at: float, residual: float,
-                 threshold: float) -> dict[str, Any]:
-    return {"joint": joint, "mode": mode, "detected_at": float(detected_at),
-            "residual": float(residual), "threshold": float(threshold)}
+@dataclasses.dataclass(frozen=True)
+class FailureState:
+    faults: tuple[Detection, ...]
+    last_t: float
 
 
-def save(path: str, faults: list[dict[str, Any]], last_t: float) -> None:
+def save(path: str, faults: Sequence[Detection], last_t: float,
+         names: Sequence[str] = JOINT_NAMES) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump({"faults": faults, "last_t": float(last_t)}, fh)
+            json.dump({"faults": [d.to_dict(names) for d in faults],
+                       "last_t": float(last_t)}, fh)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -46,27 +53,23 @@ def save(path: str, faults: list[dict[str, Any]], last_t: float) -> None:
         raise
 
 
-def load(path: str) -> dict[str, Any] | None:
+def load(path: str, names: Sequence[str] = JOINT_NAMES) -> FailureState | None:
     """The record, or None when there is none or it is unreadable (never raises)."""
     try:
         with open(path, encoding="utf-8") as fh:
             rec = json.load(fh)
-        faults = rec["faults"]
         last_t = float(rec["last_t"])
-        if not isinstance(faults, list) or not math.isfinite(last_t):
+        if not isinstance(rec["faults"], list) or not math.isfinite(last_t):
             return None
-        for f in faults:
-            if not (isinstance(f["joint"], str) and isinstance(f["mode"], str)
-                    and math.isfinite(float(f["detected_at"]))):
-                return None
-        return rec
-    except (OSError, ValueError, KeyError, TypeError):
+        faults = tuple(Detection.from_dict(f, names) for f in rec["faults"])
+        return FailureState(faults, last_t)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
 
 
-def restorable(rec: dict[str, Any] | None, t_first: float, window: float) -> bool:
+def restorable(rec: FailureState | None, t_first: float, window: float) -> bool:
     """True if ``rec`` belongs to the run whose first sample after the restart is t_first."""
-    if not rec or not rec["faults"]:
+    if not rec or not rec.faults:
         return False
-    newest = max(float(f["detected_at"]) for f in rec["faults"])
-    return newest <= t_first + 1e-9 and t_first <= float(rec["last_t"]) + window
+    newest = max(d.time for d in rec.faults)
+    return newest <= t_first + 1e-9 and t_first <= rec.last_t + window

@@ -23,6 +23,7 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 TOPIC_STATE = "/joint_states"
+TOPIC_TRUTH = "/ftc/sim/ground_truth"   # the true state, published when the sensors are noisy
 TOPIC_COMMAND = "/ftc/effort_command"
 TOPIC_FAULT = "/ftc/fault"
 TOPIC_VERDICT = "/ftc/supervisor/step"

@@ -12,6 +12,10 @@ the industrial answer to a lost controller) until commands resume; late steps ar
 A missing controller (no publisher of /ftc/effort_command) is said so on /diagnostics in
 both modes.  /ftc_sim/brakes (std_srvs/SetBool) engages the brakes until released: the
 controller's safe stop after a second failure.
+
+The plant, its faults, its sensors (``sim.noise_*``) and its brakes are ftc_core's
+SimulatedArm, the same object the offline runner steps.  With noisy sensors /joint_states
+carries the measurement and /ftc/sim/ground_truth the true state.
 """
 
 from __future__ import annotations
@@ -19,46 +23,45 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
-from ftc_core.plant import Plant
+from ftc_core import build
+from ftc_core.params import RUNTIME_CHANGEABLE
 from ftc_core.puma600 import JOINT_NAMES
-from ftc_core.robot import Robot
-from ftc_core.scenario import plant_faults, robot_config
 from ftc_ros import qos
-from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (clamp_effort, effort_command_from_msg,
-                             joint_state_to_msg, step_of, time_to_msg, verdict_from_msg)
-from ftc_ros.parameters import declare_all, runtime_validator
+from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
+                             verdict_from_msg)
+from ftc_ros.node_kit import INF, FtcNode
+from ftc_ros.parameters import runtime_validator
 from ftc_ros.runtime import run
 
-RUNTIME_PARAMS = ("fault.joint", "fault.time", "fault.mode", "fault.scale",
-                  "fault.second_joint", "fault.second_time")
+# lockstep start: the expected readers must stay matched this long before step 0 goes out,
+# so that their own side of the matching (which the sim cannot query) has completed
+START_SETTLE_S = 0.2
+# lockstep: a step that has waited this long is offered again (a lost sample, a restart)
+REOFFER_AFTER_S = 1.0
 
 
-class SimNode(Node):
+class SimNode(FtcNode):
     def __init__(self) -> None:
-        super().__init__("ftc_sim")
-        self.p = declare_all(self, RUNTIME_PARAMS)
+        super().__init__("ftc_sim", RUNTIME_CHANGEABLE)
         self.add_on_set_parameters_callback(runtime_validator(self, self.p, self._on_params))
         p = self.p
-        self.h = p["control.period"]
-        self.robot = Robot(robot_config(p, True))
-        self.plant = Plant(self.robot, np.array(p["scenario.q0"]), dt=p["sim.dt"],
-                           faults=plant_faults(p))
+        self.arm = build.simulated_arm(p)
+        self.robot = self.arm.robot
         self.n_final = int(round(p["scenario.t_final"] / self.h))
-        self.lockstep = p["sim.mode"] == "lockstep"
         self.wait_sup = p["sim.wait_for_supervisor"]
-        self.k = 0
         self.started = False
+        self.ready_since: float | None = None
+        self.t_wall0: float | None = None
+        self.last_report: tuple = ("waiting for the controller and the supervisor", None)
         self.finished = False
         self.cmds: dict[int, np.ndarray] = {}
         self.verdicts: set[int] = set()
-        self.last_cmd = np.zeros(6)
+        self.last_cmd = np.zeros(self.robot.nv)
         self.last_cmd_wall = None
         self.late_steps = 0
         self.stale_steps = 0
@@ -67,28 +70,35 @@ class SimNode(Node):
         self.last_cmd_k = -1
         self.last_progress = time.monotonic()
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
+        self.pub_truth = (None if self.arm.sensor.exact else
+                          self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE))
         self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
-        self.diag = Diagnostics(self, "ftc_sim")
         self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
         self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
         self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         else:
-            self.t_wall0 = None
             self.create_timer(self.h, self._realtime_tick)
         self.get_logger().info(
             f"ftc_sim: {p['sim.mode']}, {self.n_final} steps of {self.h * 1e3:.0f} ms, fault "
-            f"{plant_faults(p)[0].mode} on joint_{p['fault.joint']} at {p['fault.time']} s")
+            f"{self.arm.faults[0].mode} on joint_{p['fault.joint']} at {p['fault.time']} s"
+            + ("" if self.arm.sensor.exact else
+               f"; sensor noise {p['sim.noise_position']} rad, {p['sim.noise_velocity']} rad/s "
+               f"(seed {p['sim.noise_seed']})"))
 
     # ------------------------------------------------------------ parameters
+    @property
+    def k(self) -> int:
+        return self.arm.k
+
     def _on_params(self, new) -> None:
-        self.plant.faults = plant_faults(new)
-        self.get_logger().info(f"faults set at run time: {self.plant.faults}")
+        self.arm.faults = build.plant_faults(new)
+        self.get_logger().info(f"faults set at run time: {self.arm.faults}")
 
     def _on_brakes(self, request, response):
         self.brake_hold = bool(request.data)
-        self.plant.brakes_engaged = self.brake_hold
+        self.arm.brakes_engaged = self.brake_hold
         response.success = True
         response.message = (f"brakes {'engaged' if self.brake_hold else 'released'} at "
                             f"t = {self.k * self.h:.3f} s")
@@ -104,28 +114,31 @@ class SimNode(Node):
 
     # -------------------------------------------------------------- helpers
     def _publish_state(self) -> None:
-        t = self.k * self.h
-        self.pub_clock.publish(Clock(clock=time_to_msg(t)))
-        self.pub_state.publish(joint_state_to_msg(t, self.plant.q, self.plant.v,
-                                                  self.plant.applied))
+        m = self.arm.measure()        # a re-offer publishes the same reading again
+        self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
+        if self.pub_truth is not None:
+            self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort))
+        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort))
+
+    def heartbeat(self) -> None:
+        self._report(*self.last_report)
 
     def _report(self, message: str, level=None) -> None:
+        self.last_report = (message, level)
         self.diag.publish(self.diag.OK if level is None else level, message,
                           {"mode": self.p["sim.mode"], "step": self.k, "t": self.k * self.h,
                            "finished": self.finished, "late_steps": self.late_steps,
                            "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
-                           "brakes": self.plant.brakes_engaged,
+                           "brakes": self.arm.brakes_engaged,
                            "achieved_hz": self._achieved_hz()},
                           stamp=time_to_msg(self.k * self.h))
 
     def _advance(self, tau: np.ndarray) -> None:
-        tau, clamped = clamp_effort(tau, self.robot.effort_limit)
+        clamped = self.arm.step(tau)
         if clamped:
             self.clamped += 1
             self.diag.warn("clamped", f"effort beyond the actuator limits on "
-                       f"{[JOINT_NAMES[i] for i in clamped]}: clamped")
-        self.plant.step(tau, self.h)
-        self.k += 1
+                           f"{[JOINT_NAMES[i] for i in clamped]}: clamped")
         self.last_progress = time.monotonic()
         if self.k >= self.n_final:
             self.finished = True
@@ -138,35 +151,28 @@ class SimNode(Node):
 
     # ------------------------------------------------------------- inputs
     def _on_command(self, msg: JointState) -> None:
-        parsed = self.diag.parse(effort_command_from_msg, msg, "effort command")
-        if parsed is None:
+        got = self.stamped(effort_command_from_msg, msg, "effort command")
+        if got is None:
             return
-        t, tau = parsed
-        k = step_of(t, self.h)
+        k, (_, tau) = got
         if self.lockstep:
-            # lockstep: the command of the current step only (an older one is a re-send,
-            # a newer one cannot be the controller's answer)
-            if k > self.k:
-                self.diag.warn("stamp_jump", f"command stamped {t:.3f} s ahead of step "
-                               f"{self.k}: dropped")
-            elif k == self.k:
+            # lockstep: the command of the current step only (an older one is a re-send
+            # of an answer already applied, a newer one cannot be the controller's answer)
+            if k >= self.k and self.stamp_ok(k, self.k, 0, "command"):
                 self.cmds[k] = tau
                 self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
                 self._try_step()
             return
-        if k < self.last_cmd_k:
-            self.diag.warn("stamp_backwards", f"command stamped {t:.3f} s is older than the "
-                           "last one: dropped")
+        if not self.stamp_ok(k, self.last_cmd_k, INF, "command"):
             return
         self.last_cmd_k = k
         self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
 
     def _on_verdict(self, msg: Header) -> None:
-        parsed = self.diag.parse(verdict_from_msg, msg, "verdict")
-        if parsed is None:
+        got = self.stamped(verdict_from_msg, msg, "verdict")
+        if got is None:
             return
-        t, _ = parsed
-        k = step_of(t, self.h)
+        k = got[0]
         if self.lockstep and k == self.k:
             self.verdicts.add(k)
             self._try_step()
@@ -187,17 +193,21 @@ class SimNode(Node):
 
     def _lockstep_watchdog(self) -> None:
         if not self.started:
-            if self._participants_ready():
-                time.sleep(0.2)  # let the matched readers finish their own matching
+            now = time.monotonic()
+            if not self._participants_ready():
+                self.ready_since = None
+            elif self.ready_since is None:
+                self.ready_since = now
+            elif now - self.ready_since >= START_SETTLE_S:
                 self.started = True
-                self.last_progress = self.t_wall0 = time.monotonic()
+                self.last_progress = self.t_wall0 = now
                 self._publish_state()
                 self._report("started")
             return
         if self.finished:
             return
         # a lost sample or a restarted participant: offer the current state again
-        if time.monotonic() - self.last_progress > 1.0:
+        if time.monotonic() - self.last_progress > REOFFER_AFTER_S:
             self.last_progress = time.monotonic()
             missing = [n for n, ok in ((f"controller command ({self._controller_missing()})",
                                         self.k in self.cmds),
@@ -210,7 +220,7 @@ class SimNode(Node):
 
     def _achieved_hz(self) -> float:
         """Steps per wall second since step 0 (lockstep: the protocol's throughput)."""
-        t0 = getattr(self, "t_wall0", None)
+        t0 = self.t_wall0
         if t0 is None or self.k == 0:
             return 0.0
         return self.k / max(time.monotonic() - t0, 1e-9)
@@ -235,16 +245,16 @@ class SimNode(Node):
                  and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
         stale_why = None
         if fresh:
-            if self.plant.brakes_engaged and not self.brake_hold:
+            if self.arm.brakes_engaged and not self.brake_hold:
                 self.get_logger().info("commands resumed: brakes released")
-            self.plant.brakes_engaged = self.brake_hold
+            self.arm.brakes_engaged = self.brake_hold
             tau = self.last_cmd
         else:
-            if not self.plant.brakes_engaged and self.k > 0:
+            if not self.arm.brakes_engaged and self.k > 0:
                 stale_why = self._controller_missing()
                 self.diag.warn("stale_command", f"no fresh effort command ({stale_why}): brakes engaged")
-            self.plant.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
-            tau = np.zeros(6)
+            self.arm.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
+            tau = np.zeros(self.robot.nv)
         while self.k < n_due and not self.finished:
             if late:
                 self.late_steps += 1

@@ -14,44 +14,40 @@ The failure state is kept in ``supervisor.state_file``: a restarted supervisor r
 
 from __future__ import annotations
 
-
 import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from ftc_core import build
 from ftc_core.detector import Detection
 from ftc_core.puma600 import JOINT_NAMES
-from ftc_core.robot import Robot
-from ftc_core.scenario import detector_parts, robot_config
 from ftc_ros import persist, qos
-from ftc_ros.diagnostics import Diagnostics
-from ftc_ros.mapping import (effort_command_from_msg, fault_from_msg,
-                             fault_to_msg, joint_state_from_msg, kv, step_of, time_to_msg,
-                             verdict_to_msg)
-from ftc_ros.parameters import declare_all
-from ftc_ros.runtime import run, wall_timer
+from ftc_ros.mapping import (effort_command_from_msg, fault_from_msg, fault_to_msg,
+                             joint_state_from_msg, time_to_msg, verdict_to_msg)
+from ftc_ros.node_kit import HISTORY, INF, FtcNode, RetryingCall, StepBuffer
+from ftc_ros.runtime import run
+
+# /ftc_controller/replan is retried every REPLAN_RETRY_S while it is not there or answers
+# "pending", for REPLAN_MAX_ATTEMPTS attempts (5 s): a controller that needs longer is gone
+REPLAN_RETRY_S = 0.05
+REPLAN_MAX_ATTEMPTS = 100
+STATUS_EVERY = 100      # steps between status reports and state-file writes
 
 
-HISTORY = 200   # samples: the depth of the state and command streams
-
-
-class SupervisorNode(Node):
+class SupervisorNode(FtcNode):
     def __init__(self) -> None:
         super().__init__("ftc_supervisor")
-        self.p = declare_all(self)
         p = self.p
-        self.h = p["control.period"]
-        self.lockstep = p["sim.mode"] == "lockstep"
-        self.observer, self.isolator = detector_parts(p, Robot(robot_config(p, False)))
+        self.observer, self.isolator = build.detector(p, build.model_robot(p))
+        self.nv = self.observer.robot.nv
         self.states: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
-        self.cmds: dict[int, np.ndarray] = {}
+        self.cmds: StepBuffer[np.ndarray] = StepBuffer()
         self.next_k: int | None = None
-        self.last_cmd = np.zeros(6)
+        self.last_cmd = np.zeros(self.nv)
         self.newest_cmd: int | None = None
         self.stale_steps = int(math.ceil(p["sim.command_timeout"] / self.h))
         self.replan_outcome: str | None = None
@@ -59,14 +55,13 @@ class SupervisorNode(Node):
         self.restore_checked = False
         self.pub_fault = self.create_publisher(DiagnosticStatus, qos.TOPIC_FAULT, qos.FAULT)
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
-        self.diag = Diagnostics(self, "ftc_supervisor")
         self.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
         self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
         # a failure latched by another live publisher of /ftc/fault is known, not new
         self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault,
                                  qos.FAULT)
         self.replan_client = self.create_client(Trigger, qos.SERVICE_REPLAN)
-        self.verdicts: dict[int, Header] = {}
+        self.verdicts: StepBuffer[Header] = StepBuffer()
         self.get_logger().info("ftc_supervisor: momentum residual, thresholds "
                                f"{p['detector.thresholds']} N m; failure state in "
                                f"{self.state_path or '(not kept)'}")
@@ -76,12 +71,10 @@ class SupervisorNode(Node):
         return self.isolator.detection
 
     def _on_latched_fault(self, msg: DiagnosticStatus) -> None:
-        parsed = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
-        if parsed is None:
-            return
-        joint, mode, t_d, r = parsed
-        if self.isolator.known(Detection(joint, t_d, r, float("nan"), mode)):
-            self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[joint]} ({mode})")
+        d = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        if d is not None and self.isolator.adopt(d):
+            self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[d.joint]} "
+                                   f"({d.mode})")
 
     # ------------------------------------------------------------ persistence
     def _restore(self, t_first: float) -> None:
@@ -94,19 +87,12 @@ class SupervisorNode(Node):
             return
         if not persist.restorable(rec, t_first, self.p["supervisor.restore_window"]):
             self.get_logger().info(f"{self.state_path} is from another run (last sample at "
-                                   f"{rec['last_t']:.2f} s, now {t_first:.2f} s): ignored")
+                                   f"{rec.last_t:.2f} s, now {t_first:.2f} s): ignored")
             return
-        for f in rec["faults"]:
-            if f["joint"] not in JOINT_NAMES:
+        for d in rec.faults:
+            if not self.isolator.adopt(d):
                 continue
-            d = Detection(JOINT_NAMES.index(f["joint"]), float(f["detected_at"]),
-                          float(f.get("residual", float("nan"))),
-                          float(f.get("threshold", float("nan"))), f["mode"])
-            if not self.isolator.known(d):
-                continue
-            msg = fault_to_msg(d.joint, d.mode, d.time, d.residual, d.threshold)
-            msg.values.append(kv("restored", "true"))   # the same failure, not a new one
-            self.pub_fault.publish(msg)
+            self.pub_fault.publish(fault_to_msg(d, restored=True))  # the same, not a new one
             self.get_logger().warn(f"restored failure state: {JOINT_NAMES[d.joint]} ({d.mode}) "
                                    f"detected at {d.time:.3f} s -- not reported as new")
         self.replan_outcome = "restored after a supervisor restart"
@@ -115,31 +101,23 @@ class SupervisorNode(Node):
     def _save(self, t: float) -> None:
         if self.state_path is None:
             return
-        faults = [persist.fault_record(JOINT_NAMES[d.joint], d.mode, d.time, d.residual,
-                                       d.threshold) for d in self.isolator.detections]
         try:
-            persist.save(self.state_path, faults, t)
+            persist.save(self.state_path, self.isolator.detections, t)
         except OSError as exc:
             self.diag.warn("state_file", f"cannot write {self.state_path}: {exc}")
 
     def _on_command(self, msg: JointState) -> None:
-        parsed = self.diag.parse(effort_command_from_msg, msg, "effort command")
-        if parsed is None:
+        got = self.stamped(effort_command_from_msg, msg, "effort command")
+        if got is None:
             return
-        t, tau = parsed
-        j = step_of(t, self.h)
+        j, (_, tau) = got
         if self.next_k is None:
             return          # state k is judged with command k-1: none is needed before a state
-        if j > self.next_k + HISTORY:
-            # far ahead of the samples being judged (a replayed bag may run a little ahead,
-            # a live controller never does): not a command of this run
-            self.diag.warn("stamp_jump", f"command stamped {t:.3f} s is far ahead of the "
-                           f"state being judged ({self.next_k * self.h:.3f} s): dropped")
-            return
-        if j < self.next_k - 1:
-            if j not in self.cmds:
-                self.diag.warn("stamp_backwards", f"command stamped {t:.3f} s is older than "
-                               "the state being judged: dropped")
+        if j < self.next_k - 1 and j in self.cmds:
+            return          # a re-send of a command already used
+        # state k is judged with command k-1; a replayed bag may run a little ahead, a live
+        # controller never does: far ahead is not a command of this run
+        if not self.stamp_ok(j, self.next_k - 1, HISTORY + 1, "command"):
             return
         self.cmds[j] = tau
         self.last_cmd = tau
@@ -147,12 +125,10 @@ class SupervisorNode(Node):
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
-        parsed = self.diag.parse(joint_state_from_msg, msg, "/joint_states sample")
-        if parsed is None:
+        got = self.stamped(joint_state_from_msg, msg, "/joint_states sample")
+        if got is None:
             return
-        t, q, v, _ = parsed
-        k = step_of(t, self.h)
-        t = k * self.h                   # the exact sample time, as the offline runner uses
+        k, (t, q, v, _) = got
         if k in self.verdicts:               # a re-send: repeat the verdict
             self.pub_verdict.publish(self.verdicts[k])
             return
@@ -160,15 +136,11 @@ class SupervisorNode(Node):
             self._restore(t)
         if self.next_k is None:
             self.next_k = k
-        if k < self.next_k:
-            self.diag.warn("stamp_backwards", f"state stamp {t:.3f} s already processed")
-            return
-        if self.lockstep and k > self.next_k + HISTORY:
-            self.diag.warn("stamp_jump", f"state stamp {t:.3f} s jumps far ahead of "
-                           f"{self.next_k * self.h:.3f} s: dropped")
+        # lockstep (or a replay): states wait for their commands, as deep as the history
+        if not self.stamp_ok(k, self.next_k, HISTORY if self.lockstep else INF, "state"):
             return
         if not self.lockstep and k > self.next_k and self.next_k not in self.states:
-            self.diag.warn("stamp_jump", f"{k - self.next_k} samples missing before "
+            self.diag.warn("samples_missing", f"{k - self.next_k} samples missing before "
                            f"{t:.3f} s: going on from there")
             self.next_k = k
         self.states[k] = (t, q, v)
@@ -182,7 +154,7 @@ class SupervisorNode(Node):
             # (sim.command_timeout), whose torque the residual would read as a failure
             t, _, _ = self.states.pop(k)
             self.observer.reset()
-            return t, np.zeros(6), None
+            return t, np.zeros(self.nv), None
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
             if not self.lockstep:
                 # realtime: the sim itself holds the last command it got
@@ -202,10 +174,10 @@ class SupervisorNode(Node):
                 self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
                                f"restarted at {t:.3f} s, not judged with a guessed torque")
                 self.observer.reset()
-                self.observer.update(t, q, v, np.zeros(6))
-                return t, np.zeros(6), None
+                self.observer.update(t, q, v, np.zeros(self.nv))
+                return t, np.zeros(self.nv), None
         else:
-            tau_prev = self.cmds.get(k - 1, np.zeros(6))
+            tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
         t, q, v = self.states.pop(k)
         r = self.observer.update(t, q, v, tau_prev)
         return t, r, self.isolator.update(t, r, tau_prev)
@@ -219,59 +191,25 @@ class SupervisorNode(Node):
             t, r, d = judged
             if d is not None:
                 self._save(t)
-                self.pub_fault.publish(fault_to_msg(d.joint, d.mode, d.time, d.residual,
-                                                    d.threshold))
+                self.pub_fault.publish(fault_to_msg(d))
                 self.get_logger().error(
                     f"actuator failure: {JOINT_NAMES[d.joint]} ({d.mode}) at t = {d.time:.3f} s,"
                     f" residual {d.residual:.3e} N m > {d.threshold:.1e}")
                 self._publish_status(stamp=time_to_msg(t))
-            verdict = verdict_to_msg(t, [(x.joint, x.mode, x.time)
-                                         for x in self.isolator.detections])
+            verdict = verdict_to_msg(t, self.isolator.detections)
             self.pub_verdict.publish(verdict)
             self.verdicts[k] = verdict
             if d is not None:
                 self._request_replan()
-            if k % 50 == 0:             # prune now and then, not a scan per step
-                for old in [j for j in self.verdicts if j < k - HISTORY]:
-                    del self.verdicts[old]
-                for old in [j for j in self.cmds if j < k - HISTORY]:
-                    del self.cmds[old]
+            self.verdicts.prune(k)
+            self.cmds.prune(k)
             self.next_k = k + 1
-            if k % 100 == 0:
+            if k % STATUS_EVERY == 0:
                 self._publish_status(stamp=time_to_msg(t), residual=r)
                 self._save(t)
 
-    def _retry(self, delay: float, attempt: int) -> None:
-        timer = None
-
-        def fire():
-            timer.cancel()
-            self.destroy_timer(timer)
-            self._request_replan(attempt)
-
-        timer = wall_timer(self, delay, fire)
-
-    def _request_replan(self, attempt: int = 0) -> None:
-        if attempt > 100:
-            self.replan_outcome = "failed: /ftc_controller/replan did not answer"
-            self.get_logger().error(self.replan_outcome)
-            self._publish_status()
-            return
-        if not self.replan_client.service_is_ready():
-            self._retry(0.05, attempt + 1)
-            return
-        future = self.replan_client.call_async(Trigger.Request())
-
-        def done(fut):
-            try:
-                res = fut.result()
-            except Exception as exc:  # noqa: BLE001 - report, never die
-                self.get_logger().error(f"replan call failed: {exc}")
-                self._retry(0.1, attempt + 1)
-                return
-            if not res.success and res.message.startswith("pending"):
-                self._retry(0.05, attempt + 1)
-                return
+    def _request_replan(self) -> None:
+        def done(res):
             self.replan_outcome = ("success: " if res.success else "failed: ") + res.message
             # (one call site per severity: rclpy refuses to change it between calls)
             if res.success:
@@ -280,7 +218,19 @@ class SupervisorNode(Node):
                 self.get_logger().error(f"re-plan {self.replan_outcome}")
             self._publish_status()
 
-        future.add_done_callback(done)
+        def give_up(why):
+            self.replan_outcome = f"failed: {why}"
+            self.get_logger().error(self.replan_outcome)
+            self._publish_status()
+
+        # "pending": the controller has not got the state at detected_at yet
+        RetryingCall(self, self.replan_client, Trigger.Request, done, give_up,
+                     retry_delay=REPLAN_RETRY_S, max_attempts=REPLAN_MAX_ATTEMPTS,
+                     retry_if=lambda res: not res.success and res.message.startswith("pending")
+                     ).start()
+
+    def heartbeat(self) -> None:
+        self._publish_status()
 
     def _publish_status(self, stamp=None, residual=None) -> None:
         dets = self.isolator.detections

@@ -8,6 +8,8 @@ import os
 import sys
 import time
 
+from .. import qos
+from ..collect import Collector, report
 from .reader import Bag, BagError, read_bag
 from .schema import SchemaError, message_class, qos_from_yaml
 
@@ -81,11 +83,10 @@ def bag_main(argv: list[str] | None = None) -> int:
 def collect(bag: Bag):
     """Deserialize the bag into the same Collector the live monitor fills."""
     from rclpy.serialization import deserialize_message
-    from ftc_ros.demo import Collector
-    from ftc_ros.mapping import MessageError
     c = Collector()
-    handlers = {"/joint_states": c.on_state, "/ftc/effort_command": c.on_cmd,
-                "/ftc/fault": c.on_fault, "/diagnostics": c.on_diag}
+    handlers = {qos.TOPIC_STATE: c.on_state, qos.TOPIC_TRUTH: c.on_truth,
+                qos.TOPIC_COMMAND: c.on_cmd, qos.TOPIC_FAULT: c.on_fault,
+                qos.TOPIC_DIAGNOSTICS: c.on_diag}
     classes = {}
     bad = 0
     for m in bag.messages:
@@ -97,7 +98,7 @@ def collect(bag: Bag):
         cls = classes.get(tname) or classes.setdefault(tname, message_class(tname))
         try:
             h(deserialize_message(m.data, cls))
-        except (MessageError, Exception):  # noqa: BLE001 - a bad sample is counted, not fatal
+        except Exception:  # noqa: BLE001 - a bad sample is counted, not fatal
             bad += 1
     return c, bad
 
@@ -137,7 +138,6 @@ def report_main(argv: list[str] | None = None) -> int:
         return _fail("ftc_report", str(exc))
     if not coll.states:
         return _fail("ftc_report", f"{args.bag}: no readable /joint_states message")
-    from ftc_ros.demo import report
     from ftc_core.cli import result_table
     res, traj = report(p, coll)
     res["source"] = os.path.abspath(args.bag)

@@ -27,6 +27,5 @@
       cycle: 1.0           # T
       w1: 2.0
       w2: 1.0
-      epsilon: 0.001
       law: predictive      # or: paper (eqs. 17-23 as written; does not converge)
       driving_joint: 0     # 0: automatic (joint_1 here)

@@ -1,0 +1,122 @@
+"""The simulated arm: plant, actuator faults, sensors and brakes behind one object.
+
+Both runners step the same :class:`SimulatedArm` -- the offline ``run_offline`` and the
+``ftc_sim`` node -- so a run over DDS and a run in one process see the same measurements
+(same noise draws from the same seed) and the same plant.  Time is sampled: step k is at
+t = k * period; ``step(tau)`` holds tau for one period (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .plant import Fault, Plant
+from .robot import Robot
+
+
+class SensorModel:
+    """Joint encoders and tachometers: the true state plus white Gaussian noise
+    (``sim.noise_position`` [rad], ``sim.noise_velocity`` [rad/s]) from ``sim.noise_seed``."""
+
+    def __init__(self, noise_position: float = 0.0, noise_velocity: float = 0.0,
+                 seed: int = 0) -> None:
+        if noise_position < 0 or noise_velocity < 0:
+            raise ValueError("sensor noise must be >= 0")
+        self.sq, self.sv = float(noise_position), float(noise_velocity)
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def exact(self) -> bool:
+        return not (self.sq or self.sv)
+
+    def read(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One reading; each call draws new noise (position first, then velocity)."""
+        q_m, v_m = q.copy(), v.copy()
+        n = len(q)
+        if self.sq:
+            q_m += self.rng.normal(0, self.sq, n)
+        if self.sv:
+            v_m += self.rng.normal(0, self.sv, n)
+        return q_m, v_m
+
+
+@dataclasses.dataclass(frozen=True)
+class Measurement:
+    """What the sensors report at step k (effort: the torque the actuators really applied
+    over the last sub-step, as a joint-torque sensor would)."""
+
+    k: int
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    effort: np.ndarray
+
+
+class SimulatedArm:
+    """The plant a controller commands: ``measure()``, then ``step(tau)``."""
+
+    def __init__(self, robot: Robot, q0: np.ndarray, dt: float, period: float,
+                 faults: list[Fault] | None = None, sensor: SensorModel | None = None) -> None:
+        if period <= 0:
+            raise ValueError("control.period must be > 0")
+        self.robot = robot
+        self.period = period
+        self.plant = Plant(robot, q0, dt=dt, faults=faults)
+        self.sensor = sensor or SensorModel()
+        self.k = 0
+        self._measured: Measurement | None = None
+
+    @property
+    def t(self) -> float:
+        return self.k * self.period
+
+    @property
+    def q(self) -> np.ndarray:
+        """The true joint positions (what results are judged on)."""
+        return self.plant.q
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.plant.v
+
+    @property
+    def applied(self) -> np.ndarray:
+        return self.plant.applied
+
+    @property
+    def faults(self) -> list[Fault]:
+        return self.plant.faults
+
+    @faults.setter
+    def faults(self, faults: list[Fault]) -> None:
+        self.plant.faults = list(faults)
+
+    @property
+    def brakes_engaged(self) -> bool:
+        return self.plant.brakes_engaged
+
+    @brakes_engaged.setter
+    def brakes_engaged(self, on: bool) -> None:
+        self.plant.brakes_engaged = bool(on)
+
+    def measure(self) -> Measurement:
+        """The sensors' reading of step k; asking again (a re-send) gives the same reading."""
+        if self._measured is None or self._measured.k != self.k:
+            q_m, v_m = self.sensor.read(self.plant.q, self.plant.v)
+            self._measured = Measurement(self.k, self.t, q_m, v_m, self.plant.applied.copy())
+        return self._measured
+
+    def actuator_output(self, tau: np.ndarray) -> np.ndarray:
+        """The torque the actuators give for command tau at the current step."""
+        return self.plant.actuator_output(tau, self.t)
+
+    def step(self, tau: np.ndarray) -> list[int]:
+        """Hold tau for one period; returns the joints whose command was beyond the limits
+        (the actuators saturate: the plant applies the limit)."""
+        lim = self.robot.effort_limit
+        clamped = [i for i in range(len(tau)) if not -lim[i] <= tau[i] <= lim[i]]
+        self.plant.step(tau, self.period)
+        self.k += 1
+        return clamped

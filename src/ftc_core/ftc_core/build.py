@@ -1,0 +1,91 @@
+"""Build the core objects from the parameter table: one place for the runners and the nodes.
+
+Each role gets its model once: the plant's arm is the truth (friction, the real payload),
+the controller's and the supervisor's is the model (maybe wrong, ``model.mass_scale``).
+Users of the same model share its immutable ``pin.Model`` and get their own ``pin.Data``
+(:meth:`Robot.with_own_data`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arm import SensorModel, SimulatedArm
+from .controller import ControllerConfig, FaultTolerantController
+from .detector import FaultIsolator, MomentumObserver
+from .params import Params
+from .phase2 import Phase2Config
+from .plant import Fault
+from .robot import Robot, RobotConfig
+
+
+def robot_config(p: Params, for_plant: bool) -> RobotConfig:
+    """Robot for the plant (the truth) or for the controller (its model, maybe wrong)."""
+    n = 6
+    kw = dict(tool_offset=p["robot.tool_offset"], tool_mass=p["robot.tool_mass"],
+              tool_com=tuple(p["robot.tool_com"]) if len(p["robot.tool_com"]) == 3 else None,
+              armature=p["robot.armature"])
+    if for_plant:
+        kw.update(viscous=tuple(p["robot.viscous"]) if p["robot.viscous"] else (0.0,) * n,
+                  coulomb=tuple(p["robot.coulomb"]) if p["robot.coulomb"] else (0.0,) * n)
+    else:
+        s = p["model.mass_scale"]
+        if s:
+            kw.update(mass_scale=tuple(s), inertia_scale=tuple(s))
+    return RobotConfig(**kw)
+
+
+def plant_robot(p: Params) -> Robot:
+    """The true arm (what the sim integrates and the results are judged on)."""
+    return Robot(robot_config(p, for_plant=True))
+
+
+def model_robot(p: Params) -> Robot:
+    """The arm as the controller and the supervisor believe it is."""
+    return Robot(robot_config(p, for_plant=False))
+
+
+def controller_config(p: Params) -> ControllerConfig:
+    dj = p["phase2.driving_joint"]
+    return ControllerConfig(
+        q0=np.array(p["scenario.q0"]), q_nominal_goal=np.array(p["scenario.q_nominal_goal"]),
+        p_desired=np.array(p["scenario.p_desired"]), period=p["control.period"],
+        T1=p["phase1.duration"], phase1_min_remaining=p["phase1.min_remaining"],
+        phase2=Phase2Config(T=p["phase2.cycle"], w1=p["phase2.w1"], w2=p["phase2.w2"],
+                            v_max=p["phase2.max_velocity"],
+                            approach_velocity=p["phase2.approach_velocity"]),
+        law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
+        pole=p["control.pole"], integral_time=p["control.integral_time"])
+
+
+def controller(p: Params, model: Robot) -> FaultTolerantController:
+    return FaultTolerantController(model.with_own_data(), controller_config(p))
+
+
+def detector(p: Params, model: Robot) -> tuple[MomentumObserver, FaultIsolator]:
+    """The supervisor's momentum observer and isolator (on the model, not the truth)."""
+    th = np.array(p["detector.thresholds"], dtype=float)
+    return (MomentumObserver(model.with_own_data(), p["detector.gain"]),
+            FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"]))
+
+
+def plant_faults(p: Params) -> list[Fault]:
+    """The faults the plant gets from ``fault.*`` (the first, and an optional second)."""
+    out = [Fault(joint=p["fault.joint"] - 1, time=p["fault.time"],
+                 mode=p["fault.mode"] if p["fault.joint"] > 0 else "none",
+                 scale=p["fault.scale"])]
+    if p["fault.second_joint"] > 0:
+        out.append(Fault(joint=p["fault.second_joint"] - 1, time=p["fault.second_time"],
+                         mode="free_swinging"))
+    return out
+
+
+def sensor_model(p: Params) -> SensorModel:
+    return SensorModel(p["sim.noise_position"], p["sim.noise_velocity"], p["sim.noise_seed"])
+
+
+def simulated_arm(p: Params, robot: Robot | None = None) -> SimulatedArm:
+    """The plant, its faults and its sensors, as the sim node and the offline runner use it."""
+    return SimulatedArm(robot or plant_robot(p), np.array(p["scenario.q0"]),
+                        dt=p["sim.dt"], period=p["control.period"], faults=plant_faults(p),
+                        sensor=sensor_model(p))

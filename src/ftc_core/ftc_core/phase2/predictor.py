@@ -1,0 +1,168 @@
+"""The one-cycle predictor of the predictive phase-2 law, and what it learns on line.
+
+The predictor maps a decision state (q_B, qdot_B), a coast tau and a peak driving velocity v
+to (q_B, qdot_B) one cycle later (the 2R reduction, eq. 27).  Two corrections are learnt
+from the run itself: the coupling gain (model error makes every cycle change qdot_B by some
+percent more or less than predicted) and the viscous decay of the free joint (unmodelled
+friction, measured over a coast).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..profiles import cyclic_profile
+from .coupling import Coupling, cycle_map_2r, rk4_free
+
+
+@dataclasses.dataclass(frozen=True)
+class LearningTuning:
+    """The on-line learning's constants, each with its reason."""
+
+    # a cycle whose predicted effect on qdot_B is below this [rad/s] says nothing of the gain
+    min_predicted_change: float = 1e-3
+    # new gain = (1 - w) old + w measured: one noisy cycle moves it half way, not all the way
+    gain_filter: float = 0.5
+    # the model is off by tens of percent at most: a measured gain outside this is an outlier
+    gain_bounds: tuple[float, float] = (0.5, 2.0)
+    # decay from a coast of at least this many samples (a shorter fit is noise)
+    decay_min_samples: int = 20
+    # ... while the link moves faster than this [rad/s] (-dw/w of a crawl is noise)
+    decay_min_velocity: float = 1e-3
+    decay_filter: float = 0.3
+    decay_bounds: tuple[float, float] = (0.0, 2.0)
+    # the free state at a decision is fitted over at most this many samples at rest ...
+    fit_max_samples: int = 30
+    # ... and at least this many (fewer: the raw sample is used)
+    fit_min_samples: int = 5
+
+
+LEARNING = LearningTuning()
+
+
+def fit_coast(samples: list[tuple[float, float, float]], t: float,
+              tuning: LearningTuning = LEARNING) -> tuple[float, float, float, int] | None:
+    """Fit (q_B, qdot_B) at t and the velocity slope from (t_i, q_i, w_i) samples of a coast
+    (driving joint at rest): qdot_B(t) ~ w0 + dw (t - t_k), q_B ~ q0 + w0 s + dw s^2 / 2.
+    Averages out sensor noise.  None when there are too few samples."""
+    rest = samples[-tuning.fit_max_samples:]
+    if len(rest) < tuning.fit_min_samples:
+        return None
+    ts = np.array([r[0] for r in rest]) - t
+    qs = np.array([r[1] for r in rest])
+    ws = np.array([r[2] for r in rest])
+    A = np.column_stack([np.ones_like(ts), ts])
+    (w0, dw), *_ = np.linalg.lstsq(A, ws, rcond=None)
+    (q0, _), *_ = np.linalg.lstsq(A, qs - 0.5 * dw * ts**2, rcond=None)
+    return float(q0), float(w0), float(dw), len(rest)
+
+
+class CyclePredictor:
+    """Interface: ``predictor(qB, wB, v, tau) -> (q_B, qdot_B)`` after coast tau + one cycle."""
+
+    learns = False
+
+    def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def learn_gain(self, w_coast: float, w_pred: float, w_meas: float) -> None:
+        """The cycle just driven was predicted to end at w_pred (w_coast without it)."""
+
+    def learn_decay(self, w0: float, dw: float, n_samples: int) -> None:
+        """A coast measured qdot_B ~ w0 with slope dw over n_samples."""
+
+
+class ContinuousCyclePredictor(CyclePredictor):
+    """Continuous-profile prediction (no sampling): coast tau, then one Fig. 3 cycle."""
+
+    def __init__(self, coupling: Coupling, T: float) -> None:
+        self.c, self.T = coupling, T
+
+    def __call__(self, qB, wB, v, tau=0.0):
+        return cycle_map_2r(self.c, qB + wB * tau, wB, v, self.T)
+
+
+class SampledCyclePredictor(CyclePredictor):
+    """Exact one-cycle map of the 2R reduction *as the sampled controller will drive it*.
+
+    The driving joint does not follow Fig. 3 exactly: the ZOH controller realises a constant
+    acceleration per sample, a_k = mean ref accel - k1 e_k - k2 de_k, and a cycle that starts
+    between samples is seen one sample late.  Simulating that discrete drive (and the 2R
+    passive row, eq. 27, under it) removes the ~1% bias of the continuous-profile map.
+    """
+
+    learns = True
+
+    def __init__(self, coupling: Coupling, T: float, period: float, k1: float, k2: float,
+                 substeps: int = 2, tuning: LearningTuning = LEARNING) -> None:
+        self.c, self.T, self.h, self.k1, self.k2 = coupling, T, period, k1, k2
+        self.substeps = substeps
+        self.tuning = tuning
+        self.beta = 0.0   # viscous decay of the free joint, estimated on line from coasts
+        self.gain = 1.0   # measured / modelled coupling, estimated on line from each cycle
+
+    def learn_gain(self, w_coast: float, w_pred: float, w_meas: float) -> None:
+        """A model off by some percent of the masses makes every cycle change qdot_B by
+        that much more or less than predicted: measure the ratio and use it from then on
+        (a filtered, bounded estimate; no change while the predicted effect is small)."""
+        tn = self.tuning
+        d_pred = w_pred - w_coast
+        if abs(d_pred) < tn.min_predicted_change:
+            return
+        g_meas = self.gain * (w_meas - w_coast) / d_pred
+        if not math.isfinite(g_meas):
+            return
+        a = tn.gain_filter
+        self.gain = float(np.clip((1 - a) * self.gain + a * g_meas, *tn.gain_bounds))
+
+    def learn_decay(self, w0: float, dw: float, n_samples: int) -> None:
+        """Viscous decay beta = -dw / w0 of a long enough coast, filtered and bounded."""
+        tn = self.tuning
+        if n_samples < tn.decay_min_samples or abs(w0) <= tn.decay_min_velocity:
+            return
+        beta = float(np.clip(-dw / w0, *tn.decay_bounds))
+        a = tn.decay_filter
+        self.beta = (1 - a) * self.beta + a * beta
+
+    def _coast(self, q: float, w: float, t: float) -> tuple[float, float]:
+        if self.beta <= 1e-9:
+            return q + w * t, w
+        e = math.exp(-self.beta * t)
+        return q + w * (1 - e) / self.beta, w * e
+
+    def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0):
+        """State (q_B, qdot_B) at the first sample >= tau + T after a decision at sample 0."""
+        h, T = self.h, self.T
+        k_start = int(math.floor(tau / h + 1e-9))
+        n_end = int(math.ceil((tau + T) / h - 1e-9))
+        q, w = self._coast(qB, wB, k_start * h)             # coast: no coupling torque
+        if v == 0.0:
+            return self._coast(qB, wB, n_end * h)
+        x = xd = 0.0                                         # drive displacement from q^d
+        m = self.substeps
+        hs = h / m
+
+        def ref(t):
+            s = t - tau
+            if s <= 0.0 or s >= T:
+                return 0.0, 0.0
+            xr, vr, _ = cyclic_profile(s, v, T)
+            return xr, vr
+
+        f = self.c.passive_accel
+        if self.gain != 1.0:
+            g, f0 = self.gain, f
+            f = lambda q_, v1, a1: g * f0(q_, v1, a1)   # noqa: E731
+        xr0, vr0 = ref(k_start * h)
+        for k in range(k_start, n_end):
+            xr1, vr1 = ref((k + 1) * h)
+            a = (vr1 - vr0) / h - self.k1 * (x - xr0) - self.k2 * (xd - vr0)
+            for i in range(m):
+                q, w = rk4_free(f, q, w, xd + a * i * hs, a, hs, self.beta)
+            x += xd * h + 0.5 * a * h * h
+            xd += a * h
+            xr0, vr0 = xr1, vr1
+        return q, w

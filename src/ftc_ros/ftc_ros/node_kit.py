@@ -1,0 +1,142 @@
+"""What the three nodes share: setup, parse-and-step, the stamp rule, step buffers, retried
+service calls.  One helper each, so the nodes stay thin adapters over ftc_core."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Generic, TypeVar
+
+from rclpy.node import Node
+
+from . import qos
+from .diagnostics import Diagnostics
+from .mapping import step_of
+from .parameters import declare_all
+from .runtime import wall_timer
+
+# samples a node keeps per stream: as deep as the streams' QoS history, so anything the
+# middleware can still deliver late has a place to land
+HISTORY = qos.STATE.depth
+PRUNE_EVERY = 50        # steps between prunes (a scan per step cost 0.1 ms)
+# every node also reports its status on /diagnostics this often (wall clock), as
+# diagnostic_updater does: a reader that matched late, or a run that stopped, still sees it
+HEARTBEAT_S = 1.0
+
+T = TypeVar("T")
+
+
+class FtcNode(Node):
+    """A node with ftc's parameter table declared (``self.p``), its control period
+    (``self.h``), its time mode (``self.lockstep``) and its /diagnostics (``self.diag``)."""
+
+    def __init__(self, name: str, runtime_params: tuple[str, ...] = ()) -> None:
+        super().__init__(name)
+        self.p = declare_all(self, runtime_params)
+        self.h: float = self.p["control.period"]
+        self.lockstep: bool = self.p["sim.mode"] == "lockstep"
+        self.diag = Diagnostics(self, name)
+        wall_timer(self, HEARTBEAT_S, self.heartbeat)
+
+    def heartbeat(self) -> None:
+        """Publish the node's status on /diagnostics (each node says what its status is)."""
+
+    def stamped(self, from_msg, msg, what: str):
+        """Parse msg; (k, fields) with the stamp replaced by the exact sample time k * h (what
+        the offline runner uses), or None after counting and logging why it was dropped."""
+        parsed = self.diag.parse(from_msg, msg, what)
+        if parsed is None:
+            return None
+        if isinstance(parsed, tuple):
+            k = step_of(parsed[0], self.h)
+            return k, (k * self.h,) + parsed[1:]
+        k = step_of(parsed.time, self.h)
+        return k, parsed
+
+    def stamp_ok(self, k: int, expected: int, ahead: float, what: str) -> bool:
+        """The stamp rule, the same in every node: see :func:`stamp_problem`.  A bad stamp is
+        counted on /diagnostics and logged; True if the sample may be used."""
+        problem = stamp_problem(k, expected, ahead)
+        if problem is None:
+            return True
+        where = "older than" if problem == "stamp_backwards" else "too far ahead of"
+        self.diag.warn(problem, f"{what} stamped {k * self.h:.3f} s is {where} step "
+                       f"{expected} ({expected * self.h:.3f} s): dropped")
+        return False
+
+
+def stamp_problem(k: int, expected: int, ahead: float) -> str | None:
+    """A sample of step k, where ``expected`` is the next step the node needs and it can hold
+    ``ahead`` steps beyond it: ``stamp_backwards`` if k < expected, ``stamp_jump`` if
+    k > expected + ahead (not this run's, or from a clock that jumped), else None."""
+    if k < expected:
+        return "stamp_backwards"
+    if k > expected + ahead:
+        return "stamp_jump"
+    return None
+
+
+class StepBuffer(dict, Generic[T]):
+    """step -> sample, pruned now and then to the last ``depth`` steps."""
+
+    def __init__(self, depth: int = HISTORY) -> None:
+        super().__init__()
+        self.depth = depth
+
+    def prune(self, k: int) -> None:
+        if k % PRUNE_EVERY:
+            return
+        for old in [j for j in self if j < k - self.depth]:
+            del self[old]
+
+
+class RetryingCall:
+    """Call a service, retrying while it is not there yet, the call fails, or the answer says
+    to retry (``retry_if``); gives up after ``max_attempts`` (``on_give_up``)."""
+
+    def __init__(self, node: Node, client, make_request: Callable[[], object],
+                 on_result: Callable[[object], None], on_give_up: Callable[[str], None],
+                 retry_delay: float, max_attempts: int,
+                 retry_if: Callable[[object], bool] = lambda res: False) -> None:
+        self.node, self.client = node, client
+        self.make_request, self.on_result, self.on_give_up = make_request, on_result, on_give_up
+        self.retry_delay, self.max_attempts, self.retry_if = retry_delay, max_attempts, retry_if
+        self.attempts = 0
+
+    def start(self) -> None:
+        self.attempts += 1
+        if self.attempts > self.max_attempts:
+            self.on_give_up(f"{self.client.srv_name} did not answer after "
+                            f"{self.max_attempts} attempts")
+            return
+        if not self.client.service_is_ready():
+            self._later()
+            return
+        self.client.call_async(self.make_request()).add_done_callback(self._done)
+
+    def _done(self, fut) -> None:
+        try:
+            res = fut.result()
+        except Exception as exc:  # noqa: BLE001 - report, never die
+            self.node.get_logger().error(f"{self.client.srv_name} call failed: {exc}")
+            self._later()
+            return
+        if self.retry_if(res):
+            self._later()
+            return
+        self.on_result(res)
+
+    def _later(self) -> None:
+        if self.attempts >= self.max_attempts:
+            self.start()            # gives up
+            return
+        timer = None
+
+        def fire():
+            timer.cancel()
+            self.node.destroy_timer(timer)
+            self.start()
+
+        timer = wall_timer(self.node, self.retry_delay, fire)
+
+
+INF = math.inf

@@ -1,0 +1,72 @@
+"""The controller's state machine, its summary, and the pure node helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core import build
+from ftc_core.controller import TRANSITIONS, Phase, TransitionError
+from ftc_core.params import ParameterError, load
+
+
+def test_every_transition_of_a_run_is_in_the_table(paper_run):
+    s = paper_run.controller.summary()
+    phases = [Phase(label.split(" ")[0]) for _, label in s.events]
+    assert phases[0] is Phase.NOMINAL and phases[-1] is Phase.LANDED
+    for a, b in zip(phases, phases[1:]):
+        assert a is b or b in TRANSITIONS[a], (a, b)
+    # the wire label keeps the cycle apart from the state
+    assert any(label.startswith("phase2 cycle") for _, label in s.events)
+    assert s.phase is Phase.LANDED and s.label == "landed" and not s.brakes_requested
+
+
+def test_a_transition_outside_the_table_is_refused(paper_params):
+    ctrl = build.controller(paper_params, build.model_robot(paper_params))
+    with pytest.raises(TransitionError):
+        ctrl._enter(0.0, Phase.LANDED)          # nominal -> landed skips the recovery
+    assert ctrl.phase is Phase.NOMINAL
+
+
+def test_summary_is_frozen_and_a_copy(paper_run):
+    s = paper_run.controller.summary()
+    with pytest.raises(AttributeError):
+        s.cycles = 0
+    s.q_desired[0] += 1.0                       # the controller's own q^d is untouched
+    assert paper_run.controller.q_desired[0] != s.q_desired[0]
+
+
+def test_roles_share_one_model_and_own_their_data(paper_params):
+    model = build.model_robot(paper_params)
+    ctrl = build.controller(paper_params, model)
+    obs, _ = build.detector(paper_params, model)
+    assert ctrl.robot.model is model.model and obs.robot.model is model.model
+    assert ctrl.robot.data is not model.data and obs.robot.data is not ctrl.robot.data
+
+
+def test_a_removed_parameter_says_why():
+    with pytest.raises(ParameterError) as exc:
+        load(None, ["phase2.epsilon=0.001"])
+    assert "removed" in str(exc.value) and "eq. 24" in str(exc.value)
+
+
+def test_the_stamp_rule_and_step_buffers():
+    from ftc_ros.node_kit import PRUNE_EVERY, StepBuffer, stamp_problem
+    assert stamp_problem(4, 5, 0) == "stamp_backwards"
+    assert stamp_problem(5, 5, 0) is None
+    assert stamp_problem(6, 5, 0) == "stamp_jump"
+    assert stamp_problem(205, 5, 200) is None and stamp_problem(206, 5, 200) == "stamp_jump"
+    buf = StepBuffer(depth=10)
+    for k in range(PRUNE_EVERY + 1):
+        buf[k] = k
+        buf.prune(k)
+    assert min(buf) == PRUNE_EVERY - 10 and max(buf) == PRUNE_EVERY
+
+
+def test_the_simulated_arm_gives_one_reading_per_step(paper_params):
+    arm = build.simulated_arm(paper_params.updated({"sim.noise_position": 1e-3,
+                                                    "sim.noise_seed": 3}))
+    a, b = arm.measure(), arm.measure()
+    assert a is b and not np.array_equal(a.q, arm.q)     # a re-send is the same reading
+    arm.step(np.zeros(6))
+    assert arm.measure().k == 1 and not np.array_equal(arm.measure().q, a.q)
