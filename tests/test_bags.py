@@ -101,7 +101,8 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
               domain_id=dom)
     try:
         player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
-                                   "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2"],
+                                   "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2",
+                                   "--as-recorded"],
                                   env=ros_env(dom), stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
         ok = g.mon.spin_until(lambda: bool(g.mon.faults), 60)
@@ -112,6 +113,30 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
     d = g.mon.faults[0]
     assert (d.joint, d.mode) == (live.joint, live.mode)
     assert d.time == pytest.approx(live.time, abs=1e-9)
+
+
+def test_a_replay_not_marked_as_recorded_is_a_stray_to_the_supervisor(recorded, tmp_path):
+    """A bag replayed onto a live domain must not be taken for the arm: without
+    --as-recorded the replay's node is named on /diagnostics and nothing it sends is judged."""
+    bag, _ = recorded
+    dom = fresh_domain_id()
+    g = Graph(tmp_path, {"scenario.t_final": T_F}, which=(("ftc_supervisor_node", "ftc_supervisor"),),
+              domain_id=dom)
+    try:
+        player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
+                                   "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2"],
+                                  env=ros_env(dom), stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+        named = g.mon.spin_until(lambda: any("unexpected publisher /ftc_replay" in m for m in
+                                             g.mon.messages.get("ftc_supervisor", [])), 30)
+        out, _ = player.communicate(timeout=60)
+        g.mon.spin_until(lambda: False, 1.0)
+        sup = dict(g.mon.diag.get("ftc_supervisor", {}))
+    finally:
+        g.close()
+    assert named, g.logs()
+    assert "published" in out and not g.mon.faults and sup.get("fault") == "none", sup
+    assert int(sup["dropped.unexpected_publisher"]) > 500, sup       # every sample dropped
 
 
 def test_sigkill_leaves_a_recoverable_bag(tmp_path):
@@ -179,3 +204,79 @@ def test_bad_bags_are_clear_errors(recorded, tmp_path, case):
         assert res.returncode == 0 and "truncated" in res.stderr   # reports what it could read
     else:
         assert res.returncode != 0 and "error" in res.stderr, res.stderr
+
+
+def _bag_stamps(path) -> set[int]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        return {d.header.stamp.sec * 10**9 + d.header.stamp.nanosec
+                for _, _, _, d in reader.iter_decoded_messages(topics=["/joint_states"])}
+
+
+def test_a_hand_started_recording_of_a_lockstep_run_holds_every_step(tmp_path):
+    """As the README shows it: ftc_record started first by hand (no --params-file, no
+    AMENT_PREFIX_PATH), then the three nodes with their default sim.expected_subscribers.
+    The recorder subscribes ftc's topics at once and the sim waits for every /joint_states
+    reader it sees, so all 3501 states of the 35 s run are in the bag."""
+    dom = fresh_domain_id()
+    env = ros_env(dom)
+    env.pop("AMENT_PREFIX_PATH", None)
+    bag = tmp_path / "hand.mcap"
+    rec = subprocess.Popen([executable("ftc_record"), "-o", str(bag)], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(3.0)                       # "started 3 s before the three nodes"
+    g = Graph(tmp_path, {"scenario.t_final": 35.0, "sim.expected_subscribers": 0},
+              domain_id=dom)
+    try:
+        assert g.mon.spin_until(lambda: g.mon.last_time() >= 35.0 - 1e-9, 300), g.logs()
+        assert g.mon.spin_until(lambda: "finished" in " ".join(g.mon.messages.get("ftc_sim", [])),
+                                10.0)
+    finally:
+        g.close()
+        rec.send_signal(signal.SIGINT)
+        out, _ = rec.communicate(timeout=30)
+    assert rec.returncode == 0, out
+    assert "not recording" not in out and "not found" not in out, out
+    assert len(_bag_stamps(bag)) == 3501
+
+
+def test_recorder_without_ament_prefix_path_finds_the_definitions(tmp_path):
+    """The definitions are found where the wheels put them (the venv's share/)."""
+    from ftc_ros.bag.schema import ros2msg_schema
+    env = ros_env(fresh_domain_id())
+    env.pop("AMENT_PREFIX_PATH", None)
+    code = ("from ftc_ros.bag.schema import ros2msg_schema as s;"
+            "print(len(s('sensor_msgs/msg/JointState')))")
+    import sys
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0 and int(res.stdout) == len(ros2msg_schema(
+        "sensor_msgs/msg/JointState")), res.stderr
+
+
+def test_a_recording_that_captured_nothing_is_an_error(tmp_path):
+    env = ros_env(fresh_domain_id())           # a domain where nothing is published
+    bag = tmp_path / "empty.mcap"
+    rec = subprocess.Popen([executable("ftc_record"), "-o", str(bag)], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(2.0)
+    rec.send_signal(signal.SIGINT)
+    out, _ = rec.communicate(timeout=30)
+    assert rec.returncode not in (0, None), out
+    assert "no message was recorded" in out and "Traceback" not in out
+
+
+def test_a_recorder_that_cannot_find_a_definition_refuses_to_start(tmp_path):
+    env = ros_env(fresh_domain_id())
+    env["AMENT_PREFIX_PATH"] = str(tmp_path)   # and the interpreter's prefix hidden, below
+    code = ("import sys, ftc_ros.bag.schema as s; s._share_dirs = lambda: [];"
+            "s._module_share = lambda pkg: None;"
+            "from ftc_ros.bag.recorder import main; sys.exit(main(['-o', sys.argv[1]]))")
+    import sys
+    res = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.mcap")], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert "cannot record /joint_states" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "x.mcap").exists()

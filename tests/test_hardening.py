@@ -53,62 +53,76 @@ def _on_grid(t: float) -> bool:
     return abs(t * 100 - round(t * 100)) < 1e-6
 
 
+def _impostor(g, name):
+    """A node in the test process with an allowed publisher's name: its samples pass the
+    stray-publisher guard, so what they carry is judged (see test_security.py for strays)."""
+    import rclpy
+    n = rclpy.create_node(name, context=g.context)
+    g.mon.executor.add_node(n)
+    return n
+
+
 def test_malformed_messages_are_dropped_and_the_run_is_unchanged(tmp_path):
-    # the sim waits for a 4th /joint_states reader, created once our writers have matched,
-    # so the injection cannot miss the run however slow discovery is
+    """Malformed states and commands before step 0, wrong stamps in one burst after 3.6 s
+    (0.004 s is then the past for every node): each node drops and counts them, and the run
+    equals the offline one.  Nothing is paced in wall time against the lockstep run."""
+    from rosgraph_msgs.msg import Clock
+    from ftc_ros.mapping import time_from_msg
+    # the sim waits for a 4th /joint_states reader, created once the malformed samples are in
     g = Graph(tmp_path, {"scenario.t_final": T_F, "sim.expected_subscribers": 4})
     try:
-        pub_state = g.mon.node.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
-        pub_cmd = g.mon.node.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
+        sim_twin, ctrl_twin = _impostor(g, "ftc_sim"), _impostor(g, "ftc_controller")
+        pub_state = sim_twin.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
+        pub_cmd = ctrl_twin.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
         assert g.mon.spin_until(lambda: pub_state.get_subscription_count() >= 3   # ctrl, sup, us
                                 and pub_cmd.get_subscription_count() >= 3, 60), g.logs()
-        g.mon.node.create_subscription(JointState, qos.TOPIC_STATE, lambda m: None, qos.STATE)
-        from rosgraph_msgs.msg import Clock
-        from ftc_ros.mapping import time_from_msg
+        bad, bad_cmd = _bad_messages(), _bad_commands()
+
+        def dropped(node, kinds):
+            d = g.mon.diag.get(node, {})
+            return all(f"dropped.{k}" in d for k in kinds)
+        malformed = ("non_finite", "wrong_length", "missing_names", "duplicate_names", "empty")
+
+        def sent_and_counted():
+            # a reader drops samples from a publisher it cannot name yet (the guard): send the
+            # batch again until every node has judged -- and counted -- each kind
+            for m in bad[:-2]:
+                pub_state.publish(m)
+            for m in bad_cmd[:-2]:
+                pub_cmd.publish(m)
+            g.mon.spin_until(lambda: False, 0.3)
+            return (all(dropped(n, malformed) for n in ("ftc_controller", "ftc_supervisor"))
+                    and dropped("ftc_sim", malformed))
+        assert g.mon.spin_until(sent_and_counted, 20), g.mon.diag
+        g.mon.node.create_subscription(JointState, qos.TOPIC_STATE, lambda m: None, qos.READER)
         clock = [0.0]                 # the sim's time now (the monitor's streams lag behind)
         g.mon.node.create_subscription(
             Clock, qos.TOPIC_CLOCK, lambda m: clock.__setitem__(0, time_from_msg(m.clock)),
             qos.CLOCK)
-        bad = _bad_messages()
-        bad_cmd = _bad_commands()
-        sent = 0
-        last = [0.0]
-
-        def inject():
-            nonlocal sent
-            import time
-            # the wrong stamps come last, after 2.5 s: 0.004 s is then the past for every node
-            # (and older than the 200 steps the controller keeps to answer re-sends)
-            wrong_stamp = (sent % len(bad) >= len(bad) - 2
-                           or sent % len(bad_cmd) >= len(bad_cmd) - 2)
-            if (sent < 30 and time.monotonic() - last[0] > 0.02
-                    and (not wrong_stamp or clock[0] >= 2.5)):
-                last[0] = time.monotonic()
-                pub_state.publish(bad[sent % len(bad)])
-                pub_cmd.publish(bad_cmd[sent % len(bad_cmd)])
-                sent += 1
-            # (not last_time(): our own sample stamped 50.004 s is in the monitor's view too)
-            return sum(1 for k in g.mon.states if _on_grid(k)) >= round(T_F / 0.01) + 1
-
-        ok = g.mon.spin_until(inject, 180)
+        # 3.6 s: step 0 is then older than the 200 steps every node keeps to answer a re-send
+        # (the lockstep peers trail the sim's clock by one step at most)
+        assert g.mon.spin_until(lambda: clock[0] >= 3.6, 120), g.logs()
+        for m in bad[-2:]:
+            pub_state.publish(m)
+        for m in bad_cmd[-2:]:
+            pub_cmd.publish(m)
+        stamps = ("stamp_jump", "stamp_backwards")
+        ok = g.mon.spin_until(lambda: all(dropped(n, stamps) for n in
+                                          ("ftc_controller", "ftc_supervisor"))
+                              and dropped("ftc_sim", ("stamp_jump",))
+                              # (not last_time(): our own sample stamped 50.004 s counts too)
+                              and sum(1 for k in g.mon.states if _on_grid(k))
+                              >= round(T_F / 0.01) + 1, 180)
         g.mon.spin_until(lambda: False, 0.5)
         alive = {n: p.poll() is None for n, p in g.procs.items()}
     finally:
         codes = g.close()
-    assert ok, g.logs()
-    assert sent == 30 and all(alive.values()), alive
+    assert ok, (g.mon.diag, g.logs())
+    assert all(alive.values()), alive
     assert codes == {"ftc_sim": 0, "ftc_supervisor": 0, "ftc_controller": 0}
     logs = g.logs()
     assert "Traceback" not in logs
     assert "dropped /joint_states sample" in logs and "dropped effort command" in logs
-    # every node counted what it dropped on /diagnostics
-    for node in ("ftc_controller", "ftc_supervisor", "ftc_sim"):
-        counts = {k: v for k, v in g.mon.diag[node].items() if k.startswith("dropped.")}
-        assert counts, (node, g.mon.diag[node])
-    for node in ("ftc_controller", "ftc_supervisor"):
-        assert "dropped.stamp_jump" in g.mon.diag[node], g.mon.diag[node]
-        assert "dropped.stamp_backwards" in g.mon.diag[node], g.mon.diag[node]
-    assert "dropped.stamp_jump" in g.mon.diag["ftc_sim"]
     # ... and lost nothing: the run equals the offline run
     off = run_offline(load(CONFIG).updated({"scenario.t_final": T_F}))
     keys = sorted(k for k in g.mon.states if _on_grid(k))
@@ -160,7 +174,8 @@ def test_realtime_sim_clamps_efforts_and_brakes_on_a_silent_controller(tmp_path)
     from ftc_core.robot import Robot
     limit = Robot().effort_limit
     try:
-        pub = g.mon.node.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
+        pub = _impostor(g, "ftc_controller").create_publisher(JointState, qos.TOPIC_COMMAND,
+                                                              qos.COMMAND)
         assert g.mon.spin_until(lambda: pub.get_subscription_count() >= 1
                                 and g.mon.last_time() >= 0.0, 30), g.logs()
         tau = np.zeros(6)

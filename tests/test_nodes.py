@@ -124,10 +124,28 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
         g.close()
     stamps = sorted(g.mon.states)
     assert np.allclose(np.diff(stamps), 0.01, atol=1e-9)     # one 10 ms step per tick
-    # the sim's own clock: either it holds 100 Hz, or it says it did not
+    # sim time follows the wall clock (absolute deadlines: a late tick runs the steps that
+    # are due and counts them as late), so the sim's own rate is 100 Hz whatever the load
     hz = float(sim["achieved_hz"])
-    assert 90.0 <= hz <= 110.0 or int(sim["late_steps"]) > 0, sim
+    assert 95.0 <= hz <= 105.0, sim
+    assert 0 <= int(sim["late_steps"]) <= int(sim["step"]), sim
     assert sim["mode"] == "realtime" and "stale_steps" in sim
+
+
+def test_a_failure_is_detected_in_realtime_mode(tmp_path):
+    """The README's realtime mode is not lockstep-only: joint_5 fails at 1.0 s and the
+    supervisor isolates it, free-swinging, within a few samples, with no other failure."""
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.time": 1.0})
+    try:
+        assert g.mon.spin_until(lambda: bool(g.mon.faults), 30.0), g.logs()
+        g.mon.spin_until(lambda: g.mon.last_time() >= 2.0, 10.0)
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    assert len(g.mon.faults) == 1, (g.mon.faults, g.logs())
+    (d,) = g.mon.faults
+    assert (d.joint, d.mode) == (4, "free_swinging")
+    assert 1.0 < d.time <= 1.15, d.time          # realtime: 10-70 ms measured
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])

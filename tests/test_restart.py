@@ -30,14 +30,18 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
         _spin_to(g, 12.0)                         # phase 2 (it starts at 5 s)
         assert g.mon.diag["ftc_controller"]["phase"].startswith("phase2"), g.mon.diag
         g.kill("ftc_controller")
-        t_kill = g.mon.last_time()
-        # the lockstep sim waits, and says why
+        # the lockstep sim waits, and says why; its own step count (not the monitor's view,
+        # which lags) stands still while the controller is gone
         assert g.mon.spin_until(lambda: "controller missing" in _messages(g, "ftc_sim"), 30), \
             g.logs()
-        assert g.mon.last_time() <= t_kill + 0.011
+        g.mon.spin_until(lambda: False, 1.2)       # a heartbeat with the sim's step now
+        step_held = g.mon.diag["ftc_sim"]["step"]
+        g.mon.spin_until(lambda: False, 2.5)       # two heartbeats later: the same step
+        assert g.mon.diag["ftc_sim"]["step"] == step_held, (step_held, g.mon.diag["ftc_sim"])
         g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log")
         _spin_to(g, 35.0)
-        g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 5.0)
+        assert g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 10.0), \
+            g.mon.diag["ftc_controller"]
         p = load(CONFIG).updated({k: v for k, v in over.items()})
         res, _ = report(p, g.mon)
     finally:
@@ -61,8 +65,9 @@ def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
         assert g.mon.spin_until(lambda: "supervisor verdict" in _messages(g, "ftc_sim"), 30)
         g.start("ftc_supervisor_node", "ftc_supervisor", "ftc_supervisor.restarted.log")
         _spin_to(g, 8.0)
-        g.mon.spin_until(lambda: "restored" in g.mon.diag["ftc_supervisor"].get("replan", ""),
-                         5.0)
+        assert g.mon.spin_until(
+            lambda: "restored" in g.mon.diag["ftc_supervisor"].get("replan", ""), 10.0), \
+            g.mon.diag["ftc_supervisor"]
         sup = dict(g.mon.diag["ftc_supervisor"])
     finally:
         codes = g.close()
@@ -85,14 +90,20 @@ def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
 def test_a_stale_state_file_from_another_run_is_ignored(tmp_path):
     """A record left by an earlier run (last sample at 30 s) must not fake a failure now."""
     from ftc_ros import persist
+    from ros_graph import fresh_domain_id
+    dom = fresh_domain_id()
+    # the record is on disk before the supervisor starts (Graph's ROS_HOME and domain id)
+    path = persist.default_state_path("auto", {"ROS_HOME": str(tmp_path / "ros_home"),
+                                               "ROS_DOMAIN_ID": str(dom)})
+    persist.save(path, [Detection(4, 2.51, 4e-3, 2e-3, "free_swinging")], 30.0)
     g = Graph(tmp_path, {"sim.expected_subscribers": 3, "scenario.t_final": 8.0,
-                         "fault.joint": 0})
-    path = persist.default_state_path("auto", g.env)
-    persist.save(path, [Detection(4, 2.51, 4e-3, 2e-3, "free_swinging")],
-                 30.0)
+                         "fault.joint": 0}, domain_id=dom)
     try:
-        _spin_to(g, 8.0)          # long enough for the monitor's /diagnostics reader to match
-        g.mon.spin_until(lambda: "fault" in g.mon.diag.get("ftc_supervisor", {}), 10.0)
+        assert persist.default_state_path("auto", g.env) == path
+        _spin_to(g, 8.0)
+        # the supervisor's status (its 1 Hz heartbeat reaches a late /diagnostics reader too)
+        assert g.mon.spin_until(lambda: "fault" in g.mon.diag.get("ftc_supervisor", {}), 10.0), \
+            g.mon.diag
         sup = dict(g.mon.diag["ftc_supervisor"])
     finally:
         g.close()
@@ -106,8 +117,9 @@ def test_second_failure_stops_safely_over_dds(tmp_path):
     g = Graph(tmp_path, over)
     try:
         _spin_to(g, 12.0)
-        g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "stopped",
-                         5.0)
+        assert g.mon.spin_until(
+            lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "stopped", 10.0), \
+            g.mon.diag
         ctrl = dict(g.mon.diag["ftc_controller"])
         sup = dict(g.mon.diag["ftc_supervisor"])
     finally:
@@ -134,9 +146,19 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
               which=(("ftc_controller_node", "ftc_controller"),))
     q0 = np.array(load(CONFIG)["scenario.q0"])
     try:
-        pub = g.mon.node.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
+        import rclpy
+        sim = rclpy.create_node("ftc_sim", context=g.context)   # the test is the sim
+        g.mon.executor.add_node(sim)
+        pub = sim.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
         assert g.mon.spin_until(lambda: pub.get_subscription_count() >= 2, 30), g.logs()
-        g.mon.spin_until(lambda: False, 0.5)
+
+        def answered():
+            # the controller drops states from a publisher it cannot name yet: offer state 0
+            # until it answers
+            pub.publish(joint_state_to_msg(0.0, q0, np.zeros(6), np.zeros(6)))
+            g.mon.spin_until(lambda: False, 0.05)
+            return len(g.mon.cmds) > 0
+        assert g.mon.spin_until(answered, 15), g.logs()
 
         def feed(k0, n):
             for k in range(k0, k0 + n):

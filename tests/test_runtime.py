@@ -24,7 +24,7 @@ def test_qos_problems_names_incompatible_reliability_and_type():
     reliable = _peer(ReliabilityPolicy.RELIABLE, gid=(4,))
     wrong_type = _peer(ReliabilityPolicy.RELIABLE, "std_msgs/msg/Header", gid=(5,))
     # our reliable subscription: the best-effort publisher cannot serve it
-    got = qos_problems(qos.STATE, "sensor_msgs/msg/JointState",
+    got = qos_problems(qos.READER, "sensor_msgs/msg/JointState",
                        [best_effort, reliable, wrong_type], we_publish=False)
     assert [k[0] for k, _ in got] == [(1, 2, 3), (5,)]
     assert "publisher of node 'other' has incompatible QoS" in got[0][1]
@@ -77,6 +77,9 @@ def test_node_reports_peers_it_cannot_match(tmp_path):
         assert g.mon.spin_until(reported, 30), log.read_text()
         g.mon.spin_until(lambda: False, 4.5)     # two more checks: nothing reported twice
         text = log.read_text()
+        # ... and counted on /diagnostics, as the README says (the 1 Hz heartbeat carries it)
+        assert g.mon.spin_until(lambda: g.mon.diag.get("ftc_supervisor", {}).get(
+            "dropped.incompatible_qos") == "2", 5.0), g.mon.diag
     finally:
         codes = g.close()
     assert codes["ftc_supervisor"] == 0

@@ -43,9 +43,6 @@ def test_paper_law_runs_and_reports_nonconvergence(paper_params):
     {"robot.tool_mass": 0.5},
     {"robot.tool_mass": 1.0},
     {"robot.viscous": [0.0, 0.0, 0.0, 0.0, 5e-5, 0.0]},     # unmodelled friction on q5
-    pytest.param({"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5}, marks=pytest.mark.xfail(
-        strict=True, reason="known: with 1e-6 rad / 1e-5 rad/s sensor noise it lands "
-        "(|q5 - q5^d| = 4.6e-4) but ends at |qdot5| = 5.2e-5 rad/s, just over the 5e-5 goal")),
 ])
 def test_other_inputs_converge(paper_params, overrides):
     out = run_offline(paper_params.updated(overrides))
@@ -53,6 +50,20 @@ def test_other_inputs_converge(paper_params, overrides):
     assert r["replan"]["success"], r["replan"]["message"]
     assert r["errors"]["qB"] <= 2e-3 and r["errors"]["qB_dot"] <= 5e-5, r["errors"]
     assert r["errors"]["p_mm"] <= 0.5
+
+
+def test_sensor_noise_lands_but_misses_the_velocity_goal_as_the_readme_says(paper_params):
+    """The known limit, pinned as it stands (README, Limitations): with 1e-6 rad / 1e-5 rad/s
+    sensor noise the free joint lands on its target (4.4e-4 rad) and the task point is on
+    target, but |qdot5| ends at 5.8e-5 rad/s, just over the 5e-5 goal.  Any other outcome --
+    better or worse -- fails here and must update the README."""
+    r = run_offline(paper_params.updated({"sim.noise_position": 1e-6,
+                                          "sim.noise_velocity": 1e-5})).result
+    e = r["errors"]
+    assert r["replan"]["success"] and r["fault"]["detection_delay"] == pytest.approx(0.01)
+    assert e["qB"] == pytest.approx(4.4e-4, abs=0.2e-4) and e["p_mm"] <= 0.5, e
+    assert e["qB_dot"] == pytest.approx(5.8e-5, abs=0.2e-5), e
+    assert not r["converged"]
 
 
 @pytest.mark.parametrize("joint", [2, 3])

@@ -25,7 +25,8 @@ def test_second_failure_is_isolated_and_stops_safely(paper_params, joint, t2):
     assert c.replan_result.reason == "second_failure"
     assert f"joint_{joint}" in c.replan_result.message
     # a safe stop: the whole arm is at rest, not falling
-    k = int(np.searchsorted(out.traj.t, dets[1]["time"] + 0.02))
+    # ... from the next step on: the brakes are on before the step after the detection
+    k = int(np.searchsorted(out.traj.t, dets[1]["time"] + 0.01 - 1e-9))
     assert np.abs(out.traj.v[k:]).max() == 0.0
 
 

@@ -64,9 +64,9 @@ class ControllerNode(FtcNode):
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
-        self.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
-        self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
-        self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
+        self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
+        self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
+        self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
         self.create_service(Trigger, qos.SERVICE_REPLAN, self._on_replan)
         self.brake_client = self.create_client(SetBool, qos.SERVICE_BRAKES)
         wall_timer(self, WATCHDOG_S, self._watchdog)
@@ -148,9 +148,14 @@ class ControllerNode(FtcNode):
         if got is None:
             return
         k, (t, q, v, _) = got
-        if k in self.answers:           # a re-send by the sim: answer the same again
-            self.pub_cmd.publish(self.answers[k])
-            return
+        if k in self.answers or k in self.states:
+            # the sim offers this state again (a sample was lost): send the answer again, and
+            # the one before it, which the supervisor needs to judge this state
+            for j in (k - 1, k):
+                if j in self.answers:
+                    self.pub_cmd.publish(self.answers[j])
+            if k in self.answers:
+                return
         if self.states:
             last = max(self.states)
             # lockstep offers one step at a time (a stamp ahead is not the sim's); realtime

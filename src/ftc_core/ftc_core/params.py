@@ -49,6 +49,10 @@ def _int_range(lo: int, hi: int):
     return lambda x: None if lo <= x <= hi else f"must be in [{lo}, {hi}]"
 
 
+def _nonempty(x):
+    return None if x.strip() else "must not be empty"
+
+
 def _all_positive(xs):
     return None if all(x > 0 for x in xs) else "every element must be > 0"
 
@@ -140,6 +144,13 @@ SPECS: tuple[ParamSpec, ...] = (
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
     ParamSpec("detector.persistence", "int", 1, "samples over threshold before a trip",
               _int_range(1, 1000)),
+    ParamSpec("interface.sim_node", "string", "ftc_sim",
+              "the node allowed to publish /joint_states and /clock (others are named on "
+              "/diagnostics and ignored)", _nonempty),
+    ParamSpec("interface.controller_node", "string", "ftc_controller",
+              "the node allowed to publish /ftc/effort_command", _nonempty),
+    ParamSpec("interface.supervisor_node", "string", "ftc_supervisor",
+              "the node allowed to publish /ftc/supervisor/step and /ftc/fault", _nonempty),
 )
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 

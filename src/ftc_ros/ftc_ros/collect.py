@@ -104,7 +104,9 @@ class Monitor(Collector):
         # an observer must not lose samples when it falls behind: a deep reader history
         # (compatible with the writers' QoS; history depth is the reader's own choice)
         deep = QoSProfile(depth=10000, reliability=qos.STATE.reliability,
-                          durability=qos.STATE.durability)
+                          durability=qos.STATE.durability)   # + the history it matched late
+        deep_diag = QoSProfile(depth=10000, reliability=qos.DIAGNOSTICS.reliability,
+                               durability=qos.DIAGNOSTICS.durability)
         if "state" in streams:
             self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
             self.node.create_subscription(JointState, qos.TOPIC_TRUTH, self.on_truth, deep)
@@ -115,7 +117,7 @@ class Monitor(Collector):
                                           qos.FAULT)
         if "diag" in streams:
             self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
-                                          deep)
+                                          deep_diag)
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

@@ -47,6 +47,7 @@ class Diagnostics:
         self.name = name
         self.pub = node.create_publisher(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, qos.DIAGNOSTICS)
         self.counts: dict[str, int] = {}
+        self.alarms: dict[str, str] = {}     # raised conditions: every status is ERROR
         self._last_log: dict[str, float] = {}
         self._qos_reported: set[tuple] = set()
         # rclpy's per-endpoint QoS event handlers are dropped (ftc_ros.runtime); this check
@@ -77,6 +78,14 @@ class Diagnostics:
                 new.append(f"{topic}: {reason}")
         return new
 
+    def set_alarm(self, key: str, text: str) -> None:
+        """Raise (text) or clear ('') a condition that makes every status this node
+        publishes ERROR, with the text as value ``key``, until cleared."""
+        if text:
+            self.alarms[key] = text
+        else:
+            self.alarms.pop(key, None)
+
     def count(self, kind: str) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + 1
 
@@ -105,6 +114,10 @@ class Diagnostics:
             arr.header.stamp = self.node.get_clock().now().to_msg()
         vals = [kv(k, v) for k, v in (values or {}).items()]
         vals += [kv(f"dropped.{k}", n) for k, n in sorted(self.counts.items())]
+        if self.alarms:
+            level = max(level, self.ERROR)
+            message = "; ".join(self.alarms.values()) + " | " + message
+            vals += [kv(k, v) for k, v in sorted(self.alarms.items())]
         arr.status = [DiagnosticStatus(level=level, name=self.name, message=message,
                                        hardware_id="puma600", values=vals)]
         self.pub.publish(arr)

@@ -66,10 +66,21 @@ def _field(values, order, what: str, n_msg: int) -> np.ndarray:
     return a
 
 
+# header.frame_id of a /joint_states sample reached with the brakes on (the arm was held:
+# its motion says nothing about the actuators, so the supervisor does not judge it)
+BRAKED = "braked"
+
+
+def braked_from_msg(msg: JointState) -> bool:
+    return msg.header.frame_id == BRAKED
+
+
 def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarray,
-                       names: Sequence[str] = JOINT_NAMES) -> JointState:
+                       names: Sequence[str] = JOINT_NAMES, braked: bool = False) -> JointState:
     msg = JointState()
     msg.header.stamp = time_to_msg(t)
+    if braked:
+        msg.header.frame_id = BRAKED
     msg.name = list(names)
     msg.position = [float(x) for x in q]
     msg.velocity = [float(x) for x in v]
@@ -105,7 +116,13 @@ def effort_command_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
     if not msg.name:
         raise MessageError("empty", "effort command has no joint names")
     order = _ordered(msg.name, names)
-    return time_from_msg(msg.header.stamp), _field(msg.effort, order, "effort", len(msg.name))
+    n = len(msg.name)
+    # position / velocity are not used, but a command that carries non-finite ones is not
+    # a sane controller's: malformed
+    for what, values in (("position", msg.position), ("velocity", msg.velocity)):
+        if len(values):
+            _field(values, order, what, n)
+    return time_from_msg(msg.header.stamp), _field(msg.effort, order, "effort", n)
 
 
 def clamp_effort(tau: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, list[int]]:

@@ -10,6 +10,7 @@ from rclpy.node import Node
 
 from . import qos
 from .diagnostics import Diagnostics
+from .guard import PublisherGuard
 from .mapping import step_of
 from .parameters import declare_all
 from .runtime import wall_timer
@@ -25,17 +26,37 @@ HEARTBEAT_S = 1.0
 T = TypeVar("T")
 
 
+def allowed_publishers(p) -> dict[str, tuple[str, ...]]:
+    """Who may publish on each topic (qos.INTERFACES), under the configured node names."""
+    name = {"ftc_sim": p["interface.sim_node"], "ftc_controller": p["interface.controller_node"],
+            "ftc_supervisor": p["interface.supervisor_node"]}
+    out: dict[str, tuple[str, ...]] = {}
+    for node, iface in qos.INTERFACES.items():
+        for topic in iface["publish"]:
+            out[topic] = out.get(topic, ()) + (name[node],)
+    return out
+
+
 class FtcNode(Node):
     """A node with ftc's parameter table declared (``self.p``), its control period
-    (``self.h``), its time mode (``self.lockstep``) and its /diagnostics (``self.diag``)."""
+    (``self.h``), its time mode (``self.lockstep``), its /diagnostics (``self.diag``) and the
+    guard of the topics it reads (``self.subscribe``, ``self.guard``)."""
 
     def __init__(self, name: str, runtime_params: tuple[str, ...] = ()) -> None:
+        """``name``: the node's role in qos.INTERFACES (and its default node name)."""
         super().__init__(name)
+        reads = qos.INTERFACES[name]["subscribe"]
         self.p = declare_all(self, runtime_params)
         self.h: float = self.p["control.period"]
         self.lockstep: bool = self.p["sim.mode"] == "lockstep"
         self.diag = Diagnostics(self, name)
+        allowed = allowed_publishers(self.p)
+        self.guard = PublisherGuard(self, self.diag, {t: allowed[t] for t in reads})
         wall_timer(self, HEARTBEAT_S, self.heartbeat)
+
+    def subscribe(self, msg_type, topic: str, callback, qos_profile):
+        """A subscription that takes samples only from the topic's allowed publisher."""
+        return self.guard.subscription(msg_type, topic, callback, qos_profile)
 
     def heartbeat(self) -> None:
         """Publish the node's status on /diagnostics (each node says what its status is)."""

@@ -1,7 +1,9 @@
 """QoS chosen on purpose, one place for all nodes.
 
-* STATE / COMMAND / VERDICT: reliable + volatile, depth 200 -- lockstep must not lose a step,
-  and a late joiner must not be handed stale control data.
+* STATE / COMMAND / VERDICT: reliable, depth 200 -- lockstep must not lose a step.  The
+  writers offer transient_local and the nodes read volatile (READER): a late joiner among the
+  nodes is never handed stale control data, while an observer that asks for transient_local
+  (a recorder, a monitor) gets the last 200 samples of what it matched too late to see.
 * FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
   still learns of every failure (a second one during the recovery, too).
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).
@@ -10,9 +12,12 @@
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
-                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND = STATE
 VERDICT = STATE
+READER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STATE.depth,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 FAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -31,3 +36,18 @@ TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
 SERVICE_REPLAN = "/ftc_controller/replan"
 SERVICE_BRAKES = "/ftc_sim/brakes"
+
+# The interface table: what each node publishes, reads, serves and calls (besides /rosout,
+# /parameter_events and its parameter services).  The stray-publisher guard, the SROS2 policy
+# (tools/sros2_policy.py) and a test of the running graph are all checked against it.
+INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
+    "ftc_sim": {"publish": (TOPIC_STATE, TOPIC_TRUTH, TOPIC_CLOCK, TOPIC_DIAGNOSTICS),
+                "subscribe": (TOPIC_COMMAND, TOPIC_VERDICT),
+                "reply": (SERVICE_BRAKES,), "request": ()},
+    "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_DIAGNOSTICS),
+                       "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK),
+                       "reply": (SERVICE_REPLAN,), "request": (SERVICE_BRAKES,)},
+    "ftc_supervisor": {"publish": (TOPIC_VERDICT, TOPIC_FAULT, TOPIC_DIAGNOSTICS),
+                       "subscribe": (TOPIC_STATE, TOPIC_COMMAND, TOPIC_FAULT, TOPIC_CLOCK),
+                       "reply": (), "request": (SERVICE_REPLAN,)},
+}

@@ -32,6 +32,7 @@ from ftc_core import build
 from ftc_core.params import RUNTIME_CHANGEABLE
 from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import qos
+from ftc_ros.diagnostics import qos_problems
 from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
                              verdict_from_msg)
 from ftc_ros.node_kit import INF, FtcNode
@@ -41,6 +42,8 @@ from ftc_ros.runtime import run
 # lockstep start: the expected readers must stay matched this long before step 0 goes out,
 # so that their own side of the matching (which the sim cannot query) has completed
 START_SETTLE_S = 0.2
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+START_REPORT_S = 5.0   # lockstep: while step 0 waits, say for what this often
 # lockstep: a step that has waited this long is offered again (a lost sample, a restart)
 REOFFER_AFTER_S = 1.0
 
@@ -57,6 +60,7 @@ class SimNode(FtcNode):
         self.started = False
         self.ready_since: float | None = None
         self.t_wall0: float | None = None
+        self.braked_step = False
         self.last_report: tuple = ("waiting for the controller and the supervisor", None)
         self.finished = False
         self.cmds: dict[int, np.ndarray] = {}
@@ -73,8 +77,8 @@ class SimNode(FtcNode):
         self.pub_truth = (None if self.arm.sensor.exact else
                           self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE))
         self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
-        self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
-        self.create_subscription(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.VERDICT)
+        self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
+        self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
         self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
@@ -118,7 +122,8 @@ class SimNode(FtcNode):
         self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
         if self.pub_truth is not None:
             self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort))
-        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort))
+        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort,
+                                                  braked=self.braked_step))
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
@@ -134,6 +139,7 @@ class SimNode(FtcNode):
                           stamp=time_to_msg(self.k * self.h))
 
     def _advance(self, tau: np.ndarray) -> None:
+        self.braked_step = self.arm.brakes_engaged     # the step to the next state is braked
         clamped = self.arm.step(tau)
         if clamped:
             self.clamped += 1
@@ -178,24 +184,44 @@ class SimNode(FtcNode):
             self._try_step()
 
     def _try_step(self) -> None:
+        # a stray publisher on an input: no step until it has gone (its samples are dropped,
+        # and one that slipped in before the graph showed it must not be applied now)
         while (self.started and not self.finished and self.k in self.cmds
-               and (not self.wait_sup or self.k in self.verdicts)):
+               and (not self.wait_sup or self.k in self.verdicts)
+               and not self.guard.intruded()):
             tau = self.cmds.pop(self.k)
             self.verdicts.discard(self.k)
             self._advance(tau)
 
     # ------------------------------------------------------------ lockstep
-    def _participants_ready(self) -> bool:
+    def _missing_participants(self) -> list[str]:
+        """What step 0 still waits for: the expected readers, and every other compatible
+        /joint_states reader the graph shows (a recorder started by hand), matched; the
+        controller and the supervisor publishing."""
         need_subs = self.p["sim.expected_subscribers"] or (2 if self.wait_sup else 1)
-        return (self.pub_state.get_subscription_count() >= need_subs
-                and self.count_publishers(qos.TOPIC_COMMAND) >= 1
-                and (not self.wait_sup or self.count_publishers(qos.TOPIC_VERDICT) >= 1))
+        readers = self.get_subscriptions_info_by_topic(qos.TOPIC_STATE)
+        compatible = len(readers) - len(qos_problems(qos.STATE, JOINT_STATE_TYPE, readers, True))
+        matched = self.pub_state.get_subscription_count()
+        missing = []
+        if matched < max(need_subs, compatible):
+            missing.append(f"{qos.TOPIC_STATE} readers: {matched} matched of "
+                           f"{max(need_subs, compatible)} ({compatible} in the graph, "
+                           f"{need_subs} expected)")
+        if self.count_publishers(qos.TOPIC_COMMAND) < 1:
+            missing.append(f"a {qos.TOPIC_COMMAND} publisher (the controller)")
+        if self.wait_sup and self.count_publishers(qos.TOPIC_VERDICT) < 1:
+            missing.append(f"a {qos.TOPIC_VERDICT} publisher (the supervisor)")
+        return missing
 
     def _lockstep_watchdog(self) -> None:
         if not self.started:
             now = time.monotonic()
-            if not self._participants_ready():
+            missing = self._missing_participants()
+            if missing:
                 self.ready_since = None
+                if now - self.last_progress > START_REPORT_S:
+                    self.last_progress = now
+                    self.get_logger().info("lockstep: step 0 waits for " + "; ".join(missing))
             elif self.ready_since is None:
                 self.ready_since = now
             elif now - self.ready_since >= START_SETTLE_S:
@@ -206,6 +232,7 @@ class SimNode(FtcNode):
             return
         if self.finished:
             return
+        self._try_step()                # a stray publisher that held the step has left
         # a lost sample or a restarted participant: offer the current state again
         if time.monotonic() - self.last_progress > REOFFER_AFTER_S:
             self.last_progress = time.monotonic()
@@ -241,7 +268,8 @@ class SimNode(FtcNode):
         if n_due <= self.k:
             return
         late = n_due - self.k > 1          # a whole period was missed: catch up, and say so
-        fresh = (self.last_cmd_wall is not None
+        # a stray publisher on the command topic: brake, as on a lost controller
+        fresh = (self.last_cmd_wall is not None and not self.guard.intruded(qos.TOPIC_COMMAND)
                  and now - self.last_cmd_wall <= self.p["sim.command_timeout"])
         stale_why = None
         if fresh:
@@ -251,7 +279,9 @@ class SimNode(FtcNode):
             tau = self.last_cmd
         else:
             if not self.arm.brakes_engaged and self.k > 0:
-                stale_why = self._controller_missing()
+                stale_why = ("unexpected publisher on " + qos.TOPIC_COMMAND
+                             if self.guard.intruded(qos.TOPIC_COMMAND)
+                             else self._controller_missing())
                 self.diag.warn("stale_command", f"no fresh effort command ({stale_why}): brakes engaged")
             self.arm.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             tau = np.zeros(self.robot.nv)

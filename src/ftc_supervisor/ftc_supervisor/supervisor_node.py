@@ -26,8 +26,8 @@ from ftc_core import build
 from ftc_core.detector import Detection
 from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import persist, qos
-from ftc_ros.mapping import (effort_command_from_msg, fault_from_msg, fault_to_msg,
-                             joint_state_from_msg, time_to_msg, verdict_to_msg)
+from ftc_ros.mapping import (braked_from_msg, effort_command_from_msg, fault_from_msg,
+                             fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
 from ftc_ros.node_kit import HISTORY, INF, FtcNode, RetryingCall, StepBuffer
 from ftc_ros.runtime import run
 
@@ -44,7 +44,7 @@ class SupervisorNode(FtcNode):
         p = self.p
         self.observer, self.isolator = build.detector(p, build.model_robot(p))
         self.nv = self.observer.robot.nv
-        self.states: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+        self.states: dict[int, tuple[float, np.ndarray, np.ndarray, bool]] = {}  # t, q, v, braked
         self.cmds: StepBuffer[np.ndarray] = StepBuffer()
         self.next_k: int | None = None
         self.last_cmd = np.zeros(self.nv)
@@ -55,11 +55,10 @@ class SupervisorNode(FtcNode):
         self.restore_checked = False
         self.pub_fault = self.create_publisher(DiagnosticStatus, qos.TOPIC_FAULT, qos.FAULT)
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
-        self.create_subscription(JointState, qos.TOPIC_STATE, self._on_state, qos.STATE)
-        self.create_subscription(JointState, qos.TOPIC_COMMAND, self._on_command, qos.COMMAND)
+        self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
+        self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
         # a failure latched by another live publisher of /ftc/fault is known, not new
-        self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault,
-                                 qos.FAULT)
+        self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault, qos.FAULT)
         self.replan_client = self.create_client(Trigger, qos.SERVICE_REPLAN)
         self.verdicts: StepBuffer[Header] = StepBuffer()
         self.get_logger().info("ftc_supervisor: momentum residual, thresholds "
@@ -143,7 +142,7 @@ class SupervisorNode(FtcNode):
             self.diag.warn("samples_missing", f"{k - self.next_k} samples missing before "
                            f"{t:.3f} s: going on from there")
             self.next_k = k
-        self.states[k] = (t, q, v)
+        self.states[k] = (t, q, v, braked_from_msg(msg))
         self._process()
 
     def _judge(self, k: int):
@@ -152,8 +151,16 @@ class SupervisorNode(FtcNode):
                                   or k - 1 - self.newest_cmd > self.stale_steps):
             # realtime without a fresh command: the sim holds the arm on its brakes
             # (sim.command_timeout), whose torque the residual would read as a failure
-            t, _, _ = self.states.pop(k)
+            t = self.states.pop(k)[0]
             self.observer.reset()
+            return t, np.zeros(self.nv), None
+        if self.states[k][3]:
+            # reached with the brakes on (the sim marks it): the held arm says nothing of the
+            # actuators -- restart the residual here (a realtime brake once read as a joint_1
+            # failure of 82 N m when the controller came back after a re-plan)
+            t, q, v, _ = self.states.pop(k)
+            self.observer.reset()
+            self.observer.update(t, q, v, np.zeros(self.nv))
             return t, np.zeros(self.nv), None
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
             if not self.lockstep:
@@ -170,7 +177,7 @@ class SupervisorNode(FtcNode):
                     return None
                 # never judge a step with a guessed torque (a held or a zero one made false
                 # failures): restart the observer at this state instead
-                t, q, v = self.states.pop(k)
+                t, q, v, _ = self.states.pop(k)
                 self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
                                f"restarted at {t:.3f} s, not judged with a guessed torque")
                 self.observer.reset()
@@ -178,7 +185,7 @@ class SupervisorNode(FtcNode):
                 return t, np.zeros(self.nv), None
         else:
             tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
-        t, q, v = self.states.pop(k)
+        t, q, v, _ = self.states.pop(k)
         r = self.observer.update(t, q, v, tau_prev)
         return t, r, self.isolator.update(t, r, tau_prev)
 

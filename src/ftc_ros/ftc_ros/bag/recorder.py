@@ -28,6 +28,19 @@ DEFAULT_PREFIXES = ("/ftc/",)
 DEFAULT_TOPICS = ("/joint_states", "/clock", "/diagnostics")
 
 
+def known_topics() -> dict[str, tuple[str, object]]:
+    """ftc's own topics: type and the QoS their publishers offer (the interface table).
+    These are subscribed at once, before any publisher exists, so that a lockstep sim started
+    later sees the recorder among its /joint_states readers and waits for it."""
+    from .. import qos
+    js, hdr = "sensor_msgs/msg/JointState", "std_msgs/msg/Header"
+    return {qos.TOPIC_STATE: (js, qos.STATE), qos.TOPIC_TRUTH: (js, qos.STATE),
+            qos.TOPIC_COMMAND: (js, qos.COMMAND), qos.TOPIC_VERDICT: (hdr, qos.VERDICT),
+            qos.TOPIC_FAULT: ("diagnostic_msgs/msg/DiagnosticStatus", qos.FAULT),
+            qos.TOPIC_DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", qos.DIAGNOSTICS),
+            qos.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", qos.CLOCK)}
+
+
 def wanted(topic: str, explicit: list[str]) -> bool:
     if explicit:
         return topic in explicit
@@ -49,11 +62,20 @@ class RecorderNode(Node):
         super().__init__("ftc_record")
         self.path = path
         self.explicit = topics
+        known = {t: v for t, v in known_topics().items() if wanted(t, topics)}
+        for topic, (type_name, _) in known.items():
+            try:
+                ros2msg_schema(type_name)
+            except SchemaError as exc:
+                # a bag without the types' definitions is unreadable: refuse to start
+                raise ValueError(f"cannot record {topic}: {exc}") from None
         self.writer = BagWriter(path, chunk_size=chunk_size)
         if params is not None:
             self.writer.add_metadata("ftc_params", {"params": json.dumps(params)})
         self.subs: dict[str, object] = {}
         self.count = 0
+        for topic, (type_name, offered) in known.items():
+            self._subscribe(topic, type_name, [offered])
         self.create_timer(0.2, self._discover)
         self._discover()
         self.get_logger().info(f"recording to {path}: "
@@ -63,38 +85,38 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subs or not wanted(topic, self.explicit) or not types:
                 continue
-            type_name = types[0]
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
             try:
-                cls = message_class(type_name)
-                schema = ros2msg_schema(type_name)
-                has_stamp = stamp_field(type_name)
+                self._subscribe(topic, types[0], [i.qos_profile for i in infos])
             except SchemaError as exc:
-                self.get_logger().warning(f"not recording {topic}: {exc}")
+                self.get_logger().error(f"not recording {topic}: {exc}")
                 self.subs[topic] = None
-                continue
-            offered = [i.qos_profile for i in infos]
-            # request what every publisher can satisfy (as rosbag2 adapts its QoS)
-            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            qos = QoSProfile(depth=1000,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            ch = self.writer.channel(topic, type_name, schema, qos_yaml(offered),
-                                     type_hash(type_name))
 
-            def cb(data, ch=ch, has_stamp=has_stamp):
-                now = time.time_ns()
-                pub = stamp_ns(data) if has_stamp else None
-                self.writer.write(ch, now, bytes(data), pub if pub is not None else now)
-                self.count += 1
+    def _subscribe(self, topic: str, type_name: str, offered: list) -> None:
+        cls = message_class(type_name)
+        schema = ros2msg_schema(type_name)
+        has_stamp = stamp_field(type_name)
+        # request what every publisher can satisfy (as rosbag2 adapts its QoS)
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        qos = QoSProfile(depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        ch = self.writer.channel(topic, type_name, schema, qos_yaml(offered),
+                                 type_hash(type_name))
 
-            sub = self.create_subscription(cls, topic, cb, qos, raw=True)
-            drop_event_handlers(self, [sub])     # its QoS is adapted to the publishers above
-            self.subs[topic] = sub
-            self.get_logger().info(f"recording {topic} [{type_name}]")
+        def cb(data, ch=ch, has_stamp=has_stamp):
+            now = time.time_ns()
+            pub = stamp_ns(data) if has_stamp else None
+            self.writer.write(ch, now, bytes(data), pub if pub is not None else now)
+            self.count += 1
+
+        sub = self.create_subscription(cls, topic, cb, qos, raw=True)
+        drop_event_handlers(self, [sub])     # its QoS is adapted to the publishers above
+        self.subs[topic] = sub
+        self.get_logger().info(f"recording {topic} [{type_name}]")
 
     def close(self) -> None:
         self.writer.close()
@@ -127,8 +149,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.chunk_size < 1024:
         print("ftc_record: error: --chunk-size must be >= 1024", file=sys.stderr)
         return 2
-    return run(lambda: RecorderNode(args.output, args.topics, params, args.chunk_size),
-               [sys.argv[0]] + raw[ros_split:])
+    made: list[RecorderNode] = []
+
+    def make():
+        made.append(RecorderNode(args.output, args.topics, params, args.chunk_size))
+        return made[-1]
+
+    code = run(make, [sys.argv[0]] + raw[ros_split:])
+    if code == 0 and made and made[0].count == 0:
+        # a recording that captured nothing is an error, never a success
+        print(f"ftc_record: error: no message was recorded to {args.output} (nothing "
+              "published on the recorded topics on this ROS_DOMAIN_ID?)", file=sys.stderr)
+        return 1
+    return code
 
 
 if __name__ == "__main__":

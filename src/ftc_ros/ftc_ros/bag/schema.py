@@ -8,6 +8,7 @@ under ``<prefix>/share/<pkg>/msg/`` (the ament index gives the prefix).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import os
 import re
@@ -22,19 +23,49 @@ class SchemaError(LookupError):
 
 
 def _share_dirs() -> list[str]:
+    """Where interface packages install their .msg files: every AMENT_PREFIX_PATH prefix,
+    then this interpreter's own prefix (the PyPI ros-jazzy-* wheels install into the venv's
+    share/, and the nodes run without the variable), then the prefix the package's Python
+    module was installed under (a colcon or /opt/ros tree)."""
+    import sys
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes += [sys.prefix, sys.base_prefix]
     dirs = []
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            dirs.append(os.path.join(prefix, "share"))
+    for prefix in prefixes:
+        d = os.path.join(prefix, "share")
+        if d not in dirs:
+            dirs.append(d)
     return dirs
 
 
+def _module_share(pkg: str) -> str | None:
+    """<prefix>/share for the prefix that holds the Python module of ``pkg``
+    (<prefix>/lib/pythonX.Y/site-packages/<pkg>)."""
+    try:
+        spec = importlib.util.find_spec(pkg)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin:
+        return None
+    d = os.path.dirname(spec.origin)
+    for _ in range(5):
+        d = os.path.dirname(d)
+        if os.path.isdir(os.path.join(d, "share", pkg)):
+            return os.path.join(d, "share")
+    return None
+
+
 def _find(pkg: str, name: str, ext: str) -> str:
-    for share in _share_dirs():
+    dirs = _share_dirs()
+    extra = _module_share(pkg)
+    if extra and extra not in dirs:
+        dirs.append(extra)
+    for share in dirs:
         path = os.path.join(share, pkg, "msg", f"{name}.{ext}")
         if os.path.exists(path):
             return path
-    raise SchemaError(f"{pkg}/msg/{name}.{ext} not found under AMENT_PREFIX_PATH share/ dirs")
+    raise SchemaError(f"{pkg}/msg/{name}.{ext} not found under {', '.join(dirs)} "
+                      "(set AMENT_PREFIX_PATH to the prefix of the interface packages)")
 
 
 def msg_text(type_name: str) -> str:

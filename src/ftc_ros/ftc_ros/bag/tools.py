@@ -163,23 +163,48 @@ def report_main(argv: list[str] | None = None) -> int:
 
 
 # -------------------------------------------------------------------------- ftc_replay
+# --wait-subscribers: once the readers are matched, play only after they stayed so this long.
+# A reader lists a new publisher by node name a moment after it matches it, and ftc's nodes
+# drop samples from a publisher they cannot name yet (ftc_ros.guard).
+MATCH_SETTLE_S = 0.5
 class PlayerNode:
     """Publishes a bag's messages raw with their recorded timing and QoS."""
 
     def __init__(self, bag: Bag, rate: float, start_offset: float, loop: bool, clock: bool,
-                 wait_subscribers: int):
+                 wait_subscribers: int, as_recorded: bool = False):
         from rclpy.node import Node
         from rosgraph_msgs.msg import Clock
         self.node = Node("ftc_replay")
+        self.nodes = [self.node]
         self.bag, self.rate, self.loop, self.clock = bag, rate, loop, clock
         self.pubs = {}
+        owners = {}
+        if as_recorded:
+            # each of ftc's topics from a node named as its owner (qos.INTERFACES), so ftc's
+            # nodes take the replay for the recorded publishers instead of a stray
+            for name, iface in qos.INTERFACES.items():
+                for t in iface["publish"]:
+                    owners.setdefault(t, name)
+        by_name = {}
         for cid, ch in bag.channels.items():
             if clock and ch.topic == "/clock":
                 continue
             cls = message_class(bag.type_of(cid))
-            qos = qos_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
-            self.pubs[cid] = self.node.create_publisher(cls, ch.topic, qos)
-        self.clock_pub = self.node.create_publisher(Clock, "/clock", 10) if clock else None
+            profile = qos_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+            owner = owners.get(ch.topic)
+            node = self.node
+            if owner is not None:
+                if owner not in by_name:
+                    by_name[owner] = Node(owner)
+                    self.nodes.append(by_name[owner])
+                node = by_name[owner]
+            self.pubs[cid] = node.create_publisher(cls, ch.topic, profile)
+        clock_node = self.node
+        if as_recorded and clock:
+            clock_node = by_name.get("ftc_sim") or Node("ftc_sim")
+            if clock_node not in self.nodes:
+                self.nodes.append(clock_node)
+        self.clock_pub = clock_node.create_publisher(Clock, "/clock", 10) if clock else None
         self.messages = [m for m in bag.messages if m.channel_id in self.pubs]
         if self.messages:
             t0 = self.messages[0].log_time + int(start_offset * 1e9)
@@ -226,6 +251,10 @@ def replay_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds")
     ap.add_argument("--loop", action="store_true")
     ap.add_argument("--clock", action="store_true", help="publish /clock from the bag's stamps")
+    ap.add_argument("--as-recorded", action="store_true",
+                    help="publish each of ftc's topics under its owner's node name (ftc_sim, "
+                         "ftc_controller, ftc_supervisor), so that ftc's nodes use the replay "
+                         "(without it they ignore it as a stray publisher)")
     ap.add_argument("--wait-subscribers", type=int, default=0,
                     help="wait until every topic has this many subscribers before playing")
     args = ap.parse_args(raw[:ros_split])
@@ -243,11 +272,14 @@ def replay_main(argv: list[str] | None = None) -> int:
     player = None
     try:
         player = PlayerNode(bag, args.rate, args.start_offset, args.loop, args.clock,
-                            args.wait_subscribers)
+                            args.wait_subscribers, args.as_recorded)
         ex = rclpy.executors.SingleThreadedExecutor()
-        ex.add_node(player.node)
-        while not player.ready():
+        for n in player.nodes:
+            ex.add_node(n)
+        since = None
+        while since is None or time.monotonic() - since < MATCH_SETTLE_S:
             ex.spin_once(timeout_sec=0.05)
+            since = (since or time.monotonic()) if player.ready() else None
         player.play(lambda s: ex.spin_once(timeout_sec=s))
         end = time.monotonic() + 0.5     # let reliable readers take the last samples
         while time.monotonic() < end:
@@ -259,7 +291,8 @@ def replay_main(argv: list[str] | None = None) -> int:
         return _fail("ftc_replay", str(exc))
     finally:
         if player is not None:
-            player.node.destroy_node()
+            for n in player.nodes:
+                n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return 0
