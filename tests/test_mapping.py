@@ -64,6 +64,18 @@ def test_extra_unknown_joint_rejected():
     assert exc.value.kind == "unknown_names"
 
 
+def test_a_command_with_non_finite_position_or_velocity_is_malformed():
+    for field in ("position", "velocity"):
+        msg = effort_command_to_msg(1.0, Q)
+        setattr(msg, field, [0.0, math.nan, 0.0, 0.0, 0.0, 0.0])
+        with pytest.raises(MessageError) as exc:
+            effort_command_from_msg(msg)
+        assert exc.value.kind == "non_finite" and field in str(exc.value)
+    msg = effort_command_to_msg(1.0, Q)
+    msg.position = [0.0] * 6                      # finite ones are allowed (and ignored)
+    assert np.array_equal(effort_command_from_msg(msg)[1], Q)
+
+
 def test_effort_command_round_trip_and_clamp():
     t, tau = effort_command_from_msg(effort_command_to_msg(1.23, Q * 100))
     assert t == pytest.approx(1.23) and np.array_equal(tau, Q * 100)

@@ -175,6 +175,47 @@ def _expected(name, iface):
     return pubs, set(iface["subscribe"]), set(iface["reply"]), set(iface["request"])
 
 
+def test_a_realtime_sim_brakes_while_a_stray_publishes_commands(tmp_path):
+    """Realtime: the test is the controller (an allowed name); a stray joins the command
+    topic: the sim brakes and says why; when the stray leaves, the commands move it again."""
+    from sensor_msgs.msg import JointState
+    from ftc_ros.mapping import effort_command_to_msg
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0},
+              which=(("ftc_sim_node", "ftc_sim"),))
+    try:
+        ctrl = _stray_node(g, "ftc_controller")
+        pub = ctrl.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
+        tau = np.zeros(6)
+        tau[0] = 2.0
+        ctrl.create_timer(0.01, lambda: pub.publish(
+            effort_command_to_msg(max(g.mon.last_time(), 0.0), tau)))
+
+        def brakes():
+            return g.mon.diag.get("ftc_sim", {}).get("brakes")
+        assert g.mon.spin_until(lambda: brakes() == "False" and g.mon.last_time() > 1.0, 30), \
+            g.mon.diag
+        stray = _stray_node(g, "stray")
+        stray_pub = stray.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
+        stray.create_timer(0.01, lambda: stray_pub.publish(
+            effort_command_to_msg(max(g.mon.last_time(), 0.0), -tau)))
+        assert g.mon.spin_until(lambda: brakes() == "True" and _named(
+            g, "ftc_sim", "/stray", qos.TOPIC_COMMAND), 5.0), g.mon.messages.get("ftc_sim")
+        g.mon.spin_until(lambda: False, 0.5)
+        t0 = g.mon.last_time()
+        v_held = g.mon.states[t0][2]
+        _drop_stray(g, stray)
+        assert g.mon.spin_until(lambda: brakes() == "False", 10.0), g.mon.diag
+        g.mon.spin_until(lambda: False, 0.5)
+        v_after = g.mon.states[g.mon.last_time()][2]
+    finally:
+        codes = g.close()
+    assert codes["ftc_sim"] == 0 and "Traceback" not in g.logs()
+    assert np.abs(v_held).max() == 0.0                # held by the brakes
+    assert np.abs(v_after).max() > 0.0                # released: the arm moves again
+    assert any("unexpected publisher on /ftc/effort_command" in m
+               for m in g.mon.messages["ftc_sim"]), g.mon.messages["ftc_sim"]
+
+
 def test_the_running_nodes_match_the_interface_table(tmp_path):
     g = Graph(tmp_path, {"scenario.t_final": 0.5, "sim.expected_subscribers": 3})
     try:
