@@ -126,3 +126,14 @@ def test_controller_summary_round_trips_through_diagnostics(paper_run):
     assert back.replan.success and back.replan.coupling.a2bar == s.replan.coupling.a2bar
     with pytest.raises(MessageError):
         summary_from_values({"phase": "dancing"})
+
+
+def test_a_sim_state_says_how_its_step_was_driven():
+    from ftc_ros.mapping import step_info_from_msg
+    z = np.zeros(6)
+    assert step_info_from_msg(joint_state_to_msg(1.0, z, z, z)) == (False, None)
+    assert step_info_from_msg(joint_state_to_msg(1.0, z, z, z, braked=True)) == (True, None)
+    assert step_info_from_msg(joint_state_to_msg(1.0, z, z, z, command_step=97)) == (False, 97)
+    m = joint_state_to_msg(1.0, z, z, z)
+    m.header.frame_id = "cmd x"                      # another publisher's frame: not known
+    assert step_info_from_msg(m) == (False, None)

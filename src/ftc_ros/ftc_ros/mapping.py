@@ -66,21 +66,36 @@ def _field(values, order, what: str, n_msg: int) -> np.ndarray:
     return a
 
 
-# header.frame_id of a /joint_states sample reached with the brakes on (the arm was held:
-# its motion says nothing about the actuators, so the supervisor does not judge it)
+# header.frame_id of a /joint_states sample from the sim says how the step that reached it
+# was driven: "braked" (the arm was held: its motion says nothing about the actuators, so
+# the supervisor does not judge it), "cmd <k>" (the command that answered state k was held;
+# in realtime it may be older than the state before), or "" (not known: another publisher).
 BRAKED = "braked"
 
 
-def braked_from_msg(msg: JointState) -> bool:
-    return msg.header.frame_id == BRAKED
+def step_info_from_msg(msg: JointState) -> tuple[bool, int | None]:
+    """(braked, step of the command held) of a /joint_states sample; (False, None) if the
+    frame_id says neither (a bag of an older ftc, another publisher)."""
+    f = msg.header.frame_id
+    if f == BRAKED:
+        return True, None
+    if f.startswith("cmd "):
+        try:
+            return False, int(f[4:])
+        except ValueError:
+            pass
+    return False, None
 
 
 def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarray,
-                       names: Sequence[str] = JOINT_NAMES, braked: bool = False) -> JointState:
+                       names: Sequence[str] = JOINT_NAMES, braked: bool = False,
+                       command_step: int | None = None) -> JointState:
     msg = JointState()
     msg.header.stamp = time_to_msg(t)
     if braked:
         msg.header.frame_id = BRAKED
+    elif command_step is not None:
+        msg.header.frame_id = f"cmd {command_step}"
     msg.name = list(names)
     msg.position = [float(x) for x in q]
     msg.velocity = [float(x) for x in v]

@@ -60,7 +60,9 @@ class SimNode(FtcNode):
         self.started = False
         self.ready_since: float | None = None
         self.t_wall0: float | None = None
+        self.t_wall_end: float | None = None
         self.braked_step = False
+        self.applied_step: int | None = None
         self.last_report: tuple = ("waiting for the controller and the supervisor", None)
         self.finished = False
         self.cmds: dict[int, np.ndarray] = {}
@@ -123,7 +125,8 @@ class SimNode(FtcNode):
         if self.pub_truth is not None:
             self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort))
         self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort,
-                                                  braked=self.braked_step))
+                                                  braked=self.braked_step,
+                                                  command_step=self.applied_step))
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
@@ -138,8 +141,11 @@ class SimNode(FtcNode):
                            "achieved_hz": self._achieved_hz()},
                           stamp=time_to_msg(self.k * self.h))
 
-    def _advance(self, tau: np.ndarray) -> None:
+    def _advance(self, tau: np.ndarray, command_step: int | None) -> None:
+        """One step holding tau, the command that answered state ``command_step`` (None:
+        no command); the next state says which (and whether the brakes were on)."""
         self.braked_step = self.arm.brakes_engaged     # the step to the next state is braked
+        self.applied_step = command_step
         clamped = self.arm.step(tau)
         if clamped:
             self.clamped += 1
@@ -148,6 +154,7 @@ class SimNode(FtcNode):
         self.last_progress = time.monotonic()
         if self.k >= self.n_final:
             self.finished = True
+            self.t_wall_end = time.monotonic()
         self._publish_state()
         if self.finished:
             self._report(f"finished at t = {self.k * self.h:.3f} s")
@@ -191,7 +198,7 @@ class SimNode(FtcNode):
                and not self.guard.intruded()):
             tau = self.cmds.pop(self.k)
             self.verdicts.discard(self.k)
-            self._advance(tau)
+            self._advance(tau, self.k)
 
     # ------------------------------------------------------------ lockstep
     def _missing_participants(self) -> list[str]:
@@ -250,7 +257,9 @@ class SimNode(FtcNode):
         t0 = self.t_wall0
         if t0 is None or self.k == 0:
             return 0.0
-        return self.k / max(time.monotonic() - t0, 1e-9)
+        # (a report after the end -- the heartbeat -- keeps the rate of the run)
+        t1 = self.t_wall_end if self.t_wall_end is not None else time.monotonic()
+        return self.k / max(t1 - t0, 1e-9)
 
     # ------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
@@ -290,7 +299,7 @@ class SimNode(FtcNode):
                 self.late_steps += 1
             if not fresh:
                 self.stale_steps += 1
-            self._advance(tau)
+            self._advance(tau, self.last_cmd_k if fresh else None)
         if stale_why is not None:
             # after the catch-up: a report of achieved_hz must carry the late steps behind it
             self._report(f"stale command ({stale_why}): brakes engaged", self.diag.WARN)

@@ -26,7 +26,7 @@ from ftc_core import build
 from ftc_core.detector import Detection
 from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import persist, qos
-from ftc_ros.mapping import (braked_from_msg, effort_command_from_msg, fault_from_msg,
+from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
 from ftc_ros.node_kit import HISTORY, INF, FtcNode, RetryingCall, StepBuffer
 from ftc_ros.runtime import run
@@ -44,7 +44,8 @@ class SupervisorNode(FtcNode):
         p = self.p
         self.observer, self.isolator = build.detector(p, build.model_robot(p))
         self.nv = self.observer.robot.nv
-        self.states: dict[int, tuple[float, np.ndarray, np.ndarray, bool]] = {}  # t, q, v, braked
+        # step -> t, q, v, braked, step of the command the sim held (from its frame_id)
+        self.states: dict[int, tuple] = {}
         self.cmds: StepBuffer[np.ndarray] = StepBuffer()
         self.next_k: int | None = None
         self.last_cmd = np.zeros(self.nv)
@@ -142,7 +143,7 @@ class SupervisorNode(FtcNode):
             self.diag.warn("samples_missing", f"{k - self.next_k} samples missing before "
                            f"{t:.3f} s: going on from there")
             self.next_k = k
-        self.states[k] = (t, q, v, braked_from_msg(msg))
+        self.states[k] = (t, q, v) + step_info_from_msg(msg)
         self._process()
 
     def _judge(self, k: int):
@@ -158,10 +159,29 @@ class SupervisorNode(FtcNode):
             # reached with the brakes on (the sim marks it): the held arm says nothing of the
             # actuators -- restart the residual here (a realtime brake once read as a joint_1
             # failure of 82 N m when the controller came back after a re-plan)
-            t, q, v, _ = self.states.pop(k)
+            t, q, v, _, _ = self.states.pop(k)
             self.observer.reset()
             self.observer.update(t, q, v, np.zeros(self.nv))
             return t, np.zeros(self.nv), None
+        held = self.states[k][4]
+        if not self.lockstep and held is not None and held != k - 1 and k > 0:
+            # realtime: the sim says which command it held over the step (it answered an
+            # older state when the controller lags); judge with that one, exactly
+            if held not in self.cmds:
+                if ((self.newest_cmd is not None and self.newest_cmd >= held)
+                        or len(self.states) > self.stale_steps):
+                    # lost on the way here (a later one came, or the states queue up):
+                    # never judge with a guessed torque
+                    t, q, v, _, _ = self.states.pop(k)
+                    self.diag.warn("lost_command", f"no command {held} (held by the sim "
+                                   f"before {t:.3f} s): residual restarted")
+                    self.observer.reset()
+                    self.observer.update(t, q, v, np.zeros(self.nv))
+                    return t, np.zeros(self.nv), None
+                return None                  # not here yet: wait for it
+            t, q, v, _, _ = self.states.pop(k)
+            r = self.observer.update(t, q, v, self.cmds[held])
+            return t, r, self.isolator.update(t, r, self.cmds[held])
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
             if not self.lockstep:
                 # realtime: the sim itself holds the last command it got
@@ -177,7 +197,7 @@ class SupervisorNode(FtcNode):
                     return None
                 # never judge a step with a guessed torque (a held or a zero one made false
                 # failures): restart the observer at this state instead
-                t, q, v, _ = self.states.pop(k)
+                t, q, v, _, _ = self.states.pop(k)
                 self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
                                f"restarted at {t:.3f} s, not judged with a guessed torque")
                 self.observer.reset()
@@ -185,7 +205,7 @@ class SupervisorNode(FtcNode):
                 return t, np.zeros(self.nv), None
         else:
             tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
-        t, q, v, _ = self.states.pop(k)
+        t, q, v, _, _ = self.states.pop(k)
         r = self.observer.update(t, q, v, tau_prev)
         return t, r, self.isolator.update(t, r, tau_prev)
 
