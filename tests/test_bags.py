@@ -35,7 +35,10 @@ def recorded(tmp_path_factory):
     g = Graph(tmp, {"scenario.t_final": T_F, "sim.expected_subscribers": 4}, domain_id=dom)
     try:
         assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
-        g.mon.spin_until(lambda: False, 0.5)
+        # the failure the supervisor counts has reached the monitor too (on a loaded machine
+        # its /ftc/fault reader can match after the run)
+        assert g.mon.spin_until(lambda: g.mon.faults and g.mon.diag.get(
+            "ftc_supervisor", {}).get("failures") == "1", 15), (g.mon.diag, g.mon.faults)
     finally:
         g.close()
         rec.send_signal(signal.SIGINT)

@@ -124,7 +124,8 @@ def test_second_failure_stops_safely_over_dds(tmp_path):
         sup = dict(g.mon.diag["ftc_supervisor"])
     finally:
         codes = g.close()
-    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    assert set(codes.values()) == {0}, codes            # -9: killed, it ignored SIGINT
+    assert "Traceback" not in g.logs()
     assert [f.joint for f in g.mon.faults] == [4, 0]            # joint_5, then joint_1
     assert sup["second_fault"] == "joint_1"
     assert ctrl["phase"] == "stopped" and ctrl["replan_reason"] == "second_failure"

@@ -71,6 +71,12 @@ def stop_nodes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> dic
         try:
             codes[name] = p.wait(max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            # a node that does not end on SIGINT is a bug: say which, then kill it
+            print(f"stop_nodes: {name} (pid {p.pid}) did not exit within {timeout:.0f} s of "
+                  "SIGINT: its stacks go to its log (SIGUSR1), then it is killed",
+                  file=sys.stderr)
+            p.send_signal(signal.SIGUSR1)        # ftc_ros.runtime: faulthandler dump
+            time.sleep(0.5)
             p.kill()
             codes[name] = p.wait()
     return codes

@@ -58,6 +58,10 @@ def stop_on_signals() -> threading.Event:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, handler)
+    # SIGUSR1 dumps every thread's stack to stderr (the node's log): what a process that does
+    # not end on SIGINT is doing (procs.stop_nodes sends it before a kill)
+    import faulthandler
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     return stop
 
 
