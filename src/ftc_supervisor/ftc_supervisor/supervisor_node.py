@@ -146,6 +146,13 @@ class SupervisorNode(FtcNode):
         self.states[k] = (t, q, v) + step_info_from_msg(msg)
         self._process()
 
+    def _restart_at(self, k: int):
+        """Do not judge state k: start the residual again from it."""
+        t, q, v, _, _ = self.states.pop(k)
+        self.observer.reset()
+        self.observer.update(t, q, v, np.zeros(self.nv))
+        return t, np.zeros(self.nv), None
+
     def _judge(self, k: int):
         """(t, residual, new detection) for state k, or None to wait for its command."""
         if not self.lockstep and (self.newest_cmd is None
@@ -159,10 +166,7 @@ class SupervisorNode(FtcNode):
             # reached with the brakes on (the sim marks it): the held arm says nothing of the
             # actuators -- restart the residual here (a realtime brake once read as a joint_1
             # failure of 82 N m when the controller came back after a re-plan)
-            t, q, v, _, _ = self.states.pop(k)
-            self.observer.reset()
-            self.observer.update(t, q, v, np.zeros(self.nv))
-            return t, np.zeros(self.nv), None
+            return self._restart_at(k)
         held = self.states[k][4]
         if not self.lockstep and held is not None and held != k - 1 and k > 0:
             # realtime: the sim says which command it held over the step (it answered an
@@ -172,12 +176,9 @@ class SupervisorNode(FtcNode):
                         or len(self.states) > self.stale_steps):
                     # lost on the way here (a later one came, or the states queue up):
                     # never judge with a guessed torque
-                    t, q, v, _, _ = self.states.pop(k)
                     self.diag.warn("lost_command", f"no command {held} (held by the sim "
-                                   f"before {t:.3f} s): residual restarted")
-                    self.observer.reset()
-                    self.observer.update(t, q, v, np.zeros(self.nv))
-                    return t, np.zeros(self.nv), None
+                                   f"before {k * self.h:.3f} s): residual restarted")
+                    return self._restart_at(k)
                 return None                  # not here yet: wait for it
             t, q, v, _, _ = self.states.pop(k)
             r = self.observer.update(t, q, v, self.cmds[held])
@@ -197,12 +198,10 @@ class SupervisorNode(FtcNode):
                     return None
                 # never judge a step with a guessed torque (a held or a zero one made false
                 # failures): restart the observer at this state instead
-                t, q, v, _, _ = self.states.pop(k)
                 self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
-                               f"restarted at {t:.3f} s, not judged with a guessed torque")
-                self.observer.reset()
-                self.observer.update(t, q, v, np.zeros(self.nv))
-                return t, np.zeros(self.nv), None
+                               f"restarted at {k * self.h:.3f} s, not judged with a guessed "
+                               "torque")
+                return self._restart_at(k)
         else:
             tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
         t, q, v, _, _ = self.states.pop(k)
