@@ -7,7 +7,6 @@ import time
 import types
 
 import numpy as np
-import pytest
 
 from ftc_core.params import Params, load
 from ftc_core.scenario import run_offline
