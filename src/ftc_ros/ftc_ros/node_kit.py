@@ -67,11 +67,8 @@ class FtcNode(Node):
         parsed = self.diag.parse(from_msg, msg, what)
         if parsed is None:
             return None
-        if isinstance(parsed, tuple):
-            k = step_of(parsed[0], self.h)
-            return k, (k * self.h,) + parsed[1:]
-        k = step_of(parsed.time, self.h)
-        return k, parsed
+        k = step_of(parsed[0], self.h)
+        return k, (k * self.h,) + parsed[1:]
 
     def stamp_ok(self, k: int, expected: int, ahead: float, what: str) -> bool:
         """The stamp rule, the same in every node: see :func:`stamp_problem`.  A bad stamp is
