@@ -49,3 +49,28 @@ def test_readme_documents_the_commands_the_containers_run():
     for exe in ("ros2 run ftc_sim ftc_sim_node", "ros2 run ftc_supervisor ftc_supervisor_node",
                 "ros2 run ftc_controller ftc_controller_node"):
         assert exe in readme
+
+
+def test_dockerfile_pins_the_lock_versions():
+    text = open(os.path.join(ROOT, "docker", "Dockerfile")).read()
+    lock = dict(line.strip().split("==") for line in open(os.path.join(ROOT, "requirements.lock"))
+                if "==" in line)
+    pins = re.findall(r"([\w.-]+)==([\w.]+)", text)
+    assert {"pin", "mcap", "dask", "distributed", "tqdm"} <= {name for name, _ in pins}
+    for name, version in pins:
+        assert lock.get(name) == version, f"{name}=={version} in the Dockerfile, lock says {lock.get(name)}"
+
+
+def test_campaign_compose_runs_a_scheduler_workers_and_the_campaign():
+    doc = yaml.safe_load(open(os.path.join(ROOT, "docker", "campaign.compose.yaml")))
+    svc = doc["services"]
+    assert svc["scheduler"]["command"][:2] == ["dask", "scheduler"]
+    port = svc["scheduler"]["command"][svc["scheduler"]["command"].index("--port") + 1]
+    assert svc["worker"]["command"][:3] == ["dask", "worker", f"tcp://scheduler:{port}"]
+    cmd = svc["campaign"]["command"]
+    assert cmd[:2] == ["ros2", "run"] and _entry_points()[cmd[3]] == cmd[2] == "ftc_core"
+    assert cmd[cmd.index("--scheduler") + 1] == f"tcp://scheduler:{port}"
+    spec = cmd[cmd.index("--spec") + 1]
+    assert spec.startswith("/ftc/") and os.path.exists(os.path.join(ROOT, spec[len("/ftc/"):]))
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    assert "docker/campaign.compose.yaml" in readme

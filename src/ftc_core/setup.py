@@ -16,6 +16,8 @@ setup(
         # the scenario params files, for `ros2 run ... --params-file $(ros2 pkg prefix
         # ftc_core)/share/ftc_core/config/paper_puma600.yaml` on a native install
         ("share/" + package_name + "/config", sorted(glob.glob("config/*.yaml"))),
+        ("share/" + package_name + "/config/campaigns",
+         sorted(glob.glob("config/campaigns/*.yaml"))),
     ],
     install_requires=["setuptools", "numpy", "pyyaml"],
     zip_safe=True,
@@ -24,5 +26,6 @@ setup(
     description="ROS-free core of ftc (model, re-planning, two-phase control, detector).",
     license="Apache-2.0",
     entry_points={"console_scripts": ["ftc_scenario = ftc_core.cli:main",
-                                    "ftc_feasibility = ftc_core.feasibility:main"]},
+                                    "ftc_feasibility = ftc_core.feasibility:main",
+                                    "ftc_campaign = ftc_core.campaign.cli:main"]},
 )

@@ -55,6 +55,24 @@ def _axis_jacobian(axes: np.ndarray, joint: int) -> np.ndarray:
     return J
 
 
+def project_to_vertical(robot: Robot, q: np.ndarray, joint: int, iters: int = 60,
+                        max_step: float = 0.25) -> np.ndarray:
+    """The configuration near q where the joint's axis is vertical, h(q) = 0 (eq. 11):
+    Gauss-Newton with the minimum-norm step, so q moves as little as the constraint needs;
+    the step is capped because a full step far from the manifold overshoots by turns.
+    Where it cannot be vertical the result is the nearest to it that was found."""
+    q = np.array(q, dtype=float)
+    for _ in range(iters):
+        axes = robot.joint_axes(q)
+        h = axes[joint, :2]
+        J = _axis_jacobian(axes, joint)[:2]
+        if not J.any() or np.linalg.norm(h) < 1e-13:
+            break
+        dq = np.linalg.lstsq(J, h, rcond=None)[0]
+        q = q - dq * min(1.0, max_step / max(float(np.linalg.norm(dq)), 1e-300))
+    return q
+
+
 def always_vertical(robot: Robot, joint: int, samples: int = 64, seed: int = 1) -> bool:
     """True if the joint's axis is vertical for every q (joint 1 of the PUMA)."""
     rng = np.random.default_rng(seed)
@@ -70,14 +88,7 @@ def max_verticality(robot: Robot, joint: int, seed: int = 2) -> float:
     rng = np.random.default_rng(seed)
     best = 0.0
     for _ in range(16):
-        q = rng.uniform(robot.lower, robot.upper)
-        for _ in range(30):  # Gauss-Newton on h(q) = 0
-            axes = robot.joint_axes(q)
-            h = axes[joint, :2]
-            J = _axis_jacobian(axes, joint)[:2]
-            if not J.any():
-                break
-            q = q - np.linalg.lstsq(J, h, rcond=None)[0]
+        q = project_to_vertical(robot, rng.uniform(robot.lower, robot.upper), joint)
         best = max(best, abs(robot.joint_axes(q)[joint, 2]))
         if best > 1 - 1e-12:
             break

@@ -1,0 +1,39 @@
+# The robustness campaign (README "Campaigns"): the paper scenario varied six ways, 20 draws
+# each.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
+# Draws: a fixed value, {uniform: [a, b]}, {normal: [mu, sigma]}, {choice: [...]},
+# {randint: [a, b]} (both ends included), optional round: N; a per-joint vector is a list of
+# values and draws, or one draw for every element; {target_on_manifold: ...} draws
+# scenario.p_desired as f(q) for a q near q_center moved onto the failed joint's h(q) = 0.
+base: ../paper_puma600.yaml
+seed: 11
+params:                       # every variation: failure time and target drawn
+  fault.time: {uniform: [0.8, 4.5], round: 2}
+  scenario.p_desired:
+    target_on_manifold:
+      q_center: [0.0987, 1.2770, 0.2938, 1.5707963, 0.9103, 0.61]   # the paper's q^d
+      q_spread: [0.5, 0.15, 0.15, 0.0, 0.6, 0.0]
+variations:
+  - name: time and target
+    count: 20
+  - name: tool mass
+    count: 20
+    params:
+      robot.tool_mass: {uniform: [0.1, 1.0], round: 2}
+  - name: model masses 10 %
+    count: 20
+    params:
+      model.mass_scale: {uniform: [0.9, 1.1], round: 3}
+  - name: sensor noise 1e-6
+    count: 20
+    params:
+      sim.noise_position: 1.0e-6
+      sim.noise_velocity: 1.0e-5
+      sim.noise_seed: {randint: [0, 1000000]}
+  - name: other joint
+    count: 20
+    params:
+      fault.joint: {choice: [1, 2, 3, 4, 6]}
+  - name: viscous friction q5
+    count: 20
+    params:
+      robot.viscous: [0, 0, 0, 0, {uniform: [1.0e-5, 1.0e-4], round: 6}, 0]
