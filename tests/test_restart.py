@@ -15,8 +15,13 @@ from ros_graph import CONFIG, Graph
 
 
 def _spin_to(g, t_sim, timeout=240.0):
-    ok = g.mon.spin_until(lambda: g.mon.last_time() >= t_sim - 1e-9, timeout)
-    assert ok, f"run stalled at {g.mon.last_time()} s\n{g.logs()}"
+    """Until the monitor has the state at t_sim and a /diagnostics heartbeat of every running
+    node (its reader may match a node's publisher late on a busy machine)."""
+    running = {name for name, p in g.procs.items() if p.poll() is None}
+    ok = g.mon.spin_until(lambda: g.mon.last_time() >= t_sim - 1e-9
+                          and running <= set(g.mon.diag), timeout)
+    assert ok, f"run stalled at {g.mon.last_time()} s, diagnostics of {sorted(g.mon.diag)}" \
+               f"\n{g.logs()}"
 
 
 def _messages(g, node):
