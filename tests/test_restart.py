@@ -29,7 +29,8 @@ def _messages(g, node):
 
 
 def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
-    over = {"sim.expected_subscribers": 3, "scenario.t_final": 35.0}
+    # a restart runs phase 1 again: the task is given until 45 s (test_system_faults)
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 45.0}
     g = Graph(tmp_path, over)
     try:
         _spin_to(g, 12.0)                         # phase 2 (it starts at 5 s)
@@ -44,7 +45,7 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
         g.mon.spin_until(lambda: False, 2.5)       # two heartbeats later: the same step
         assert g.mon.diag["ftc_sim"]["step"] == step_held, (step_held, g.mon.diag["ftc_sim"])
         g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log")
-        _spin_to(g, 35.0)
+        _spin_to(g, 45.0)
         assert g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 10.0), \
             g.mon.diag["ftc_controller"]
         p = load(CONFIG).updated({k: v for k, v in over.items()})
@@ -55,7 +56,7 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     log = open(tmp_path / "ftc_controller.restarted.log").read()
     assert "joined mid-run" in log and "re-planning from the arm's state" in log
     # the whole run is there, no step missed across the restart
-    assert len(g.mon.states) == 3501
+    assert len(g.mon.states) == 4501
     assert res["converged"], res.get("errors")
     assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
     assert res["errors"]["p_mm"] <= 0.5

@@ -52,18 +52,16 @@ def test_other_inputs_converge(paper_params, overrides):
     assert r["errors"]["p_mm"] <= 0.5
 
 
-def test_sensor_noise_lands_but_misses_the_velocity_goal_as_the_readme_says(paper_params):
-    """The known limit, pinned as it stands (README, Limitations): with 1e-6 rad / 1e-5 rad/s
-    sensor noise the free joint lands on its target (4.4e-4 rad) and the task point is on
-    target, but |qdot5| ends at 5.8e-5 rad/s, just over the 5e-5 goal.  Any other outcome --
-    better or worse -- fails here and must update the README."""
+def test_sensor_noise_paper_scenario_meets_the_goals_as_the_readme_says(paper_params):
+    """1e-6 rad / 1e-5 rad/s sensor noise (seed 0): with the controller's Kalman filter the
+    paper scenario meets every goal (README, Results); before the filter |qdot5| ended at
+    5.8e-5 rad/s, just over the 5e-5 goal."""
     r = run_offline(paper_params.updated({"sim.noise_position": 1e-6,
                                           "sim.noise_velocity": 1e-5})).result
     e = r["errors"]
     assert r["replan"]["success"] and r["fault"]["detection_delay"] == pytest.approx(0.01)
-    assert e["qB"] == pytest.approx(4.4e-4, abs=0.2e-4) and e["p_mm"] <= 0.5, e
-    assert e["qB_dot"] == pytest.approx(5.8e-5, abs=0.2e-5), e
-    assert not r["converged"]
+    assert r["converged"], e
+    assert e["qB"] <= 2e-3 and e["qB_dot"] <= 5e-5 and e["p_mm"] <= 0.5, e
 
 
 @pytest.mark.parametrize("joint", [2, 3])

@@ -33,13 +33,28 @@ def test_second_failure_is_isolated_and_stops_safely(paper_params, joint, t2):
 @pytest.mark.parametrize("t_restart", [12.0, 14.5, 16.0])
 def test_restarted_controller_resyncs_and_still_lands(paper_params, t_restart):
     """A fresh controller at t_restart (phase 2: mid-cycle, in a coast, mid-landing), told
-    only the known failure, re-plans from where the arm is and lands the free joint."""
-    out = run_offline(paper_params, restart_controller_at=t_restart)
+    only the known failure, re-plans from where the arm is and lands the free joint.
+
+    It runs phase 1 again (2 s) and then needs the staged landing's ~17 s of phase 2: by the
+    paper's t_f = 35 s it has not landed (it settles: the next test), so the task is given
+    until 45 s (landed at 31.9, 37.1 and 36.9 s on 2026-12-15)."""
+    out = run_offline(paper_params.updated({"scenario.t_final": 45.0}),
+                      restart_controller_at=t_restart)
     c = out.controller
     assert c.events[1] == (t_restart, "phase1")          # re-planned at the restart
     r = out.result
     assert r["converged"], r["errors"]
     assert r["errors"]["qB"] <= 2e-3 and r["errors"]["qB_dot"] <= 5e-5
+
+
+@pytest.mark.parametrize("t_restart", [12.0, 16.0])
+def test_a_restart_too_late_to_land_by_t_f_settles_instead(paper_params, t_restart):
+    """At t_f = 35 s the restarted run cannot land: from settle_at on the law only brakes,
+    and the free link ends slower than phase 2 found it, with the reason in result.json."""
+    r = run_offline(paper_params, restart_controller_at=t_restart).result
+    p2 = r["phase2"]
+    assert not r["converged"] and "not landed by" in p2["note"]
+    assert r["errors"]["qB_dot"] < p2["qdot_B_at_start"], (r["errors"], p2)
 
 
 def test_saturated_command_is_not_a_fault():

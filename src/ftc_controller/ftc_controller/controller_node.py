@@ -275,7 +275,8 @@ class ControllerNode(FtcNode):
         elif s.failed is not None:
             level = self.diag.WARN
         if changed or force or stamp is not None:
-            self.diag.publish(level, f"phase: {s.label}", summary_to_values(s), stamp=stamp)
+            message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
+            self.diag.publish(level, message, summary_to_values(s), stamp=stamp)
 
 
 def main(argv=None) -> int:

@@ -12,6 +12,7 @@ import numpy as np
 
 from .arm import SensorModel, SimulatedArm
 from .controller import ControllerConfig, FaultTolerantController
+from .estimator import EstimatorConfig
 from .detector import FaultIsolator, MomentumObserver
 from .params import Params
 from .phase2 import Phase2Config
@@ -55,7 +56,21 @@ def controller_config(p: Params) -> ControllerConfig:
                             v_max=p["phase2.max_velocity"],
                             approach_velocity=p["phase2.approach_velocity"]),
         law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
-        pole=p["control.pole"], integral_time=p["control.integral_time"])
+        pole=p["control.pole"], integral_time=p["control.integral_time"],
+        estimator=estimator_config(p),
+        settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]
+                   if p["phase2.settle_time"] > 0 else None),
+        deadline=p["scenario.t_final"] if p["phase2.settle_time"] > 0 else None)
+
+
+def estimator_config(p: Params) -> EstimatorConfig:
+    """The controller's filter; -1 takes the sim's sensor noise (one params file, one arm)."""
+    def std(own: str, sim: str) -> float:
+        return p[sim] if p[own] == -1.0 else p[own]
+    return EstimatorConfig(position_std=std("estimator.position_std", "sim.noise_position"),
+                           velocity_std=std("estimator.velocity_std", "sim.noise_velocity"),
+                           accel_std=p["estimator.accel_std"],
+                           accel_relative=p["estimator.accel_relative"])
 
 
 def controller(p: Params, model: Robot) -> FaultTolerantController:

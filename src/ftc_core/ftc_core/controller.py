@@ -14,6 +14,7 @@ import enum
 import numpy as np
 
 from .control import SampledPFL
+from .estimator import EstimatorConfig, JointStateEstimator
 from .phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, SampledCyclePredictor,
                      coupling_constants, fit_coast)
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
@@ -65,6 +66,9 @@ class ControllerConfig:
     pole: float = 0.5
     observe: float = 0.1              # rest after each cycle before the next decision [s]
     integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
+    estimator: EstimatorConfig = EstimatorConfig()   # off unless sensor noise is configured
+    settle_at: float | None = None    # predictive law: from then on only brake (None: never)
+    deadline: float | None = None     # the task's end t_f: no excursion that ends after it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +106,8 @@ class ControllerSummary:
     landed_at: float | None = None
     replan: ReplanResult | None = None
     events: tuple[tuple[float, str], ...] = ()
+    note: str = ""                   # phase 2: why it is not landing (settling), or ""
+    phase2_start_speed: float | None = None   # |qdot_B| at phase 2's first decision [rad/s]
 
     @property
     def active(self) -> np.ndarray:
@@ -179,6 +185,9 @@ class FaultTolerantController:
         self.replan_result: ReplanResult | None = None
         self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
         self._history: list[tuple[float, float, float, bool]] = []
+        self.estimator = JointStateEstimator(robot, cfg.period, cfg.estimator)
+        self._tau_held = np.zeros(self.n)
+        self.phase2_start_speed: float | None = None
 
     # ------------------------------------------------------------- the state
     @property
@@ -206,7 +215,9 @@ class FaultTolerantController:
             second_failed=self.second_failed,
             q_desired=None if self.q_desired is None else self.q_desired.copy(),
             t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
-            landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events))
+            landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events),
+            note=self.law.note if self.law is not None else "",
+            phase2_start_speed=self.phase2_start_speed)
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
@@ -227,6 +238,7 @@ class FaultTolerantController:
                               f"recovery from joint_{self.failed + 1}: the method recovers one "
                               "free joint; safe stop: brakes requested, actuated joints held")
         self.failed = joint
+        self.estimator.mark_free(joint)
         self.active = np.array([j for j in self.all if j != joint])
         self.passive = np.array([joint])
         if mode != "free_swinging":
@@ -249,7 +261,9 @@ class FaultTolerantController:
         if self.cfg.law == "predictive":
             pred = SampledCyclePredictor(coupling, self.cfg.phase2.T, self.cfg.period,
                                          self.pfl.k1, self.pfl.k2)
-            self.law = PredictiveLaw(coupling, qB_d, self.cfg.phase2, predictor=pred)
+            self.law = PredictiveLaw(coupling, qB_d, self.cfg.phase2, predictor=pred,
+                                     settle_at=self.cfg.settle_at,
+                                     deadline=self.cfg.deadline)
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
         self._enter(t, Phase.PHASE1)
@@ -276,6 +290,12 @@ class FaultTolerantController:
         return slice(None)
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The torque to hold until the next sample, from the measured (q, qdot) at t."""
+        q, v = self.estimator.update(q, v, self._tau_held)
+        self._tau_held = self._step(t, q, v)
+        return self._tau_held
+
+    def _step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         h = self.cfg.period
         if self.phase is Phase.PHASE1 and t >= self.t_phase1_end - 1e-9:
             self._enter(t, Phase.PHASE2)
@@ -305,9 +325,11 @@ class FaultTolerantController:
                 self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
                 return self._hold_driving(t, q, v)
             qB, wB = self._estimate_free_state(t, float(q[B]), float(v[B]))
+            if self.phase2_start_speed is None:
+                self.phase2_start_speed = abs(wB)
             self.segments = self.law.decide(t, qB, wB)
             kinds = {s.kind for s in self.segments}
-            if "landing" in kinds or "cycle" in kinds:
+            if kinds & {"landing", "cycle", "braking"}:
                 self.cycles += 1
             if self.law.landed:
                 if self.landed_at is None:
@@ -326,7 +348,11 @@ class FaultTolerantController:
             if not s[3]:
                 break
             rest.append(s[:3])
-        fit = fit_coast(rest[::-1], t)
+        # with noisy sensors the whole coast is fitted (its jitter averages out over it);
+        # without, the last samples suffice
+        n_fit = int(round(self.cfg.phase2.T / self.cfg.period)) if self.estimator.enabled \
+            else None
+        fit = fit_coast(rest[::-1], t, max_samples=n_fit)
         if fit is None:
             return qB, wB
         q0, w0, dw, n = fit

@@ -53,6 +53,10 @@ def _nonempty(x):
     return None if x.strip() else "must not be empty"
 
 
+def _auto_or_nonneg(x):
+    return None if x == -1.0 or x >= 0 else "must be >= 0, or -1 (auto)"
+
+
 def _all_positive(xs):
     return None if all(x > 0 for x in xs) else "every element must be > 0"
 
@@ -126,6 +130,10 @@ SPECS: tuple[ParamSpec, ...] = (
               "peak velocity limit of the driving joint [rad/s]", _positive),
     ParamSpec("phase2.approach_velocity", "double", 0.4,
               "predictive law: free-joint speed of the final approach [rad/s]", _positive),
+    ParamSpec("phase2.settle_time", "double", 6.0,
+              "predictive law: this long before scenario.t_final a run not landed stops trying"
+              " and only brakes the free link, so it never ends spinning (0: never) [s]",
+              _nonneg),
     ParamSpec("supervisor.state_file", "string", "auto",
               "where the supervisor keeps the failure state across a restart ('auto': "
               "$ROS_HOME/ftc/supervisor_domain<ROS_DOMAIN_ID>.json; '': not kept)"),
@@ -136,6 +144,18 @@ SPECS: tuple[ParamSpec, ...] = (
               "realtime: a controller that joins mid-run waits this long (wall) for the "
               "supervisor's verdict before answering without failure information [s]",
               _positive),
+    ParamSpec("estimator.position_std", "double", -1.0,
+              "sensor noise on q the controller's Kalman filter assumes (-1: sim.noise_position;"
+              " 0 with velocity_std 0: no filter) [rad]", _auto_or_nonneg),
+    ParamSpec("estimator.velocity_std", "double", -1.0,
+              "sensor noise on qdot the filter assumes (-1: sim.noise_velocity) [rad/s]",
+              _auto_or_nonneg),
+    ParamSpec("estimator.accel_std", "double", 1e-4,
+              "the filter's process noise at rest: the model's acceleration error [rad/s^2]",
+              _positive),
+    ParamSpec("estimator.accel_relative", "double", 0.2,
+              "... plus this fraction of the predicted acceleration (model mass error)",
+              _nonneg),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, 6),

@@ -63,7 +63,8 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
         "phase2": {"law": p["phase2.law"],
                    "driving_joint": (f"joint_{ctrl.driving_joint + 1}"
                                      if ctrl.driving_joint is not None else None),
-                   "landed_at": ctrl.landed_at, "cycles": ctrl.cycles},
+                   "landed_at": ctrl.landed_at, "cycles": ctrl.cycles, "note": ctrl.note,
+                   "qdot_B_at_start": ctrl.phase2_start_speed},
         "tau_peak": np.max(np.abs(traj.tau_cmd), axis=0).tolist(),
         "events": [{"t": t, "phase": ph} for t, ph in ctrl.events],
     }

@@ -222,7 +222,9 @@ def summary_to_values(s: ControllerSummary, names: Sequence[str] = JOINT_NAMES) 
                     "driving_joint": joint(s.driving_joint), "failed_joint": joint(s.failed),
                     "phase1_end": s.t_phase1_end if s.t_phase1_end is not None else "",
                     "second_failed_joint": joint(s.second_failed),
-                    "brakes_requested": s.brakes_requested}
+                    "brakes_requested": s.brakes_requested, "phase2_note": s.note,
+                    "phase2_start_speed": (s.phase2_start_speed
+                                           if s.phase2_start_speed is not None else "")}
     if s.q_desired is not None:
         values["q_desired"] = s.q_desired
     rr = s.replan
@@ -269,7 +271,8 @@ def summary_from_values(vals: dict[str, str], names: Sequence[str] = JOINT_NAMES
         q_desired=_floats(vals["q_desired"]) if "q_desired" in vals else None,
         t_phase1_end=opt("phase1_end"), driving_joint=opt("driving_joint", joint),
         cycles=int(vals.get("cycles", 0)), landed_at=opt("landed_at"), replan=rr,
-        events=tuple(events))
+        events=tuple(events), note=vals.get("phase2_note", ""),
+        phase2_start_speed=opt("phase2_start_speed"))
 
 
 def _floats(text: str) -> np.ndarray:

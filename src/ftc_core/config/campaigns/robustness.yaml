@@ -1,4 +1,4 @@
-# The robustness campaign (README "Campaigns"): the paper scenario varied six ways, 20 draws
+# The robustness campaign (README "Campaigns"): the paper scenario varied ten ways, 20 draws
 # each.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
 # Draws: a fixed value, {uniform: [a, b]}, {normal: [mu, sigma]}, {choice: [...]},
 # {randint: [a, b]} (both ends included), optional round: N; a per-joint vector is a list of
@@ -37,3 +37,23 @@ variations:
     count: 20
     params:
       robot.viscous: [0, 0, 0, 0, {uniform: [1.0e-5, 1.0e-4], round: 6}, 0]
+  # the harder levels (issue 10)
+  - name: encoder noise 1e-5
+    count: 20
+    params:
+      sim.noise_position: 1.0e-5
+      sim.noise_velocity: 1.0e-4
+      sim.noise_seed: {randint: [0, 1000000]}
+  - name: model masses 20 %
+    count: 20
+    params:
+      model.mass_scale: {uniform: [0.8, 1.2], round: 3}
+  - name: coulomb friction q5
+    count: 20
+    params:
+      robot.viscous: [0, 0, 0, 0, {uniform: [1.0e-5, 1.0e-4], round: 6}, 0]
+      robot.coulomb: [0, 0, 0, 0, {uniform: [0.005, 0.02], round: 4}, 0]
+  - name: failure in motion 0.5-6 s
+    count: 20
+    params:
+      fault.time: {uniform: [0.5, 6.0], round: 2}

@@ -68,10 +68,11 @@ def classify(p, result: dict) -> tuple[str, str, str]:
                                           ("qB_dot", e.get("qB_dot"), GOAL_QB_DOT),
                                           ("p", (e.get("p_mm") or 0) * 1e-3, GOAL_P))
               if val is None or val > goal]
-    return ("failed to converge", "missed " + ", ".join(missed),
+    note = (result.get("phase2") or {}).get("note") or ""
+    return ("failed to converge", "missed " + ", ".join(missed) + ("; settled" if note else ""),
             f"|qB - qB^d| = {e.get('qB', float('nan')):.2e} rad, |qdot_B| = "
             f"{e.get('qB_dot', float('nan')):.2e} rad/s, ||p - p^d|| = "
-            f"{e.get('p_mm', float('nan')):.3f} mm at t_f")
+            f"{e.get('p_mm', float('nan')):.3f} mm at t_f" + (f"; {note}" if note else ""))
 
 
 def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
@@ -97,7 +98,8 @@ def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
                detections=result.get("detections") or [],
                replan=(result.get("replan") or {}).get("reason"),
                phase2={"driving_joint": p2["driving_joint"], "landed_at": p2["landed_at"],
-                       "cycles": p2["cycles"]},
+                       "cycles": p2["cycles"], "note": p2.get("note", ""),
+                       "qdot_B_at_start": p2.get("qdot_B_at_start")},
                t_final=result["t_final"])
     return rec
 

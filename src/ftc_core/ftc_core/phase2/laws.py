@@ -42,6 +42,7 @@ class Phase2Law:
         self.qB_d = qB_d
         self.cfg = cfg
         self.landed = False
+        self.note = ""        # why the law is not landing, for /diagnostics and result.json
 
     def decide(self, t: float, qB: float, wB: float) -> list[Phase2Segment]:
         raise NotImplementedError
@@ -90,8 +91,12 @@ class PredictiveTuning:
     # each braking stage ends at |w| / creep_ratio: a model error of a fraction of the braking
     # then never reverses the link (it cannot be braked back from the other side)
     creep_ratio: float = 8.0
-    # faster than this many creeps: brake in stages instead of landing in one cycle
-    staged_above_creeps: float = 3.0
+    # land on qdot_B = 0 in one cycle only from |qdot_B| <= final_landing_tol_w tol_w; faster,
+    # brake in stages (each to |qdot_B| / creep_ratio, no slower than this): a landing off
+    # by 20 % of its braking then leaves a residual within the goal whatever its sign, while
+    # a larger residual on the far side cannot be braked near q_B^d (the coupling has one
+    # sign there) and would need a whole excursion
+    final_landing_tol_w: float = 25.0
     # a stage ends this many cycles (at its end speed) short of the target
     stage_margin_cycles: float = 3.0
     # the link is in the landing window up to this many w_app
@@ -113,6 +118,16 @@ class PredictiveTuning:
     # a residual within (hold_tol_q tol_q, hold_tol_w tol_w) that no cycle improves: hold
     hold_tol_q: float = 10.0
     hold_tol_w: float = 5.0
+    # once landed, hold until the state leaves (release_tol_q tol_q, release_tol_w tol_w):
+    # hysteresis, so that sensor noise on an estimate at the landing tolerance does not
+    # start a touch-up cycle that only adds error
+    release_tol_q: float = 2.0
+    release_tol_w: float = 2.0
+    # within this many tol_q of the target never start an excursion
+    no_excursion_tol_q: float = 20.0
+    # ... unless it moves away, past the target, the way the coupling brakes (then going
+    # round again is the only way in) and farther than this many tol_q
+    no_excursion_past_tol_q: float = 2.0
     # slower than this [rad/s] the link is at rest: move it the way the coupling can push
     at_rest_velocity: float = 1e-3
     # a cycle is worth driving only if it takes out at least 2 % of the velocity error
@@ -136,9 +151,14 @@ class PredictiveLaw(Phase2Law):
 
     def __init__(self, coupling: Coupling, qB_d: float, cfg: Phase2Config,
                  predictor: CyclePredictor | None = None,
-                 tuning: PredictiveTuning = PredictiveTuning()) -> None:
+                 tuning: PredictiveTuning = PredictiveTuning(),
+                 settle_at: float | None = None, deadline: float | None = None) -> None:
         super().__init__(coupling, qB_d, cfg)
         self.tuning = tn = tuning
+        # from this time on only brake: a run that has not landed by then must not end with
+        # the free link spinning (it is left slower than when phase 2 found it)
+        self.settle_at = settle_at
+        self.deadline = deadline     # the end of the task (t_f): no excursion past it
         self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         k_d = coupling.authority(qB_d, cfg.T)
@@ -296,10 +316,11 @@ class PredictiveLaw(Phase2Law):
     def _landing_plan(self, t, qB, wB):
         T = self.cfg.T
         tn = self.tuning
-        if abs(wB) > tn.staged_above_creeps * self.w_creep:
+        floor = tn.final_landing_tol_w * self.cfg.tol_w
+        if abs(wB) > floor:
             # brake in stages to a slower creep short of the target, so that a model error
             # of a fraction of the braking never reverses the link (it cannot be braked back)
-            w_end = math.copysign(max(abs(wB) / tn.creep_ratio, self.w_creep), wB)
+            w_end = math.copysign(max(abs(wB) / tn.creep_ratio, floor), wB)
             margin = tn.stage_margin_cycles * abs(w_end) * T
             sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB, margin), w_end)
         else:
@@ -334,15 +355,29 @@ class PredictiveLaw(Phase2Law):
         tn = self.tuning
         T = cfg.T
         err = float(wrap_angle(qB - self.qB_d))
-        if abs(err) < cfg.tol_q and abs(wB) < cfg.tol_w:
+        if abs(err) < cfg.tol_q and abs(wB) < cfg.tol_w or (
+                self.landed and abs(err) < tn.release_tol_q * cfg.tol_q
+                and abs(wB) < tn.release_tol_w * cfg.tol_w):
             self.landed = True
             return [Phase2Segment(t, T, 0.0, "hold")]
         self.landed = False
         in_window = abs(wB) <= tn.landing_window * self.w_app + 1e-9
+        settling = self.settle_at is not None and t >= self.settle_at - 1e-9
+        # an excursion (speeding the link up to come round again) that would not be back
+        # before settle_at only leaves it spinning: none is started that late (allowing them
+        # until t_f instead cut the robustness campaign's recoveries from 82 to 55 of 100)
+        late = self.settle_at is not None and self.w_app > 0 and \
+            t + 2 * math.pi / self.w_app > self.settle_at
+        if settling and not self.note:
+            self.note = (f"not landed by t = {t:.2f} s (settle time): only braking the free "
+                         f"link from now on (|q_B - q_B^d| = {abs(err):.3g} rad, "
+                         f"|qdot_B| = {abs(wB):.3g} rad/s)")
         if wB * self.s_a > 0 and in_window:
             plan = self._landing_plan(t, qB, wB)
-            if plan is not None:
+            if plan is not None and (not settling or any(p.kind == "landing" for p in plan)):
                 return plan
+        if settling:
+            return self._settle(t, qB, wB)
         w_goal = self.s_a * self.w_app
         if wB * self.s_a > 0 and self.w_creep < abs(wB) and in_window:
             # right side but no landing found: coast on (it is re-solved every cycle),
@@ -362,13 +397,22 @@ class PredictiveLaw(Phase2Law):
                 # stop here (a drift left by the driver's settling under model error)
                 w_goal = 0.0
         v = self.solve_velocity(qB, wB, w_goal)
-        if v is not None and v > 0:
+        # speeding up a link already going the way it can be landed only shortens the way
+        # round: that is late only if it cannot be back by the deadline
+        speed_up_late = late and not (wB * w_goal > 0 and wB * self.s_a > 0 and (
+            self.deadline is None or t + 2 * math.pi / self.w_app <= self.deadline - T))
+        if v is not None and v > 0 and not (speed_up_late and abs(w_goal) > abs(wB)):
             return [Phase2Segment(t, T, v, "cycle")]
         if abs(err) < tn.hold_tol_q * cfg.tol_q and abs(wB) < tn.hold_tol_w * cfg.tol_w:
             # a residual the coupling cannot take out here without a long excursion: it is
             # far inside the task tolerance, so hold rather than undo the landing
             self.landed = True
             return [Phase2Segment(t, T, 0.0, "hold")]
+        if late or abs(err) < tn.no_excursion_tol_q * cfg.tol_q and (
+                wB * self.s_a <= 0 or abs(err) < tn.no_excursion_past_tol_q * cfg.tol_q):
+            # near the target an excursion (speeding the link up to go round again) would
+            # only make things worse: coast, re-measure, brake when the coupling allows
+            return [Phase2Segment(t, T, 0.0, "coast")]
         if abs(wB) < tn.at_rest_velocity or (abs(wB) < tn.crawl_fraction * self.w_app
                                              and abs(self._target_ahead(qB, wB) - qB) > math.pi):
             # at rest, or crawling away from the target (an overshoot at a creep), where the
@@ -379,3 +423,13 @@ class PredictiveLaw(Phase2Law):
             if v is not None and v > 0:
                 return [Phase2Segment(t, T, v, "cycle")]
         return [Phase2Segment(t, T, 0.0, "coast")]
+
+    def _settle(self, t, qB, wB):
+        """Past settle_at and no landing: brake the free link toward rest, never speed it up."""
+        T = self.cfg.T
+        if abs(wB) >= self.cfg.tol_w:
+            v = self.solve_velocity(qB, wB, 0.0)
+            if v is not None and v > 0:
+                return [Phase2Segment(t, T, v, "braking")]
+        return [Phase2Segment(t, T, 0.0, "coast")]
+

@@ -44,11 +44,13 @@ LEARNING = LearningTuning()
 
 
 def fit_coast(samples: list[tuple[float, float, float]], t: float,
-              tuning: LearningTuning = LEARNING) -> tuple[float, float, float, int] | None:
+              tuning: LearningTuning = LEARNING,
+              max_samples: int | None = None) -> tuple[float, float, float, int] | None:
     """Fit (q_B, qdot_B) at t and the velocity slope from (t_i, q_i, w_i) samples of a coast
     (driving joint at rest): qdot_B(t) ~ w0 + dw (t - t_k), q_B ~ q0 + w0 s + dw s^2 / 2.
-    Averages out sensor noise.  None when there are too few samples."""
-    rest = samples[-tuning.fit_max_samples:]
+    Averages out sensor noise (over max_samples, default tuning.fit_max_samples).  None when
+    there are too few samples."""
+    rest = samples[-(max_samples or tuning.fit_max_samples):]
     if len(rest) < tuning.fit_min_samples:
         return None
     ts = np.array([r[0] for r in rest]) - t

@@ -1,0 +1,150 @@
+"""Robust recovery (issue 10): the controller's Kalman filter, the phase-2 law's hysteresis,
+staged landing, no excursion near the target, and the settle time that never leaves the free
+link spinning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core import build
+from ftc_core.estimator import EstimatorConfig, JointStateEstimator
+from ftc_core.plant import rk4_hold
+from ftc_core.scenario import run_offline
+
+NOISE = {"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5}
+
+
+def test_the_filter_is_the_identity_without_sensor_noise(paper_params):
+    est = JointStateEstimator(build.model_robot(paper_params), 0.01, EstimatorConfig())
+    q, v = np.arange(6) * 0.1, np.arange(6) * 0.01
+    for _ in range(3):
+        q_e, v_e = est.update(q, v, np.ones(6))
+        assert np.array_equal(q_e, q) and np.array_equal(v_e, v)
+    cfg = build.estimator_config(paper_params)
+    assert not cfg.enabled
+    assert build.estimator_config(paper_params.updated(NOISE)) == EstimatorConfig(
+        1e-6, 1e-5, paper_params["estimator.accel_std"], paper_params["estimator.accel_relative"])
+
+
+def _filter_errors(paper_params, amplitude: float, n: int = 400):
+    """The model's own trajectory under gravity-compensating torque plus a sine of
+    ``amplitude`` N m on joint 1, measured with 1e-6 rad / 1e-5 rad/s noise: the filter's
+    and the raw measurement's velocity errors after the filter's start-up."""
+    robot = build.model_robot(paper_params)
+    h = 0.01
+    rng = np.random.default_rng(4)
+    q, v = np.array(paper_params["scenario.q0"]), np.zeros(6)
+    est = JointStateEstimator(robot, h, EstimatorConfig(1e-6, 1e-5))
+    err_v, err_q, raw_v = [], [], []
+    tau_held = np.zeros(6)              # the torque held over the interval that ended at k
+    for k in range(n):
+        q_m = q + rng.normal(0, 1e-6, 6)
+        v_m = v + rng.normal(0, 1e-5, 6)
+        q_e, v_e = est.update(q_m, v_m, tau_held)
+        if k > 50:
+            err_v.append(v_e - v)
+            err_q.append(q_e - q)
+            raw_v.append(v_m - v)
+        tau_held = robot.gravity(q) + np.array(
+            [amplitude * np.sin(2 * np.pi * k * h), 0, 0, 0, 0, 0])
+        q, v = rk4_hold(robot, q, v, tau_held, h, 10)
+    return np.array(err_v), np.array(err_q), np.array(raw_v)
+
+
+def test_the_filter_smooths_a_held_arm_and_follows_a_moving_one(paper_params):
+    # held still (where the landing is judged): most of the velocity noise is gone
+    err_v, err_q, raw_v = _filter_errors(paper_params, 0.0)
+    assert err_v.std(axis=0).max() < 0.3 * raw_v.std(axis=0).min()
+    assert np.abs(err_q).max() < 5e-6
+    # moving (~0.3 rad/s^2): it follows without lag and is no worse than the sensor
+    err_v, err_q, raw_v = _filter_errors(paper_params, 0.5)
+    assert np.abs(err_v.mean(axis=0)).max() < 2e-6
+    assert err_v.std(axis=0).max() < 1.1 * raw_v.std(axis=0).max()
+
+
+def test_a_noisy_paper_scenario_lands_with_the_filter_and_not_without(paper_params):
+    """1e-6 rad / 1e-5 rad/s sensor noise: raw measurements make the held joints jitter
+    (~3e-5 rad/s) and, through the coupling, the free link at ~1e-4 rad/s, over the goal."""
+    p = paper_params.updated(NOISE)
+    r = run_offline(p).result
+    assert r["converged"], r["errors"]
+    assert r["errors"]["qB_dot"] <= 5e-5 and r["errors"]["qB"] <= 2e-3
+    raw = run_offline(p.updated({"estimator.position_std": 0.0,
+                                 "estimator.velocity_std": 0.0})).result
+    assert not raw["converged"] and raw["errors"]["qB_dot"] > 5e-5, raw["errors"]
+
+
+def _law(paper_params):
+    ctrl = build.controller(paper_params, build.model_robot(paper_params))
+    q = np.array(paper_params["scenario.q0"])
+    ctrl.on_fault(4, 2.5, q, np.zeros(6))
+    return ctrl.law
+
+
+def test_a_landed_law_holds_through_noise_inside_the_release_band(paper_params):
+    law = _law(paper_params)
+    cfg, tn = law.cfg, law.tuning
+    assert law.decide(20.0, law.qB_d + 0.5 * cfg.tol_q, 0.5 * cfg.tol_w)[0].kind == "hold"
+    assert law.landed
+    # an estimate just over the landing tolerance (noise) does not start a touch-up
+    wobble = 0.5 * (1 + tn.release_tol_w) * cfg.tol_w
+    assert law.decide(21.0, law.qB_d + 0.5 * cfg.tol_q, wobble)[0].kind == "hold"
+    assert law.landed
+    # out of the band (a real drift) the landed law acts again
+    law.decide(22.0, law.qB_d + 2 * tn.hold_tol_q * cfg.tol_q, 0.0)
+    assert not law.landed
+
+
+def test_no_excursion_is_started_near_the_target(paper_params):
+    """A small residual on the side the coupling cannot brake near q_B^d: before, the law
+    sped the link up to the approach speed to come round again (a tool-mass campaign run:
+    from 4e-5 rad / 1.3e-4 rad/s it ended 1.2 rad off, spinning at 0.3 rad/s)."""
+    law = _law(paper_params)
+    w = -law.s_a * 1.3e-4               # the far side: no cycle brakes it here
+    segs = law.decide(17.5, law.qB_d + 4e-5, w)
+    assert all(s.v_max < 0.1 for s in segs), segs
+    if segs[0].v_max > 0:               # a cycle: only if it does not speed the link up
+        assert abs(law.predict(law.qB_d + 4e-5, w, segs[0].v_max)[1]) <= abs(w)
+
+
+def test_past_the_settle_time_the_law_only_brakes(paper_params):
+    p = paper_params.updated({"phase2.settle_time": 10.0})
+    ctrl = build.controller(p, build.model_robot(p))
+    ctrl.on_fault(4, 2.5, np.array(p["scenario.q0"]), np.zeros(6))
+    law = ctrl.law
+    assert law.settle_at == pytest.approx(p["scenario.t_final"] - 10.0)
+    t = law.settle_at + 0.5
+    for qB in np.linspace(0, 2 * np.pi, 13):
+        for w in (-0.4, -0.05, 0.05, 0.4):
+            law.note = ""
+            for s in law.decide(t, qB, w):
+                if s.v_max > 0:           # braking, or a landing: never faster than now
+                    q1, w1 = law.predict(qB, w, s.v_max, max(s.t0 - t, 0.0))
+                    assert abs(w1) < abs(w), (qB, w, s)
+            assert "not landed by" in law.note or any(s.kind == "landing"
+                                                      for s in law.decide(t, qB, w))
+
+
+def test_a_run_that_cannot_land_ends_slower_than_phase_2_found_it(paper_params):
+    """t_f = 14 s is too short to land (the paper scenario lands at ~22 s): from settle_at
+    = 8 s on the law only brakes; the link ends slower than at phase 2's start, and
+    result.json says why."""
+    r = run_offline(paper_params.updated({"scenario.t_final": 14.0})).result
+    assert not r["converged"]
+    p2 = r["phase2"]
+    assert "not landed by" in p2["note"] and p2["landed_at"] is None
+    assert r["errors"]["qB_dot"] < 0.5 * p2["qdot_B_at_start"], (r["errors"], p2)
+
+
+def test_the_settle_note_reaches_diagnostics_and_back(paper_params):
+    from ftc_ros.mapping import summary_from_values, summary_to_values
+    out = run_offline(paper_params.updated({"scenario.t_final": 14.0}))
+    s = out.controller.summary()
+    assert s.note and s.phase2_start_speed is not None
+    vals = {k: str(v) if not isinstance(v, (list, np.ndarray)) else
+            "[" + ", ".join(repr(float(x)) for x in v) + "]"
+            for k, v in summary_to_values(s).items()}
+    back = summary_from_values(vals)
+    assert back.note == s.note
+    assert back.phase2_start_speed == pytest.approx(s.phase2_start_speed)
