@@ -148,3 +148,23 @@ def test_the_settle_note_reaches_diagnostics_and_back(paper_params):
     back = summary_from_values(vals)
     assert back.note == s.note
     assert back.phase2_start_speed == pytest.approx(s.phase2_start_speed)
+
+
+ENCODER = {"sim.noise_position": 1e-5, "sim.noise_velocity": 1e-4, "sim.noise_seed": 5}
+
+
+def test_thresholds_hold_under_encoder_class_noise(paper_params):
+    """1e-5 rad / 1e-4 rad/s: the residual noise on joint 1 alone is ~0.04 N m (M_11 ~ 3 kg
+    m^2 through the momentum), near its 0.05 N m threshold.  Each threshold adds 6 std of
+    the noise-made residual: no false failure in a run without one, the real one found."""
+    quiet = run_offline(paper_params.updated({**ENCODER, "fault.joint": 0,
+                                              "scenario.t_final": 8.0}))
+    assert quiet.detection is None, quiet.result["detections"]
+    bare = run_offline(paper_params.updated({**ENCODER, "fault.joint": 0,
+                                             "scenario.t_final": 8.0,
+                                             "detector.noise_margin": 0.0}))
+    assert bare.detection is not None          # without the margin the noise trips it
+    out = run_offline(paper_params.updated({**ENCODER, "scenario.t_final": 4.0}))
+    d = out.detection
+    assert d is not None and d.joint == 4 and d.mode == "free_swinging"
+    assert d.time - 2.5 <= 0.03 + 1e-9

@@ -80,8 +80,11 @@ def controller(p: Params, model: Robot) -> FaultTolerantController:
 def detector(p: Params, model: Robot) -> tuple[MomentumObserver, FaultIsolator]:
     """The supervisor's momentum observer and isolator (on the model, not the truth)."""
     th = np.array(p["detector.thresholds"], dtype=float)
-    return (MomentumObserver(model.with_own_data(), p["detector.gain"]),
-            FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"]))
+    noise = estimator_config(p)      # the same sensor noise the controller's filter assumes
+    return (MomentumObserver(model.with_own_data(), p["detector.gain"],
+                             noise.position_std, noise.velocity_std),
+            FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"],
+                          p["detector.noise_margin"]))
 
 
 def plant_faults(p: Params) -> list[Fault]:

@@ -47,14 +47,18 @@ class Detection:
 class MomentumObserver:
     """Discrete momentum observer; ``update`` once per control sample."""
 
-    def __init__(self, robot: Robot, gain: float | np.ndarray = 200.0) -> None:
+    def __init__(self, robot: Robot, gain: float | np.ndarray = 200.0,
+                 position_std: float = 0.0, velocity_std: float = 0.0) -> None:
         self.robot = robot
         self.K = np.broadcast_to(np.asarray(gain, dtype=float), (robot.nv,)).copy()
+        self.sq, self.sv = float(position_std), float(velocity_std)
         self.reset()
 
     def reset(self) -> None:
         self.t: float | None = None
         self.r = np.zeros(self.robot.nv)
+        # std of the residual that sensor noise alone makes (0 with exact sensors) [N m]
+        self.noise_std = np.zeros(self.robot.nv)
 
     def _beta(self, q, v):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -81,7 +85,24 @@ class MomentumObserver:
         K = self.K
         r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
+        if self.sq or self.sv:
+            self.noise_std = self._noise_std(q, h)
         return r_new
+
+    def _noise_std(self, q: np.ndarray, h: float) -> np.ndarray:
+        """The residual's std from white sensor noise: r_k = a r_(k-1) + b rhs_k (above),
+        rhs ~ M (v_k - v_(k-1)) - h/2 (g(q_k) + g(q_(k-1))): velocity noise through the
+        momentum, sqrt(2) M_ii sv, and position noise through gravity, bounded by
+        |g_i| sqrt(n) sq (its gradient is a sum of the same sines)."""
+        K = self.K
+        a = (1 - 0.5 * K * h) / (1 + 0.5 * K * h)
+        b = K / (1 + 0.5 * K * h)
+        M = self.robot.mass_matrix(q)
+        g = self.robot.gravity(q)
+        n = self.robot.nv
+        rhs = np.sqrt(2 * (np.diag(M) * self.sv) ** 2
+                      + 2 * (0.5 * h * np.abs(g) * np.sqrt(n) * self.sq) ** 2)
+        return b * rhs / np.sqrt(np.maximum(1 - a * a, 1e-12))
 
 
 class FaultIsolator:
@@ -101,9 +122,10 @@ class FaultIsolator:
     max_detections = 2
 
     def __init__(self, thresholds: np.ndarray, persistence: int = 1,
-                 relative: float = 0.0) -> None:
+                 relative: float = 0.0, noise_margin: float = 6.0) -> None:
         self.thresholds = np.asarray(thresholds, dtype=float)
         self.relative = float(relative)
+        self.noise_margin = float(noise_margin)
         self.persistence = max(1, int(persistence))
         self._count = np.zeros(len(self.thresholds), dtype=int)
         self.detections: list[Detection] = []
@@ -120,10 +142,15 @@ class FaultIsolator:
         self.detections.append(detection)
         return True
 
-    def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray) -> Detection | None:
+    def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
+               noise_std: np.ndarray | None = None) -> Detection | None:
+        """``noise_std``: the residual's std from sensor noise (MomentumObserver.noise_std);
+        the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample."""
         if len(self.detections) >= self.max_detections:
             return None
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
+        if noise_std is not None:
+            limit = limit + self.noise_margin * noise_std
         ratio = np.abs(r) / limit
         over = ratio > 1.0
         for d in self.detections:

@@ -162,6 +162,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("detector.relative_threshold", "double", 0.25,
               "adds this fraction of |commanded torque| to each threshold (model error margin)",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("detector.noise_margin", "double", 6.0,
+              "each threshold also adds this many std of the residual the sensor noise makes "
+              "(from M(q), the gain and estimator.*_std)", _nonneg),
     ParamSpec("detector.persistence", "int", 1, "samples over threshold before a trip",
               _int_range(1, 1000)),
     ParamSpec("interface.sim_node", "string", "ftc_sim",

@@ -53,7 +53,7 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
         m = arm.measure()
         t, q_m, v_m = m.t, m.q, m.v
         r = observer.update(t, q_m, v_m, tau)
-        d = isolator.update(t, r, tau)
+        d = isolator.update(t, r, tau, observer.noise_std)
         if d is not None:
             detection = detection or d
             ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)

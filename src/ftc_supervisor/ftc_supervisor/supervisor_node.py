@@ -182,7 +182,7 @@ class SupervisorNode(FtcNode):
                 return None                  # not here yet: wait for it
             t, q, v, _, _ = self.states.pop(k)
             r = self.observer.update(t, q, v, self.cmds[held])
-            return t, r, self.isolator.update(t, r, self.cmds[held])
+            return t, r, self.isolator.update(t, r, self.cmds[held], self.observer.noise_std)
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
             if not self.lockstep:
                 # realtime: the sim itself holds the last command it got
@@ -206,7 +206,7 @@ class SupervisorNode(FtcNode):
             tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
         t, q, v, _, _ = self.states.pop(k)
         r = self.observer.update(t, q, v, tau_prev)
-        return t, r, self.isolator.update(t, r, tau_prev)
+        return t, r, self.isolator.update(t, r, tau_prev, self.observer.noise_std)
 
     def _process(self) -> None:
         while self.next_k is not None and self.next_k in self.states:

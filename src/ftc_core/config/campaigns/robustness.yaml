@@ -53,6 +53,9 @@ variations:
     params:
       robot.viscous: [0, 0, 0, 0, {uniform: [1.0e-5, 1.0e-4], round: 6}, 0]
       robot.coulomb: [0, 0, 0, 0, {uniform: [0.005, 0.02], round: 4}, 0]
+      # unmodelled friction reads as a lost torque: joint 5's threshold must exceed the
+      # largest Coulomb torque (1.5 x 0.02 N m), or it trips before the failure (20 of 20)
+      detector.thresholds: [0.05, 0.05, 0.05, 0.01, 0.03, 1.0e-3]
   - name: failure in motion 0.5-6 s
     count: 20
     params:
