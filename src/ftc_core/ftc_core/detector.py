@@ -60,15 +60,17 @@ class MomentumObserver:
         # std of the residual that sensor noise alone makes (0 with exact sensors) [N m]
         self.noise_std = np.zeros(self.robot.nv)
 
-    def _beta(self, q, v):
+    def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
         C = self.robot.coriolis_matrix(q, v)
-        return C.T @ v - self.robot.gravity(q)
+        return C.T @ v - g
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray) -> np.ndarray:
         """Advance to sample t with the torque commanded over the previous interval."""
-        p = self.robot.mass_matrix(q) @ v
-        beta = self._beta(q, v)
+        M = self.robot.mass_matrix(q)
+        g = self.robot.gravity(q)
+        p = M @ v
+        beta = self._beta(q, v, g)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
             self.r = np.zeros(self.robot.nv)
@@ -86,10 +88,10 @@ class MomentumObserver:
         r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         if self.sq or self.sv:
-            self.noise_std = self._noise_std(q, h)
+            self.noise_std = self._noise_std(M, g, h)
         return r_new
 
-    def _noise_std(self, q: np.ndarray, h: float) -> np.ndarray:
+    def _noise_std(self, M: np.ndarray, g: np.ndarray, h: float) -> np.ndarray:
         """The residual's std from white sensor noise: r_k = a r_(k-1) + b rhs_k (above),
         rhs ~ M (v_k - v_(k-1)) - h/2 (g(q_k) + g(q_(k-1))): velocity noise through the
         momentum, sqrt(2) M_ii sv, and position noise through gravity, bounded by
@@ -97,8 +99,6 @@ class MomentumObserver:
         K = self.K
         a = (1 - 0.5 * K * h) / (1 + 0.5 * K * h)
         b = K / (1 + 0.5 * K * h)
-        M = self.robot.mass_matrix(q)
-        g = self.robot.gravity(q)
         n = self.robot.nv
         rhs = np.sqrt(2 * (np.diag(M) * self.sv) ** 2
                       + 2 * (0.5 * h * np.abs(g) * np.sqrt(n) * self.sq) ** 2)
