@@ -48,7 +48,8 @@ def main() -> None:
             f'    <child link="link_{j}"/>',
             f'    <origin xyz="{fmt(xyz)}" rpy="{fmt(rpy)}"/>',
             '    <axis xyz="0 0 1"/>',
-            f'    <limit lower="{fmt([P.JOINT_LOWER[i]])}" upper="{fmt([P.JOINT_UPPER[i]])}" '
+            # limits round-trip exactly (repr): the model takes them from the URDF
+            f'    <limit lower="{float(P.JOINT_LOWER[i])!r}" upper="{float(P.JOINT_UPPER[i])!r}" '
             f'effort="{fmt([P.EFFORT_LIMIT[i]])}" velocity="{fmt([P.VELOCITY_LIMIT[i]])}"/>',
             "  </joint>",
             f'  <link name="link_{j}">',

@@ -17,23 +17,33 @@ from .detector import FaultIsolator, MomentumObserver
 from .params import Params
 from .phase2 import Phase2Config
 from .plant import Fault
+from .description import load_arm
 from .robot import Robot, RobotConfig
 
 
 def robot_config(p: Params, for_plant: bool) -> RobotConfig:
     """Robot for the plant (the truth) or for the controller (its model, maybe wrong)."""
-    n = 6
-    kw = dict(tool_offset=p["robot.tool_offset"], tool_mass=p["robot.tool_mass"],
+    kw = dict(urdf=p["robot.urdf"], tool_frame=p["robot.tool_frame"],
+              tool_offset=p["robot.tool_offset"], tool_mass=p["robot.tool_mass"],
               tool_com=tuple(p["robot.tool_com"]) if len(p["robot.tool_com"]) == 3 else None,
               armature=p["robot.armature"])
     if for_plant:
-        kw.update(viscous=tuple(p["robot.viscous"]) if p["robot.viscous"] else (0.0,) * n,
-                  coulomb=tuple(p["robot.coulomb"]) if p["robot.coulomb"] else (0.0,) * n)
+        kw.update(viscous=tuple(p["robot.viscous"]), coulomb=tuple(p["robot.coulomb"]))
     else:
-        s = p["model.mass_scale"]
-        if s:
-            kw.update(mass_scale=tuple(s), inertia_scale=tuple(s))
+        s = tuple(p["model.mass_scale"])
+        kw.update(mass_scale=s, inertia_scale=s)
     return RobotConfig(**kw)
+
+
+def joint_names(p: Params) -> tuple[str, ...]:
+    """The arm's joint names (the URDF's), in the order of every per-joint vector."""
+    return load_arm(p["robot.urdf"], p["robot.tool_frame"]).joint_names
+
+
+def kinematics(p: Params) -> Robot:
+    """A robot for kinematics only (no payload, no friction): the targets' arm."""
+    return Robot(RobotConfig(urdf=p["robot.urdf"], tool_frame=p["robot.tool_frame"],
+                             tool_offset=p["robot.tool_offset"]))
 
 
 def plant_robot(p: Params) -> Robot:

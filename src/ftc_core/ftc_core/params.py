@@ -30,6 +30,7 @@ class ParamSpec:
     description: str
     check: Callable[[Any], str | None] | None = None
     length: int | None = None
+    per_joint: bool = False   # one element per joint of the arm (checked once it is known)
 
 
 def _positive(x):
@@ -67,34 +68,43 @@ def _all_nonneg(xs):
 
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("scenario.q0", "double[]", [-1.57, -1.05, 1.05, 0.20, 3.00, 0.52],
-              "initial joint positions q(0) [rad]", length=6),
+              "initial joint positions q(0) [rad]", per_joint=True),
     ParamSpec("scenario.q_nominal_goal", "double[]", [0.19, 1.07, 0.44, 1.11, 1.64, 0.70],
-              "pre-failure goal q~ of the nominal motion [rad]", length=6),
+              "pre-failure goal q~ of the nominal motion [rad]", per_joint=True),
     ParamSpec("scenario.p_desired", "double[]", [0.594, 0.288, -0.393],
               "target task-point position p^d in the base frame [m]", length=3),
     ParamSpec("scenario.t_final", "double", 35.0, "end of the run t_f [s]", _positive),
+    ParamSpec("robot.urdf", "string", "puma600",
+              "the arm: puma600 (built in), ur3/ur5/ur10/panda (example-robot-data), "
+              "package://pkg/path.urdf or a URDF file", _nonempty),
+    ParamSpec("robot.tool_frame", "string", "",
+              "URDF frame the tool is fixed to; the arm is the chain from the root to it "
+              "('': the arm's default, dh_frame_6 / tool0 / panda_link8)"),
     ParamSpec("robot.tool_offset", "double", 0.10,
-              "task point on the z6 axis [m] (errata: p^d needs ~0.10 m)", _nonneg),
+              "task point on the tool frame's z axis [m] (errata: the PUMA's p^d needs ~0.10 m)",
+              _nonneg),
     ParamSpec("robot.tool_mass", "double", 0.0, "tool point mass [kg]", _nonneg),
     ParamSpec("robot.tool_com", "double[]", [0.0, 0.0, 0.10],
-              "tool COM in DH frame 6 [m]", length=3),
+              "tool COM in the tool frame [m]", length=3),
     ParamSpec("robot.armature", "bool", False,
               "add reflected rotor inertia Jm G^2 (errata: removes phase-2 authority)"),
     ParamSpec("robot.viscous", "double[]", [0.0] * 6,
-              "plant viscous friction per joint [N m s/rad]", _all_nonneg, 6),
+              "plant viscous friction per joint [N m s/rad]", _all_nonneg,
+              per_joint=True),
     ParamSpec("robot.coulomb", "double[]", [0.0] * 6,
-              "plant Coulomb friction per joint [N m]", _all_nonneg, 6),
+              "plant Coulomb friction per joint [N m]", _all_nonneg, per_joint=True),
     ParamSpec("model.mass_scale", "double[]", [1.0] * 6,
               "controller/detector model error: per-link mass and inertia factor",
-              _all_positive, 6),
-    ParamSpec("fault.joint", "int", 5, "failed joint 1..6 (0: no fault)", _int_range(0, 6)),
+              _all_positive, per_joint=True),
+    ParamSpec("fault.joint", "int", 5, "failed joint 1..n, in the arm's joint order (0: no fault)",
+              _nonneg),
     ParamSpec("fault.time", "double", 2.5, "fault injection time [s]", _nonneg),
     ParamSpec("fault.mode", "string", "free_swinging", "fault mode", _one_of(FAULT_MODES)),
     ParamSpec("fault.scale", "double", 0.0, "torque_loss: delivered fraction of the command",
               _nonneg),
     ParamSpec("fault.second_joint", "int", 0,
-              "a second joint 1..6 that fails free-swinging during the recovery (0: none)",
-              _int_range(0, 6)),
+              "a second joint 1..n that fails free-swinging during the recovery (0: none)",
+              _nonneg),
     ParamSpec("fault.second_time", "double", 10.0, "injection time of the second failure [s]",
               _nonneg),
     ParamSpec("control.period", "double", 0.01, "control sampling period [s]", _positive),
@@ -125,7 +135,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("phase2.w2", "double", 1.0, "W2 of eq. 20 (paper law)", _nonneg),
     ParamSpec("phase2.law", "string", "predictive", "phase-2 law: paper or predictive",
               _one_of(("paper", "predictive"))),
-    ParamSpec("phase2.driving_joint", "int", 0, "i_nz 1..6 (0: automatic)", _int_range(0, 6)),
+    ParamSpec("phase2.driving_joint", "int", 0, "i_nz 1..n (0: automatic)", _nonneg),
     ParamSpec("phase2.max_velocity", "double", 1.5,
               "peak velocity limit of the driving joint [rad/s]", _positive),
     ParamSpec("phase2.approach_velocity", "double", 0.4,
@@ -158,7 +168,7 @@ SPECS: tuple[ParamSpec, ...] = (
               _nonneg),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
-              "residual thresholds per joint [N m]", _all_positive, 6),
+              "residual thresholds per joint [N m]", _all_positive, per_joint=True),
     ParamSpec("detector.relative_threshold", "double", 0.25,
               "adds this fraction of |commanded torque| to each threshold (model error margin)",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
@@ -263,7 +273,40 @@ class Params(dict):
         return out
 
 
+def joint_count(p: dict[str, Any]) -> int:
+    """n of the arm ``robot.urdf`` / ``robot.tool_frame`` names (raises ParameterError)."""
+    from .description import DescriptionError, load_arm
+    try:
+        return load_arm(p["robot.urdf"], p["robot.tool_frame"]).model.nv
+    except DescriptionError as exc:
+        raise ParameterError(exc.param, str(exc)) from None
+
+
+def _check_per_joint(p: dict[str, Any], n: int) -> None:
+    """Every per-joint vector has n elements.  A uniform default (no friction, scale 1) is
+    the same for every arm and is widened to n; any other default is the PUMA 600's."""
+    for s in SPECS:
+        if not s.per_joint or len(p[s.name]) == n:
+            continue
+        if p[s.name] == s.default and len(set(s.default)) == 1:
+            p[s.name] = [s.default[0]] * n
+            continue
+        whose = (" (the PUMA 600's default: set it for this arm)" if p[s.name] == s.default
+                 else "")
+        raise ParameterError(s.name, f"has {len(p[s.name])} elements but {p['robot.urdf']} has "
+                             f"{n} joints{whose}")
+
+
 def check_consistency(p: dict[str, Any]) -> None:
+    n = joint_count(p)
+    _check_per_joint(p, n)
+    if p["robot.armature"] and p["robot.urdf"] != "puma600":
+        raise ParameterError("robot.armature", "rotor inertias are known for the PUMA 600 "
+                             f"only, not {p['robot.urdf']}: set it false")
+    for name in ("fault.joint", "fault.second_joint", "phase2.driving_joint"):
+        if p[name] > n:
+            raise ParameterError(name, f"must be in [0, {n}] ({p['robot.urdf']} has {n} "
+                                 f"joints), got {p[name]}")
     ratio = p["control.period"] / p["sim.dt"]
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError("sim.dt", "control.period must be a whole multiple of sim.dt")

@@ -2,13 +2,14 @@
 
 Pinocchio's model/data split is kept: a :class:`Robot` owns one ``pin.Model`` and one
 ``pin.Data`` scratch buffer, so a plant and a controller each build their own Robot (they
-may even differ, to model identification error).
+may even differ, to model identification error).  The arm is any serial revolute chain
+(``robot.urdf``, ``robot.tool_frame``: :mod:`ftc_core.description`); the PUMA 600 is the
+default.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.resources
 import math
 from typing import Sequence
 
@@ -16,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import puma600 as P
+from .description import DescriptionError, load_arm
 
-URDF_PATH = str(importlib.resources.files("ftc_core") / "data" / "puma600.urdf")
 GRAVITY = 9.81
 
 
@@ -25,25 +26,31 @@ GRAVITY = 9.81
 class RobotConfig:
     """What differs between arms built from the same URDF.
 
-    tool_offset: task point on the z6 axis [m] (errata: the paper's p^d needs ~0.10 m).
-    tool_mass / tool_com: point-like tool mass [kg] at tool_com in DH frame 6
-        (default: at the task point).  An off-axis COM gives joint 6 coupling authority.
-    armature: add the reflected rotor inertia Jm G^2 (errata: kills phase-2 authority).
-    viscous / coulomb: link-side friction per joint [N m s/rad], [N m] (plant only).
-    mass_scale / inertia_scale: per-link factors, to build a deliberately wrong model.
+    urdf / tool_frame: the arm (:func:`ftc_core.description.resolve`); "" = its default frame.
+    tool_offset: task point on the tool frame's z axis [m] (errata: the paper's p^d needs
+        ~0.10 m on the PUMA's z6).
+    tool_mass / tool_com: point-like tool mass [kg] at tool_com in the tool frame
+        (default: at the task point).  An off-axis COM gives the last joint coupling authority.
+    armature: add the reflected rotor inertia Jm G^2 (errata: kills phase-2 authority; rotor
+        data is known for the PUMA 600 only).
+    viscous / coulomb: link-side friction per joint [N m s/rad], [N m] (plant only); () = 0.
+    mass_scale / inertia_scale: per-link factors, to build a deliberately wrong model; () = 1.
+    lower / upper / effort_limit: override the URDF's limits; () = the URDF's.
     """
 
+    urdf: str = "puma600"
+    tool_frame: str = ""
     tool_offset: float = 0.10
     tool_mass: float = 0.0
     tool_com: tuple[float, float, float] | None = None
     armature: bool = False
-    viscous: tuple[float, ...] = (0.0,) * P.N_JOINTS
-    coulomb: tuple[float, ...] = (0.0,) * P.N_JOINTS
-    mass_scale: tuple[float, ...] = (1.0,) * P.N_JOINTS
-    inertia_scale: tuple[float, ...] = (1.0,) * P.N_JOINTS
-    lower: tuple[float, ...] = tuple(P.JOINT_LOWER)
-    upper: tuple[float, ...] = tuple(P.JOINT_UPPER)
-    effort_limit: tuple[float, ...] = tuple(P.EFFORT_LIMIT)
+    viscous: tuple[float, ...] = ()
+    coulomb: tuple[float, ...] = ()
+    mass_scale: tuple[float, ...] = ()
+    inertia_scale: tuple[float, ...] = ()
+    lower: tuple[float, ...] = ()
+    upper: tuple[float, ...] = ()
+    effort_limit: tuple[float, ...] = ()
 
     def tool_com_vec(self) -> np.ndarray:
         if self.tool_com is None:
@@ -51,42 +58,73 @@ class RobotConfig:
         return np.asarray(self.tool_com, dtype=float)
 
 
+def _per_joint(values: Sequence[float], n: int, fill: float | np.ndarray, what: str
+               ) -> np.ndarray:
+    if len(values) == 0:
+        return np.broadcast_to(np.asarray(fill, dtype=float), (n,)).copy()
+    return as_vector(values, n, what)
+
+
 class Robot:
-    """PUMA 600 model + data.  Joint indices in this API are 0-based (joint_1 -> 0)."""
+    """An arm's model + data.  Joint indices in this API are 0-based (the URDF's first
+    joint of the chain -> 0); ``joint_names`` are the URDF's."""
 
     def __init__(self, config: RobotConfig | None = None) -> None:
         self.config = config or RobotConfig()
-        model = pin.buildModelFromUrdf(URDF_PATH)
+        arm = load_arm(self.config.urdf, self.config.tool_frame)
+        self.arm = arm
+        self.name = arm.name
+        self.joint_names: tuple[str, ...] = arm.joint_names
+        model = arm.model.copy()
+        n = model.nv
         model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
-        for i in range(P.N_JOINTS):
+        s_m = _per_joint(self.config.mass_scale, n, 1.0, "mass_scale")
+        s_i = _per_joint(self.config.inertia_scale, n, 1.0, "inertia_scale")
+        for i in range(n):
             jid = i + 1
             old = model.inertias[jid]
-            s_m, s_i = self.config.mass_scale[i], self.config.inertia_scale[i]
-            model.inertias[jid] = pin.Inertia(old.mass * s_m, old.lever, old.inertia * s_i)
-        f6 = model.getFrameId("dh_frame_6")
-        placement6 = model.frames[f6].placement  # DH frame 6 in joint-6 frame
+            model.inertias[jid] = pin.Inertia(old.mass * s_m[i], old.lever, old.inertia * s_i[i])
+        ft = model.getFrameId(arm.tool_frame)
+        tool_joint = model.frames[ft].parentJoint
+        placement = model.frames[ft].placement  # tool frame in its joint's frame
         if self.config.tool_mass > 0.0:
-            com = placement6.act(self.config.tool_com_vec())
-            model.inertias[6] += pin.Inertia(self.config.tool_mass, com, np.zeros((3, 3)))
+            com = placement.act(self.config.tool_com_vec())
+            model.inertias[tool_joint] += pin.Inertia(self.config.tool_mass, com,
+                                                      np.zeros((3, 3)))
         tcp = pin.SE3(np.eye(3), np.array([0.0, 0.0, self.config.tool_offset]))
         self.tcp_frame = model.addFrame(
-            pin.Frame("tcp", 6, f6, placement6 * tcp, pin.FrameType.OP_FRAME)
+            pin.Frame("tcp", tool_joint, ft, placement * tcp, pin.FrameType.OP_FRAME)
         )
         if self.config.armature:
+            if arm.urdf_path != load_arm("puma600").urdf_path:
+                raise DescriptionError("robot.armature", "rotor inertias are known for the "
+                                       f"PUMA 600 only, not {arm.name}: set it false")
             model.armature = P.reflected_armature()
-        model.lowerPositionLimit = np.asarray(self.config.lower, dtype=float)
-        model.upperPositionLimit = np.asarray(self.config.upper, dtype=float)
-        model.effortLimit = np.asarray(self.config.effort_limit, dtype=float)
+        if self.config.lower:
+            model.lowerPositionLimit = as_vector(self.config.lower, n, "lower")
+        if self.config.upper:
+            model.upperPositionLimit = as_vector(self.config.upper, n, "upper")
+        if self.config.effort_limit:
+            model.effortLimit = as_vector(self.config.effort_limit, n, "effort_limit")
+        # a URDF effort of 0 means "not given", not "no torque"
+        model.effortLimit = np.where(model.effortLimit > 0, model.effortLimit, np.inf)
         self.model = model
         self.data = model.createData()
-        self.nv = model.nv
-        self.viscous = np.asarray(self.config.viscous, dtype=float)
-        self.coulomb = np.asarray(self.config.coulomb, dtype=float)
+        self.nv = n
+        self.viscous = _per_joint(self.config.viscous, n, 0.0, "viscous")
+        self.coulomb = _per_joint(self.config.coulomb, n, 0.0, "coulomb")
         self.has_friction = bool(self.viscous.any() or self.coulomb.any())
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
         self._lower_tri = np.tril_indices(self.nv, -1)
+        # joint axes: a column of the joint frame's rotation where the URDF axis is +x/y/z
+        # (exact, as before), the rotated local axis otherwise
+        self._axis_col: list[int | None] = []
+        for a in arm.local_axes:
+            k = int(np.argmax(np.abs(a)))
+            self._axis_col.append(k if a[k] == 1.0 and np.count_nonzero(a) == 1 else None)
+        self._local_axes = arm.local_axes.copy()
 
     def with_own_data(self) -> "Robot":
         """The same (immutable) model with a data buffer of its own: one model per role,
@@ -105,7 +143,10 @@ class Robot:
     def joint_axes(self, q: np.ndarray) -> np.ndarray:
         """World axis of every joint: row i is z_{i} of the paper (joint i+1 turns about it)."""
         pin.forwardKinematics(self.model, self.data, q)
-        return np.array([self.data.oMi[j + 1].rotation[:, 2] for j in range(self.nv)])
+        oMi = self.data.oMi
+        return np.array([oMi[j + 1].rotation[:, c] if c is not None
+                         else oMi[j + 1].rotation @ self._local_axes[j]
+                         for j, c in enumerate(self._axis_col)])
 
     def joint_origins(self, q: np.ndarray) -> np.ndarray:
         pin.forwardKinematics(self.model, self.data, q)
@@ -158,23 +199,6 @@ class Robot:
 def wrap_angle(x: float | np.ndarray) -> float | np.ndarray:
     """Map an angle (difference) to (-pi, pi]."""
     return -(np.mod(-np.asarray(x) + math.pi, 2 * math.pi) - math.pi)
-
-
-def joint_index(name_or_number: str | int, n: int = P.N_JOINTS) -> int:
-    """'joint_5' or 5 -> 4 (0-based); raises ValueError with the accepted forms."""
-    if isinstance(name_or_number, str):
-        s = name_or_number.strip()
-        if s.startswith("joint_"):
-            s = s[len("joint_"):]
-        try:
-            k = int(s)
-        except ValueError:
-            raise ValueError(f"unknown joint {name_or_number!r}; use joint_1..joint_{n} or 1..{n}")
-    else:
-        k = int(name_or_number)
-    if not 1 <= k <= n:
-        raise ValueError(f"unknown joint {name_or_number!r}; use joint_1..joint_{n} or 1..{n}")
-    return k - 1
 
 
 def as_vector(x: Sequence[float], n: int, what: str) -> np.ndarray:

@@ -12,6 +12,7 @@ import socket
 import time
 import traceback
 
+from .. import build
 from ..results import GOAL_P, GOAL_QB, GOAL_QB_DOT
 from .spec import Scenario
 
@@ -29,7 +30,7 @@ def _expected_mode(p) -> str:
 
 def classify(p, result: dict) -> tuple[str, str, str]:
     """(outcome, cause, reason): the outcome, a short tag to count, and a sentence."""
-    injected = f"joint_{p['fault.joint']}" if p["fault.joint"] else None
+    injected = build.joint_names(p)[p["fault.joint"] - 1] if p["fault.joint"] else None
     dets = result.get("detections") or []
     n_faults = (1 if p["fault.joint"] else 0) + (1 if p["fault.second_joint"] else 0)
     if injected is None:

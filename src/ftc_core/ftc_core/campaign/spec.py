@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..params import REMOVED, SPEC_BY_NAME, ParameterError, Params, load
+from ..params import REMOVED, SPEC_BY_NAME, ParameterError, Params, joint_count, load
 
 DRAW_KINDS = ("uniform", "normal", "choice", "randint", "target_on_manifold")
 
@@ -108,7 +108,7 @@ def _check_numbers(xs: Any, n: int | None, what: str) -> str | None:
     return None
 
 
-def check_draw(d: dict, name: str) -> str | None:
+def check_draw(d: dict, name: str, n_joints: int | None = None) -> str | None:
     """The problem with one draw, or None."""
     kinds = [k for k in d if k in DRAW_KINDS]
     extra = [k for k in d if k not in DRAW_KINDS and k != "round"]
@@ -141,30 +141,33 @@ def check_draw(d: dict, name: str) -> str | None:
                 or "q_center" not in arg:
             return ("target_on_manifold: {q_center: [...], q_spread: [...], joint: N} "
                     f"(q_spread, joint optional), got {arg!r}")
-        n = len(SPEC_BY_NAME["scenario.q0"].default)
+        n = n_joints
         for key in ("q_center", "q_spread"):
             if key in arg:
                 msg = _check_numbers(arg[key], n, key)
                 if msg:
                     return msg
-        if "joint" in arg and arg["joint"] not in range(1, n + 1):
-            return f"joint must be 1..{n}, got {arg['joint']!r}"
+        if "joint" in arg and (not isinstance(arg["joint"], int) or arg["joint"] < 1
+                               or (n is not None and arg["joint"] > n)):
+            return f"joint must be 1..{n or 'n'}, got {arg['joint']!r}"
     return None
 
 
-def check_entry(name: str, value: Any) -> list[str]:
-    """Problems with one `parameter: value-or-draw` entry."""
+def check_entry(name: str, value: Any, n_joints: int | None = None) -> list[str]:
+    """Problems with one `parameter: value-or-draw` entry (``n_joints``: the base arm's,
+    the length of every per-joint vector; None: not checked here)."""
     if name not in SPEC_BY_NAME:
         why = REMOVED.get(name, "unknown parameter")
         return [f"{name}: {why}"]
     spec = SPEC_BY_NAME[name]
     if _is_draw(value):
-        msg = check_draw(value, name)
+        msg = check_draw(value, name, n_joints)
         return [f"{name}: {msg}"] if msg else []
     if spec.kind == "double[]" and isinstance(value, list):
         probs = []
-        if spec.length is not None and len(value) != spec.length:
-            probs.append(f"{name}: must have {spec.length} elements, got {len(value)}")
+        length = n_joints if spec.per_joint else spec.length
+        if length is not None and len(value) != length:
+            probs.append(f"{name}: must have {length} elements, got {len(value)}")
         for j, x in enumerate(value):
             if _is_draw(x):
                 msg = check_draw(x, name)
@@ -193,10 +196,14 @@ def _sample(d: dict, rng: np.random.Generator, size: int | None) -> Any:
 
 
 @functools.lru_cache(maxsize=8)
-def _kinematics(tool_offset: float):
-    """The arm's kinematics (only the tool offset changes them): one model per offset."""
+def _kinematics(urdf: str, tool_frame: str, tool_offset: float):
+    """The arm's kinematics (payload and friction do not change them): one model each."""
     from ..robot import Robot, RobotConfig
-    return Robot(RobotConfig(tool_offset=tool_offset))
+    return Robot(RobotConfig(urdf=urdf, tool_frame=tool_frame, tool_offset=tool_offset))
+
+
+def _arm(p: Params):
+    return _kinematics(p["robot.urdf"], p["robot.tool_frame"], p["robot.tool_offset"])
 
 
 def configuration_on_manifold(p: Params, arg: dict, rng: np.random.Generator) -> np.ndarray:
@@ -205,10 +212,14 @@ def configuration_on_manifold(p: Params, arg: dict, rng: np.random.Generator) ->
     never be vertical it is the nearest found (the re-plan then refuses it, as it should)."""
     from ..replan import project_to_vertical
 
-    robot = _kinematics(p["robot.tool_offset"])
+    robot = _arm(p)
     joint = int(arg.get("joint", p["fault.joint"] or 5)) - 1
     center = np.asarray(arg["q_center"], dtype=float)
     spread = np.asarray(arg.get("q_spread", [0.0] * len(center)), dtype=float)
+    n = robot.nv
+    if center.shape != (n,) or spread.shape != (n,) or not 0 <= joint < n:
+        raise ParameterError("scenario.p_desired", f"target_on_manifold: q_center and q_spread "
+                             f"need {n} elements and joint 1..{n} for {p['robot.urdf']}")
     q = center
     for _ in range(20):  # a draw that leaves the joint limits is drawn again
         q = project_to_vertical(robot, center + rng.uniform(-1, 1, len(center)) * spread, joint)
@@ -221,7 +232,7 @@ def target_on_manifold(p: Params, arg: dict, rng: np.random.Generator) -> list[f
     """p^d = f(q) for q from :func:`configuration_on_manifold`: a target reachable with the
     failed joint's axis vertical (rounded to the micrometre, to read well in results)."""
     q = configuration_on_manifold(p, arg, rng)
-    return [round(float(x), 6) for x in _kinematics(p["robot.tool_offset"]).fk(q)]
+    return [round(float(x), 6) for x in _arm(p).fk(q)]
 
 
 def draw_overrides(base: Params, entries: dict[str, Any], seed: int, variation: str,
@@ -236,7 +247,9 @@ def draw_overrides(base: Params, entries: dict[str, Any], seed: int, variation: 
         if _is_draw(value) and "target_on_manifold" in value:
             later[name] = value
         elif _is_draw(value):
-            out[name] = _sample(value, rng, spec.length if spec.kind == "double[]" else None)
+            size = (joint_count(base) if spec.per_joint else spec.length
+                    ) if spec.kind == "double[]" else None
+            out[name] = _sample(value, rng, size)
         elif spec.kind == "double[]" and isinstance(value, list):
             out[name] = [_sample(x, rng, None) if _is_draw(x) else x for x in value]
         else:
@@ -286,12 +299,18 @@ def load_spec(path: str, base_override: str | None = None,
     seed = doc.get("seed", 0) if seed_override is None else seed_override
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         probs.append(f"seed: must be an integer >= 0, got {seed!r}")
+    n_joints = None
+    if not msg:
+        try:
+            n_joints = joint_count(load(base))
+        except ParameterError as exc:
+            probs.append(f"base: {exc}")
     common = doc.get("params") or {}
     if not isinstance(common, dict):
         probs.append(f"params: expected a mapping of parameters, got {common!r}")
         common = {}
     for name, value in common.items():
-        probs += [f"params: {m}" for m in check_entry(name, value)]
+        probs += [f"params: {m}" for m in check_entry(name, value, n_joints)]
     variations = []
     raw = doc.get("variations")
     if not isinstance(raw, list) or not raw:
@@ -319,7 +338,7 @@ def load_spec(path: str, base_override: str | None = None,
             probs.append(f"{where}: params must be a mapping, got {params!r}")
             params = {}
         for pname, value in params.items():
-            probs += [f"{where}: {m}" for m in check_entry(pname, value)]
+            probs += [f"{where}: {m}" for m in check_entry(pname, value, n_joints)]
         variations.append(Variation(str(name), count if isinstance(count, int) else 0,
                                     dict(params)))
     if probs:

@@ -28,7 +28,7 @@
     <child link="link_2"/>
     <origin xyz="0 0 0" rpy="-1.570796326794897 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.919862177193763" upper="1.919862177193763" effort="186.4" velocity="4.991641660703783"/>
+    <limit lower="-1.9198621771937625" upper="1.9198621771937625" effort="186.4" velocity="4.991641660703783"/>
   </joint>
   <link name="link_2">
     <inertial>
@@ -88,7 +88,7 @@
     <child link="link_5"/>
     <origin xyz="0 0 0.4331" rpy="-1.570796326794897 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.74532925199433" upper="1.74532925199433" effort="20.1" velocity="6.998770300497261"/>
+    <limit lower="-1.7453292519943295" upper="1.7453292519943295" effort="20.1" velocity="6.998770300497261"/>
   </joint>
   <link name="link_5">
     <inertial>
