@@ -17,6 +17,7 @@ the sim brakes after sim.command_timeout) and says so on /diagnostics.
 
 from __future__ import annotations
 
+from functools import partial
 import time
 
 import numpy as np
@@ -27,7 +28,6 @@ from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
 from ftc_core.detector import Detection
-from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import qos
 from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg, joint_state_from_msg,
                              step_of, summary_to_values, verdict_from_msg)
@@ -81,7 +81,7 @@ class ControllerNode(FtcNode):
         if any(f.joint == d.joint for f in self.faults):
             return
         self.faults.append(d)
-        self.get_logger().error(f"supervisor reports {JOINT_NAMES[d.joint]} failed ({d.mode}) "
+        self.get_logger().error(f"supervisor reports {self.names[d.joint]} failed ({d.mode}) "
                                 f"at {d.time:.3f} s")
 
     def _handle_faults(self, k_now: int | None = None) -> bool:
@@ -98,7 +98,7 @@ class ControllerNode(FtcNode):
                 if k < min(self.states):
                     k = k_now if k_now in self.states else max(self.states)
                     self.get_logger().warn(
-                        f"joined mid-run: joint_{joint + 1} failed at {t_d:.3f} s, before my "
+                        f"joined mid-run: {self.names[joint]} failed at {t_d:.3f} s, before my "
                         f"first sample; re-planning from the arm's state at {k * self.h:.3f} s")
                 elif self.lockstep:
                     return False
@@ -121,7 +121,7 @@ class ControllerNode(FtcNode):
         self._publish_status(force=True)
 
     def _on_fault(self, msg: DiagnosticStatus) -> None:
-        d = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        d = self.diag.parse(partial(fault_from_msg, names=self.names), msg, "/ftc/fault")
         if d is None:
             return
         self._learn_fault(d)
@@ -144,7 +144,7 @@ class ControllerNode(FtcNode):
 
     # ---------------------------------------------------------------- states
     def _on_state(self, msg: JointState) -> None:
-        got = self.stamped(joint_state_from_msg, msg, "/joint_states sample")
+        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg, "/joint_states sample")
         if got is None:
             return
         k, (t, q, v, _) = got
@@ -176,7 +176,7 @@ class ControllerNode(FtcNode):
         self._try_answer(k)
 
     def _on_verdict(self, msg: Header) -> None:
-        got = self.stamped(verdict_from_msg, msg, "verdict")
+        got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
         if got is None:
             return
         k, (_, faults) = got
@@ -227,7 +227,7 @@ class ControllerNode(FtcNode):
             self._handle_faults(k)
         t, q, v = self.states[k]
         tau = self.ctrl.step(t, q, v)
-        msg = effort_command_to_msg(t, tau)
+        msg = effort_command_to_msg(t, tau, names=self.names)
         if self.ctrl.brakes_requested and not self.brakes_called:
             self._request_brakes(k, msg)
             return
@@ -276,7 +276,7 @@ class ControllerNode(FtcNode):
             level = self.diag.WARN
         if changed or force or stamp is not None:
             message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
-            self.diag.publish(level, message, summary_to_values(s), stamp=stamp)
+            self.diag.publish(level, message, summary_to_values(s, names=self.names), stamp=stamp)
 
 
 def main(argv=None) -> int:

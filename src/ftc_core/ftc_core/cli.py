@@ -28,6 +28,8 @@ def result_table(res: dict, extra: dict | None = None) -> str:
     fl = res["fault"]
     p2 = res["phase2"]
     c = p2.get("coupling") or {}
+    names = res.get("joint_names") or []
+    B = names.index(fl["joint"]) + 1 if fl.get("joint") in names else 5
     rows = [
         ("fault", f"{fl['joint']} {fl['mode']} at {f(fl['injected_at'])} s", "joint_5 at 2.5 s"),
         ("detected", f"{fl.get('detected_joint')} at {f(fl['detected_at'])} s "
@@ -39,8 +41,8 @@ def result_table(res: dict, extra: dict | None = None) -> str:
         ("|qA - qA^d| at T1 [rad]", f((res.get("phase1") or {}).get("qA_error_at_T1")), "0 (plot)"),
         ("phase-2 law / driver", f"{p2['law']} / {p2['driving_joint']}", "eq. 17-23 / joint_1"),
         ("landed at [s] / cycles", f"{f(p2['landed_at'])} / {p2['cycles']}", "-"),
-        ("|q5 - q5^d| at t_f [rad]", f(e.get("qB")), "~0 (plot)"),
-        ("|qdot5| at t_f [rad/s]", f(e.get("qB_dot")), "~0 (plot)"),
+        (f"|q{B} - q{B}^d| at t_f [rad]", f(e.get("qB")), "~0 (plot)"),
+        (f"|qdot{B}| at t_f [rad/s]", f(e.get("qB_dot")), "~0 (plot)"),
         ("||p - p^d|| at t_f [mm]", f(e.get("p_mm")), "0"),
         ("peak |tau| [N m]", str(np.round(res["tau_peak"], 3).tolist()), "-"),
         ("converged", str(res["converged"]), "yes (claimed)"),
@@ -49,9 +51,14 @@ def result_table(res: dict, extra: dict | None = None) -> str:
         rows.append((k, v, "-"))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows)
-    lines = [f"{'quantity'.ljust(w0)} | {'ftc (measured)'.ljust(w1)} | paper",
-             f"{'-' * w0}-+-{'-' * w1}-+------"]
-    lines += [f"{a.ljust(w0)} | {b.ljust(w1)} | {c_}" for a, b, c_ in rows]
+    if res.get("robot", "puma600") != "puma600":     # the paper's figures are the PUMA's
+        lines = [f"{'quantity'.ljust(w0)} | ftc (measured) on {res['robot']}",
+                 f"{'-' * w0}-+-{'-' * w1}"]
+        lines += [f"{a.ljust(w0)} | {b}" for a, b, _ in rows]
+    else:
+        lines = [f"{'quantity'.ljust(w0)} | {'ftc (measured)'.ljust(w1)} | paper",
+                 f"{'-' * w0}-+-{'-' * w1}-+------"]
+        lines += [f"{a.ljust(w0)} | {b.ljust(w1)} | {c_}" for a, b, c_ in rows]
     if res.get("replan") and not res["replan"]["success"]:
         lines.append(f"re-plan failed: {res['replan']['message']}")
     return "\n".join(lines)
@@ -100,11 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(res, fh, indent=2)
     save_trajectory(os.path.join(args.out, "trajectory.npz"), out.traj)
     if not args.no_figures:
-        from .figures import write_figures
+        from .figures import roles, write_figures
         ctrl = out.controller
         write_figures(args.out, out.traj.t, out.traj.q, out.traj.v, out.traj.tau_cmd,
                       fault_time=res["fault"]["injected_at"], phase1_end=ctrl.t_phase1_end,
-                      cycle=p["phase2.cycle"], q_desired=ctrl.q_desired)
+                      cycle=p["phase2.cycle"], q_desired=ctrl.q_desired, **roles(res))
     print(result_table(res, {"real-time factor": f"{res['real_time_factor']:.1f}x"}))
     print(f"wrote {args.out}/result.json, trajectory.npz"
           + ("" if args.no_figures else " and fig4-10 PNGs"))

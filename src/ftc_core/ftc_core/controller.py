@@ -127,7 +127,7 @@ def plan_recovery(robot: Robot, p_desired: np.ndarray, joint: int, q: np.ndarray
     cands = ([driving_joint] if driving_joint is not None else [j for j in range(joint)])
     if not cands:
         raise NotRecoverable(
-            f"joint_{joint + 1} cannot be recovered by this method: phase 2 needs an actuated "
+            f"{robot.joint_names[joint]} cannot be recovered by this method: phase 2 needs an actuated "
             "joint between the base and the free joint to drive it (Section 4.3)")
     best = None
     errors = []
@@ -135,7 +135,8 @@ def plan_recovery(robot: Robot, p_desired: np.ndarray, joint: int, q: np.ndarray
     cands.sort(key=lambda j: not always_vertical(robot, j))
     for nz in cands:
         if nz == joint:
-            raise NotRecoverable(f"phase2.driving_joint joint_{nz + 1} is the failed joint")
+            raise NotRecoverable(f"phase2.driving_joint {robot.joint_names[nz]} is the "
+                                 "failed joint")
         try:
             plan = plan_final_configuration(robot, p_desired, joint, q, driving_joint=nz)
         except PlanningError as exc:
@@ -149,10 +150,19 @@ def plan_recovery(robot: Robot, p_desired: np.ndarray, joint: int, q: np.ndarray
     if best is None:
         raise errors[0]
     if best.coupling.ratio < 1e-3:
+        qd = best.final.q_desired
+        o, z = robot.joint_origins(qd), robot.joint_axes(qd)
+        gap = float(np.linalg.norm(np.cross(o[joint] - o[best.driving_joint],
+                                            z[best.driving_joint])))
+        why = (f"its axis and {robot.joint_names[best.driving_joint]}'s are the same line "
+               f"at q^d ({gap * 1e3:.1g} mm apart), so the driver only turns it rigidly"
+               if gap < 1e-6 else
+               "the COM of the links it carries lies on its axis; an off-axis payload would "
+               "give it some")
         raise NotRecoverable(
-            f"joint_{joint + 1} has no coupling authority from joint_{best.driving_joint + 1}: "
-            f"a2bar/M_BB = {best.coupling.ratio:.2e} (the COM of the links it carries lies on "
-            "its axis; an off-axis payload would give it some)")
+            f"{robot.joint_names[joint]} has no coupling authority from "
+            f"{robot.joint_names[best.driving_joint]}: "
+            f"a2bar/M_BB = {best.coupling.ratio:.2e} ({why})")
     return best
 
 
@@ -223,6 +233,7 @@ class FaultTolerantController:
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
                  mode: str = "free_swinging") -> ReplanResult:
         """Re-plan after a failure of ``joint`` (0-based) detected at t."""
+        names = self.robot.joint_names
         if self.failed is not None:
             if joint == self.failed or self.second_failed is not None:
                 return self.replan_result     # known already (a re-send), or stopped
@@ -234,8 +245,8 @@ class FaultTolerantController:
             # a second free link (joint 2 or 3 of the PUMA falls under gravity) cannot be held
             # by the others: a category-1 stop -- hold, and ask the plant for its brakes
             return self._stop(t, q, Phase.STOPPED, "second_failure",
-                              f"a second actuator (joint_{joint + 1}) failed during the "
-                              f"recovery from joint_{self.failed + 1}: the method recovers one "
+                              f"a second actuator ({names[joint]}) failed during the "
+                              f"recovery from {names[self.failed]}: the method recovers one "
                               "free joint; safe stop: brakes requested, actuated joints held")
         self.failed = joint
         self.estimator.mark_free(joint)
@@ -243,7 +254,7 @@ class FaultTolerantController:
         self.passive = np.array([joint])
         if mode != "free_swinging":
             return self._stop(t, q, Phase.HOLDING, "unsupported_mode",
-                              f"joint_{joint + 1} fault mode {mode!r}: the two-phase method "
+                              f"{names[joint]} fault mode {mode!r}: the two-phase method "
                               "is for free-swinging failures; holding the actuated joints")
         try:
             rp = plan_recovery(self.robot, self.cfg.p_desired, joint, q, self.cfg.driving_joint)
@@ -269,8 +280,8 @@ class FaultTolerantController:
         self._enter(t, Phase.PHASE1)
         self.replan_result = ReplanResult(
             True, "ok",
-            f"re-planned for free joint_{joint + 1}: q^d = {np.round(plan.q_desired, 4).tolist()},"
-            f" phase 1 until {t_end:.2f} s, phase 2 drives joint_{nz + 1} "
+            f"re-planned for free {names[joint]}: q^d = {np.round(plan.q_desired, 4).tolist()},"
+            f" phase 1 until {t_end:.2f} s, phase 2 drives {names[nz]} "
             f"(a2bar/a3bar = {coupling.ratio:.4f}), {self.cfg.law} law",
             plan.q_desired, nz, coupling)
         return self.replan_result

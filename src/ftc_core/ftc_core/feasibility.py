@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from . import build
+from .description import load_arm
 from .controller import plan_recovery
 from .params import load_for_cli
 from .replan import PlanningError, max_verticality
@@ -38,26 +39,28 @@ def assess(p, q_current: np.ndarray | None = None) -> list[Feasibility]:
     q = np.array(p["scenario.q_nominal_goal"] if q_current is None else q_current, dtype=float)
     out = []
     for j in range(robot.nv):
-        name = f"joint_{j + 1}"
-        vertical = max_verticality(robot, j) > 1 - 1e-9
+        name = robot.joint_names[j]
+        vertical = bool(max_verticality(robot, j) > 1 - 1e-9)
         try:
             rp = plan_recovery(robot, cfg.p_desired, j, q, cfg.driving_joint)
         except PlanningError as exc:
             out.append(Feasibility(name, False, f"{exc.reason}: {exc}", vertical))
             continue
-        out.append(Feasibility(name, True, "ok", vertical, f"joint_{rp.driving_joint + 1}",
+        out.append(Feasibility(name, True, "ok", vertical, robot.joint_names[rp.driving_joint],
                                rp.coupling.ratio,
                                [round(float(x), 6) for x in rp.final.q_desired]))
     return out
 
 
 def table(rows: list[Feasibility]) -> str:
-    lines = [f"{'joint':8} {'recoverable':11} {'vertical?':9} {'driver':8} {'a2bar/a3bar':11} reason",
-             "-" * 100]
+    wj = max([len("joint")] + [len(r.joint) for r in rows])
+    wd = max([len("driver")] + [len(r.driving_joint or "-") for r in rows])
+    lines = [f"{'joint':{wj}} {'recoverable':11} {'vertical?':9} {'driver':{wd}} "
+             f"{'a2bar/a3bar':11} reason", "-" * 100]
     for r in rows:
         ratio = f"{r.a2bar_over_a3bar:.4g}" if r.a2bar_over_a3bar is not None else "-"
-        lines.append(f"{r.joint:8} {str(r.recoverable):11} {str(r.axis_can_be_vertical):9} "
-                     f"{r.driving_joint or '-':8} {ratio:11} {r.reason}")
+        lines.append(f"{r.joint:{wj}} {str(r.recoverable):11} {str(r.axis_can_be_vertical):9} "
+                     f"{r.driving_joint or '-':{wd}} {ratio:11} {r.reason}")
     return "\n".join(lines)
 
 
@@ -74,8 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
     else:
-        print(f"target p^d = {p['scenario.p_desired']} m, tool {p['robot.tool_offset']} m on z6, "
-              f"tool mass {p['robot.tool_mass']} kg (COM {p['robot.tool_com']})")
+        arm = load_arm(p["robot.urdf"], p["robot.tool_frame"])
+        print(f"arm {arm.name} ({arm.urdf_path}), {arm.model.nv} joints; target p^d = "
+              f"{p['scenario.p_desired']} m, task point {p['robot.tool_offset']} m on the z "
+              f"axis of {arm.tool_frame}, tool mass {p['robot.tool_mass']} kg "
+              f"(COM {p['robot.tool_com']})")
         print(table(rows))
     return 0
 

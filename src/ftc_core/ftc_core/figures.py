@@ -13,8 +13,22 @@ def _phase_masks(t: np.ndarray, t1: float | None, T1: float | None):
     return t <= T1 + 1e-9, t >= T1 - 1e-9
 
 
+def roles(result: dict) -> dict:
+    """Which joints Figs. 4-8 show, from a result.json: the free joint, the phase-2 driver
+    and a held one (the paper's 5, 1 and 2 on the PUMA), and the arm's joint names."""
+    names = result.get("joint_names") or [f"joint_{i + 1}" for i in range(len(result["q_final"]))]
+    fl, p2 = result["fault"], result["phase2"]
+    free = names.index(fl.get("detected_joint") or fl["joint"]) if (
+        fl.get("detected_joint") or fl.get("joint")) in names else 4 % len(names)
+    driver = names.index(p2["driving_joint"]) if p2.get("driving_joint") in names else 0
+    held = next(j for j in range(len(names)) if j not in (free, driver))
+    return {"free": free, "driver": driver, "held": held, "names": names}
+
+
 def write_figures(out_dir: str, t, q, v, tau, *, fault_time=None, phase1_end=None,
-                  cycle: float = 1.0, q_desired=None) -> list[str]:
+                  cycle: float = 1.0, q_desired=None, free: int = 4, driver: int = 0,
+                  held: int = 1, names=None) -> list[str]:
+    """Figs. 4-10 (file names keep the paper's numbering, with the arm's joint numbers)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -22,12 +36,15 @@ def write_figures(out_dir: str, t, q, v, tau, *, fault_time=None, phase1_end=Non
     os.makedirs(out_dir, exist_ok=True)
     t = np.asarray(t)
     ph1, ph2 = _phase_masks(t, fault_time, phase1_end)
+    names = list(names) if names is not None else [f"joint {j + 1}" for j in range(q.shape[1])]
+    d, f, h = driver, free, held
     specs = [
-        ("fig4_joint1_phase1.png", 0, ph1, "Fig. 4: joint 1, phase 1"),
-        ("fig5_joint5_phase1.png", 4, ph1, "Fig. 5: joint 5 (free after the failure), phase 1"),
-        ("fig6_joint1_phase2.png", 0, ph2, "Fig. 6: joint 1 (driving), phase 2"),
-        ("fig7_joint2_phase2.png", 1, ph2, "Fig. 7: joint 2 (held), phase 2"),
-        ("fig8_joint5_phase2.png", 4, ph2, "Fig. 8: joint 5 (free), phase 2"),
+        (f"fig4_joint{d + 1}_phase1.png", d, ph1, f"Fig. 4: {names[d]}, phase 1"),
+        (f"fig5_joint{f + 1}_phase1.png", f, ph1,
+         f"Fig. 5: {names[f]} (free after the failure), phase 1"),
+        (f"fig6_joint{d + 1}_phase2.png", d, ph2, f"Fig. 6: {names[d]} (driving), phase 2"),
+        (f"fig7_joint{h + 1}_phase2.png", h, ph2, f"Fig. 7: {names[h]} (held), phase 2"),
+        (f"fig8_joint{f + 1}_phase2.png", f, ph2, f"Fig. 8: {names[f]} (free), phase 2"),
     ]
     written = []
     for name, j, mask, title in specs:
@@ -58,7 +75,7 @@ def write_figures(out_dir: str, t, q, v, tau, *, fault_time=None, phase1_end=Non
                             ("fig10_qdot_kT.png", v, "qdot_i(kT) [rad/s]")):
         fig, ax = plt.subplots(figsize=(7, 4))
         for j in range(data.shape[1]):
-            ax.plot(ks, data[idx, j], "o-", ms=3, label=f"joint {j + 1}")
+            ax.plot(ks, data[idx, j], "o-", ms=3, label=names[j])
         ax.set_xlabel("k (cycles after T1)")
         ax.set_ylabel(lab)
         ax.set_title("Fig. 9" if "fig9" in name else "Fig. 10")

@@ -40,6 +40,7 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
                  detection: Detection | None, fault: Fault) -> dict:
     """result.json of a run, judged on the plant's true state at t_f (traj.q, traj.v)."""
     q_f, v_f = traj.q[-1], traj.v[-1]
+    names = robot.joint_names
     qd = ctrl.q_desired
     pf = robot.fk(q_f)
     pd = np.array(p["scenario.p_desired"])
@@ -51,17 +52,19 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
         "qdot_final": v_f.tolist(),
         "p_final": pf.tolist(),
         "tool_offset": [0.0, 0.0, float(p["robot.tool_offset"])],
-        "fault": {"joint": f"joint_{fault.joint + 1}" if fault.joint >= 0 else None,
+        "robot": robot.name,
+        "joint_names": list(names),
+        "fault": {"joint": names[fault.joint] if fault.joint >= 0 else None,
                   "mode": fault.mode,
                   "injected_at": fault.time if math.isfinite(fault.time) else None,
                   "detected_at": detection.time if detection else None,
-                  "detected_joint": f"joint_{detection.joint + 1}" if detection else None,
+                  "detected_joint": names[detection.joint] if detection else None,
                   "detection_delay": (detection.time - fault.time)
                   if detection and math.isfinite(fault.time) else None,
                   "residual": detection.residual if detection else None},
         "replan": None,
         "phase2": {"law": p["phase2.law"],
-                   "driving_joint": (f"joint_{ctrl.driving_joint + 1}"
+                   "driving_joint": (names[ctrl.driving_joint]
                                      if ctrl.driving_joint is not None else None),
                    "landed_at": ctrl.landed_at, "cycles": ctrl.cycles, "note": ctrl.note,
                    "qdot_B_at_start": ctrl.phase2_start_speed},

@@ -16,7 +16,6 @@ from . import build
 from .controller import FaultTolerantController
 from .detector import Detection
 from .params import Params
-from .puma600 import JOINT_NAMES
 from .results import Trajectory, build_result
 
 
@@ -74,5 +73,5 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
             progress(t)
     traj = Trajectory(T, Q, V, TC, TA, R, phases, QM, VM)
     result = build_result(p, arm.robot, ctrl.summary(), traj, detection, fault)
-    result["detections"] = [d.to_dict(JOINT_NAMES) for d in isolator.detections]
+    result["detections"] = [d.to_dict(arm.robot.joint_names) for d in isolator.detections]
     return RunOutput(traj, result, ctrl, detection)

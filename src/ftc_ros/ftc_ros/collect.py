@@ -8,10 +8,12 @@ builds the result from either.
 from __future__ import annotations
 
 import time
+from typing import Sequence
 
 import numpy as np
 
 from ftc_core import build
+from ftc_core.description import load_arm
 from ftc_core.detector import Detection
 from ftc_core.params import Params
 from ftc_core.results import Trajectory, build_result
@@ -24,7 +26,9 @@ from .mapping import (MessageError, effort_command_from_msg, fault_from_msg,
 class Collector:
     """The streams a report needs, fed from live subscriptions or from a bag."""
 
-    def __init__(self) -> None:
+    def __init__(self, names: Sequence[str] | None = None) -> None:
+        """``names``: the arm's joints (build.joint_names); None: the default arm's."""
+        self.names = tuple(names) if names is not None else load_arm().joint_names
         self.states: dict[float, tuple] = {}
         self.truth: dict[float, tuple] = {}
         self.cmds: dict[float, np.ndarray] = {}
@@ -37,7 +41,7 @@ class Collector:
 
     def _parse(self, from_msg, msg):
         try:
-            return from_msg(msg)
+            return from_msg(msg, names=self.names)
         except MessageError:
             self.dropped += 1
             return None
@@ -90,8 +94,9 @@ class Monitor(Collector):
     """An in-process node that records the streams a report needs."""
 
     def __init__(self, node_name: str = "ftc_monitor", context=None,
-                 streams=("state", "cmd", "fault", "diag")) -> None:
-        super().__init__()
+                 streams=("state", "cmd", "fault", "diag"),
+                 names: Sequence[str] | None = None) -> None:
+        super().__init__(names)
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
@@ -146,9 +151,9 @@ def report(p: Params, source: Collector, wall: float | None = None
     e = np.array([source.states[k][3] for k in keys])
     q_m = np.array([source.states[k][1] for k in keys])
     v_m = np.array([source.states[k][2] for k in keys])
-    tau = np.array([source.cmds.get(k, np.zeros(6)) for k in keys])
+    tau = np.array([source.cmds.get(k, np.zeros(len(source.names))) for k in keys])
     traj = Trajectory(t, q, v, tau, e, np.zeros_like(q), [], q_m, v_m)
-    summary = summary_from_values(source.diag.get("ftc_controller", {}),
+    summary = summary_from_values(source.diag.get("ftc_controller", {}), names=source.names,
                                   events=source.events)
     det = source.faults[0] if source.faults else None
     res = build_result(p, build.plant_robot(p), summary, traj, det, build.plant_faults(p)[0])

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+from ftc_core import build
+
 from .bag.reader import BagError, read_bag
 from .bag.tools import collect
 from .collect import Monitor, report
@@ -42,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     rclpy.init()
-    mon = Monitor()
+    mon = Monitor(names=build.joint_names(p))
     # the sim starts only when this monitor (and the recorder) are matched, so no sample is lost
     overrides.setdefault("sim.expected_subscribers", 4 if args.record else 3)
     print(f"ftc_demo: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} (loopback only); logs in {args.out}/")
@@ -95,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         # the finalized bag holds every sample (the live monitor may miss the answer to
         # step 0 while its reader is still matching), so the table is computed from it
         try:
-            source, _ = collect(read_bag(args.record))
+            source, _ = collect(read_bag(args.record), build.joint_names(p))
         except BagError as exc:
             print(f"ftc_demo: warning: {exc}; reporting from the live monitor", file=sys.stderr)
     res, traj = report(p, source, wall)

@@ -42,9 +42,10 @@ def qos_problems(own_qos, own_type: str, peers, we_publish: bool) -> list[tuple[
 class Diagnostics:
     OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
-    def __init__(self, node, name: str) -> None:
+    def __init__(self, node, name: str, hardware_id: str = "") -> None:
         self.node = node
         self.name = name
+        self.hardware_id = hardware_id     # the arm (the URDF's robot name)
         self.pub = node.create_publisher(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, qos.DIAGNOSTICS)
         self.counts: dict[str, int] = {}
         self.alarms: dict[str, str] = {}     # raised conditions: every status is ERROR
@@ -119,5 +120,5 @@ class Diagnostics:
             message = "; ".join(self.alarms.values()) + " | " + message
             vals += [kv(k, v) for k, v in sorted(self.alarms.items())]
         arr.status = [DiagnosticStatus(level=level, name=self.name, message=message,
-                                       hardware_id="puma600", values=vals)]
+                                       hardware_id=self.hardware_id, values=vals)]
         self.pub.publish(arr)

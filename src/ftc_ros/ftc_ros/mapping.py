@@ -18,7 +18,9 @@ from std_msgs.msg import Header
 from ftc_core.controller import ControllerSummary, Phase, ReplanResult
 from ftc_core.detector import Detection
 from ftc_core.phase2 import Coupling
-from ftc_core.puma600 import JOINT_NAMES
+from ftc_core.description import load_arm
+
+JOINT_NAMES = load_arm().joint_names   # the default arm's (the nodes pass their own)
 
 
 class MessageError(ValueError):

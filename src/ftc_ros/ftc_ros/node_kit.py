@@ -8,6 +8,8 @@ from typing import Callable, Generic, TypeVar
 
 from rclpy.node import Node
 
+from ftc_core.description import load_arm
+
 from . import qos
 from .diagnostics import Diagnostics
 from .guard import PublisherGuard
@@ -49,7 +51,9 @@ class FtcNode(Node):
         self.p = declare_all(self, runtime_params)
         self.h: float = self.p["control.period"]
         self.lockstep: bool = self.p["sim.mode"] == "lockstep"
-        self.diag = Diagnostics(self, name)
+        arm = load_arm(self.p["robot.urdf"], self.p["robot.tool_frame"])
+        self.names: tuple[str, ...] = arm.joint_names   # every message's joint order
+        self.diag = Diagnostics(self, name, hardware_id=arm.name)
         allowed = allowed_publishers(self.p)
         self.guard = PublisherGuard(self, self.diag, {t: allowed[t] for t in reads})
         wall_timer(self, HEARTBEAT_S, self.heartbeat)

@@ -18,7 +18,9 @@ import tempfile
 from typing import Sequence
 
 from ftc_core.detector import Detection
-from ftc_core.puma600 import JOINT_NAMES
+from ftc_core.description import load_arm
+
+JOINT_NAMES = load_arm().joint_names   # the default arm's (the nodes pass their own)
 
 
 def default_state_path(setting: str, environ: dict[str, str] | None = None) -> str | None:

@@ -20,6 +20,7 @@ carries the measurement and /ftc/sim/ground_truth the true state.
 
 from __future__ import annotations
 
+from functools import partial
 import time
 
 import numpy as np
@@ -30,7 +31,6 @@ from std_srvs.srv import SetBool
 
 from ftc_core import build
 from ftc_core.params import RUNTIME_CHANGEABLE
-from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import qos
 from ftc_ros.diagnostics import qos_problems
 from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
@@ -88,7 +88,7 @@ class SimNode(FtcNode):
             self.create_timer(self.h, self._realtime_tick)
         self.get_logger().info(
             f"ftc_sim: {p['sim.mode']}, {self.n_final} steps of {self.h * 1e3:.0f} ms, fault "
-            f"{self.arm.faults[0].mode} on joint_{p['fault.joint']} at {p['fault.time']} s"
+            f"{self.arm.faults[0].mode} on {self.arm.robot.joint_names[p['fault.joint'] - 1]} at {p['fault.time']} s"
             + ("" if self.arm.sensor.exact else
                f"; sensor noise {p['sim.noise_position']} rad, {p['sim.noise_velocity']} rad/s "
                f"(seed {p['sim.noise_seed']})"))
@@ -123,8 +123,9 @@ class SimNode(FtcNode):
         m = self.arm.measure()        # a re-offer publishes the same reading again
         self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
         if self.pub_truth is not None:
-            self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort))
-        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort,
+            self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort,
+                                                      names=self.names))
+        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
                                                   braked=self.braked_step,
                                                   command_step=self.applied_step))
 
@@ -150,7 +151,7 @@ class SimNode(FtcNode):
         if clamped:
             self.clamped += 1
             self.diag.warn("clamped", f"effort beyond the actuator limits on "
-                           f"{[JOINT_NAMES[i] for i in clamped]}: clamped")
+                           f"{[self.names[i] for i in clamped]}: clamped")
         self.last_progress = time.monotonic()
         if self.k >= self.n_final:
             self.finished = True
@@ -164,7 +165,7 @@ class SimNode(FtcNode):
 
     # ------------------------------------------------------------- inputs
     def _on_command(self, msg: JointState) -> None:
-        got = self.stamped(effort_command_from_msg, msg, "effort command")
+        got = self.stamped(partial(effort_command_from_msg, names=self.names), msg, "effort command")
         if got is None:
             return
         k, (_, tau) = got
@@ -182,7 +183,7 @@ class SimNode(FtcNode):
         self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
 
     def _on_verdict(self, msg: Header) -> None:
-        got = self.stamped(verdict_from_msg, msg, "verdict")
+        got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
         if got is None:
             return
         k = got[0]

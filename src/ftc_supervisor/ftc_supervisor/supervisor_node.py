@@ -14,6 +14,7 @@ The failure state is kept in ``supervisor.state_file``: a restarted supervisor r
 
 from __future__ import annotations
 
+from functools import partial
 import math
 
 import numpy as np
@@ -24,7 +25,6 @@ from std_srvs.srv import Trigger
 
 from ftc_core import build
 from ftc_core.detector import Detection
-from ftc_core.puma600 import JOINT_NAMES
 from ftc_ros import persist, qos
 from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
@@ -71,9 +71,9 @@ class SupervisorNode(FtcNode):
         return self.isolator.detection
 
     def _on_latched_fault(self, msg: DiagnosticStatus) -> None:
-        d = self.diag.parse(fault_from_msg, msg, "/ftc/fault")
+        d = self.diag.parse(partial(fault_from_msg, names=self.names), msg, "/ftc/fault")
         if d is not None and self.isolator.adopt(d):
-            self.get_logger().info(f"known failure from /ftc/fault: {JOINT_NAMES[d.joint]} "
+            self.get_logger().info(f"known failure from /ftc/fault: {self.names[d.joint]} "
                                    f"({d.mode})")
 
     # ------------------------------------------------------------ persistence
@@ -82,7 +82,7 @@ class SupervisorNode(FtcNode):
         self.restore_checked = True
         if self.state_path is None:
             return
-        rec = persist.load(self.state_path)
+        rec = persist.load(self.state_path, names=self.names)
         if rec is None:
             return
         if not persist.restorable(rec, t_first, self.p["supervisor.restore_window"]):
@@ -92,8 +92,8 @@ class SupervisorNode(FtcNode):
         for d in rec.faults:
             if not self.isolator.adopt(d):
                 continue
-            self.pub_fault.publish(fault_to_msg(d, restored=True))  # the same, not a new one
-            self.get_logger().warn(f"restored failure state: {JOINT_NAMES[d.joint]} ({d.mode}) "
+            self.pub_fault.publish(fault_to_msg(d, names=self.names, restored=True))  # the same, not a new one
+            self.get_logger().warn(f"restored failure state: {self.names[d.joint]} ({d.mode}) "
                                    f"detected at {d.time:.3f} s -- not reported as new")
         self.replan_outcome = "restored after a supervisor restart"
         self._publish_status(stamp=time_to_msg(t_first))
@@ -102,12 +102,12 @@ class SupervisorNode(FtcNode):
         if self.state_path is None:
             return
         try:
-            persist.save(self.state_path, self.isolator.detections, t)
+            persist.save(self.state_path, self.isolator.detections, t, names=self.names)
         except OSError as exc:
             self.diag.warn("state_file", f"cannot write {self.state_path}: {exc}")
 
     def _on_command(self, msg: JointState) -> None:
-        got = self.stamped(effort_command_from_msg, msg, "effort command")
+        got = self.stamped(partial(effort_command_from_msg, names=self.names), msg, "effort command")
         if got is None:
             return
         j, (_, tau) = got
@@ -125,7 +125,7 @@ class SupervisorNode(FtcNode):
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
-        got = self.stamped(joint_state_from_msg, msg, "/joint_states sample")
+        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg, "/joint_states sample")
         if got is None:
             return
         k, (t, q, v, _) = got
@@ -217,12 +217,12 @@ class SupervisorNode(FtcNode):
             t, r, d = judged
             if d is not None:
                 self._save(t)
-                self.pub_fault.publish(fault_to_msg(d))
+                self.pub_fault.publish(fault_to_msg(d, names=self.names))
                 self.get_logger().error(
-                    f"actuator failure: {JOINT_NAMES[d.joint]} ({d.mode}) at t = {d.time:.3f} s,"
+                    f"actuator failure: {self.names[d.joint]} ({d.mode}) at t = {d.time:.3f} s,"
                     f" residual {d.residual:.3e} N m > {d.threshold:.1e}")
                 self._publish_status(stamp=time_to_msg(t))
-            verdict = verdict_to_msg(t, self.isolator.detections)
+            verdict = verdict_to_msg(t, self.isolator.detections, names=self.names)
             self.pub_verdict.publish(verdict)
             self.verdicts[k] = verdict
             if d is not None:
@@ -261,12 +261,12 @@ class SupervisorNode(FtcNode):
     def _publish_status(self, stamp=None, residual=None) -> None:
         dets = self.isolator.detections
         d = self.detection
-        values = {"fault": "none" if d is None else JOINT_NAMES[d.joint],
+        values = {"fault": "none" if d is None else self.names[d.joint],
                   "failures": len(dets)}
         if d is not None:
             values.update({"mode": d.mode, "detected_at": d.time, "residual": d.residual})
         if len(dets) > 1:
-            values.update({"second_fault": JOINT_NAMES[dets[1].joint],
+            values.update({"second_fault": self.names[dets[1].joint],
                            "second_detected_at": dets[1].time})
         if self.replan_outcome:
             values["replan"] = self.replan_outcome
@@ -274,7 +274,7 @@ class SupervisorNode(FtcNode):
             values["residual_max"] = float(np.max(np.abs(residual)))
         level = self.diag.OK if d is None else self.diag.ERROR
         msg = ("no failure" if d is None else
-               " and ".join(f"{JOINT_NAMES[x.joint]} failed ({x.mode})" for x in dets))
+               " and ".join(f"{self.names[x.joint]} failed ({x.mode})" for x in dets))
         self.diag.publish(level, msg, values, stamp=stamp)
 
 

@@ -80,10 +80,11 @@ def bag_main(argv: list[str] | None = None) -> int:
 
 
 # -------------------------------------------------------------------------- ftc_report
-def collect(bag: Bag):
-    """Deserialize the bag into the same Collector the live monitor fills."""
+def collect(bag: Bag, names=None):
+    """Deserialize the bag into the same Collector the live monitor fills (``names``: the
+    arm's joints, build.joint_names of the run's parameters)."""
     from rclpy.serialization import deserialize_message
-    c = Collector()
+    c = Collector(names)
     handlers = {qos.TOPIC_STATE: c.on_state, qos.TOPIC_TRUTH: c.on_truth,
                 qos.TOPIC_COMMAND: c.on_cmd, qos.TOPIC_FAULT: c.on_fault,
                 qos.TOPIC_DIAGNOSTICS: c.on_diag}
@@ -133,7 +134,8 @@ def report_main(argv: list[str] | None = None) -> int:
         return _fail("ftc_report", f"{args.bag} has no /joint_states (topics: "
                                    f"{sorted(bag.topics())})")
     try:
-        coll, bad = collect(bag)
+        from ftc_core.build import joint_names
+        coll, bad = collect(bag, joint_names(p))
     except SchemaError as exc:
         return _fail("ftc_report", str(exc))
     if not coll.states:
@@ -151,12 +153,12 @@ def report_main(argv: list[str] | None = None) -> int:
         for t, k, w in sorted(coll.timeline):
             fh.write(f"{t:9.3f} s  {k:7s} {w}\n")
     if not args.no_figures:
-        from ftc_core.figures import write_figures
+        from ftc_core.figures import roles, write_figures
         qd = res["q_desired"]
         write_figures(args.out, traj.t, traj.q, traj.v, traj.tau_cmd,
                       fault_time=res["fault"]["injected_at"],
                       phase1_end=(res.get("phase1") or {}).get("ends_at"),
-                      cycle=p["phase2.cycle"], q_desired=qd)
+                      cycle=p["phase2.cycle"], q_desired=qd, **roles(res))
     print(result_table(res))
     print(f"wrote {args.out}/result.json, timeline.txt" + ("" if args.no_figures else ", fig4-10 PNGs"))
     return 0
