@@ -188,7 +188,7 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
     UnreachableTarget (with the shortfall in mm) if p^d cannot be met under the constraint.
     """
     p_d = np.asarray(p_desired, dtype=float)
-    name = f"joint_{failed_joint + 1}"
+    name = robot.joint_names[failed_joint]
     if max_verticality(robot, failed_joint) < 1 - 1e-9:
         raise NotRecoverable(
             f"{name} cannot be recovered: its axis is never vertical (largest vertical "
@@ -200,6 +200,12 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
     rng = np.random.default_rng(seed)
     seeds = [np.asarray(q_current, dtype=float)]
     seeds += [rng.uniform(robot.lower, robot.upper) for _ in range(n_seeds)]
+    # and around the current configuration: wide limits (a UR's +-2 pi) leave the uniform
+    # seeds few chances to land on the branch next to it (after them, so a solution the
+    # uniform ones found already keeps its digits)
+    span = np.minimum(robot.upper - robot.lower, 2 * np.pi)
+    seeds += [np.clip(seeds[0] + rng.normal(0.0, 0.15, robot.nv) * span, robot.lower,
+                      robot.upper) for _ in range(n_seeds // 3)]
     sols: list[np.ndarray] = []
     best_miss = np.inf
     q_ref = np.asarray(q_current, dtype=float)
