@@ -22,19 +22,25 @@ def fresh_domain_id() -> int:
 class Graph:
     """Start nodes on their own domain with an in-process monitor; always clean up."""
 
-    def __init__(self, tmp_path, overrides=None, which=None, domain_id=None, streams=None):
+    def __init__(self, tmp_path, overrides=None, which=None, domain_id=None, streams=None,
+                 config=CONFIG):
         import rclpy
+
+        from ftc_core.build import joint_names
+        from ftc_core.params import load
+        self.config = config
+        names = joint_names(load(config))
         self.domain_id = domain_id if domain_id is not None else fresh_domain_id()
         self.env = ros_env(self.domain_id)
         self.env["ROS_HOME"] = os.path.join(str(tmp_path), "ros_home")  # supervisor state file
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.mon = (Monitor(context=self.context) if streams is None
-                    else Monitor(context=self.context, streams=streams))
+        self.mon = (Monitor(context=self.context, names=names) if streams is None
+                    else Monitor(context=self.context, streams=streams, names=names))
         self.overrides = dict(overrides or {})
         self.tmp = tmp_path
         kwargs = {} if which is None else {"which": which}
-        self.procs = start_nodes(CONFIG, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
+        self.procs = start_nodes(config, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
 
     def start(self, exe: str, short: str, log_name: str) -> None:
         """(Re)start one node process, logging to log_name in the test's directory."""
@@ -42,7 +48,7 @@ class Graph:
 
         from ftc_ros.procs import executable, ros_args
         out = open(os.path.join(self.tmp, log_name), "w")
-        cmd = [executable(exe)] + ros_args(CONFIG, self.overrides, sim_time=short != "ftc_sim")
+        cmd = [executable(exe)] + ros_args(self.config, self.overrides, sim_time=short != "ftc_sim")
         self.procs[short] = subprocess.Popen(cmd, env=self.env, stdout=out,
                                              stderr=subprocess.STDOUT)
 

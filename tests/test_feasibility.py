@@ -1,6 +1,7 @@
 """Which failures the method can recover, and why not (ftc_feasibility)."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -38,4 +39,4 @@ def test_off_axis_payload_gives_joint6_authority():
 def test_cli_table():
     res = subprocess.run([sys.executable, "-m", "ftc_core.feasibility", "--params-file", CONFIG],
                          capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and "joint_5  True" in res.stdout
+    assert res.returncode == 0 and re.search(r"^joint_5 +True ", res.stdout, re.M)

@@ -204,7 +204,10 @@ def test_a_realtime_sim_brakes_while_a_stray_publishes_commands(tmp_path):
         v_held = g.mon.states[t0][2]
         _drop_stray(g, stray)
         assert g.mon.spin_until(lambda: brakes() == "False", 10.0), g.mon.diag
-        g.mon.spin_until(lambda: False, 0.5)
+        # the commands are stamped with the monitor's last state: under load it lags, a
+        # command can arrive older than sim.command_timeout and the brakes catch it again,
+        # so the arm is given a few seconds (not a fixed 0.5 s) to move
+        g.mon.spin_until(lambda: np.abs(g.mon.states[g.mon.last_time()][2]).max() > 0.0, 5.0)
         v_after = g.mon.states[g.mon.last_time()][2]
     finally:
         codes = g.close()

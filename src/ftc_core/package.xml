@@ -3,7 +3,7 @@
 <package format="3">
   <name>ftc_core</name>
   <version>0.1.0</version>
-  <description>ROS-free core of ftc: PUMA 600 model, re-planning, two-phase fault-tolerant control, momentum-residual detector, offline runner.</description>
+  <description>ROS-free core of ftc: arm models from URDF (the PUMA 600 built in; UR5, UR10, Panda from example-robot-data), re-planning, two-phase fault-tolerant control, momentum-residual detector, offline runner.</description>
   <maintainer email="ftc@example.com">ftc developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
