@@ -62,3 +62,14 @@ def test_unreachable_target_says_by_how_much(robot):
 def test_joints_2_and_3_not_recoverable(robot, joint):
     with pytest.raises(NotRecoverable, match="never vertical"):
         plan_final_configuration(robot, P_D, joint, Q_FAIL)
+
+
+def test_a_target_reachable_only_without_the_constraint_is_not_out_of_reach_by_0mm():
+    """Issue 10: joint 4 and p^d = [0.5835, 0.3304, -0.3859] said "out of reach by at least
+    0.0 mm", which contradicts itself: the arm reaches it, only not with the axis vertical."""
+    with pytest.raises(UnreachableTarget) as e:
+        plan_final_configuration(Robot(), np.array([0.5835, 0.3304, -0.3859]), 3,
+                                 np.array([0.19, 1.07, 0.44, 1.11, 1.64, 0.70]))
+    msg = str(e.value)
+    assert "out of reach" not in msg and "without that constraint the arm reaches it" in msg
+    assert e.value.shortfall_mm < 0.05

@@ -226,9 +226,16 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
             # no seed met h = 0 near the target: bound the shortfall by the unconstrained reach
             lb = min(float(np.linalg.norm(robot.fk(_lm(robot, s, p_d, ())) - p_d))
                      for s in seeds[:12])
+            if lb * 1e3 >= 0.05:
+                raise UnreachableTarget(
+                    f"p^d = {p_d.tolist()} is out of reach by at least {lb * 1e3:.1f} mm (the "
+                    f"arm cannot get closer even without the constraint on {name}'s axis)",
+                    lb * 1e3)
+            # reachable without the constraint: say that, not "out of reach by 0.0 mm"
             raise UnreachableTarget(
-                f"p^d = {p_d.tolist()} is out of reach by at least {lb * 1e3:.1f} mm (the arm "
-                f"cannot get closer even without the constraint on {name}'s axis)", lb * 1e3)
+                f"p^d = {p_d.tolist()} was not reached with {name}'s axis vertical: none of "
+                f"{len(seeds)} starts found a configuration with the axis vertical near it "
+                f"(without that constraint the arm reaches it to {lb * 1e3:.2g} mm)", lb * 1e3)
         raise UnreachableTarget(
             f"p^d = {p_d.tolist()} is out of reach by {best_miss * 1e3:.1f} mm with {name}'s "
             "axis vertical (tool_offset and joint limits as configured)", best_miss * 1e3)
