@@ -11,6 +11,7 @@
             <topic>/ftc/sim/ground_truth</topic>
             <topic>/joint_states</topic>
             <topic>/parameter_events</topic>
+            <topic>/robot_description</topic>
             <topic>/rosout</topic>
           </topics>
           <topics subscribe="ALLOW">

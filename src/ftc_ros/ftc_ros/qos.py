@@ -7,6 +7,8 @@
 * FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
   still learns of every failure (a second one during the recovery, too).
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).
+* ROBOT_DESCRIPTION: reliable + transient_local, depth 1 -- the URDF, latched, as
+  robot_state_publisher offers it (RViz, Foxglove and the recorder read it late).
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,6 +28,9 @@ DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                          durability=DurabilityPolicy.VOLATILE)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 TOPIC_STATE = "/joint_states"
 TOPIC_TRUTH = "/ftc/sim/ground_truth"   # the true state, published when the sensors are noisy
@@ -34,6 +39,7 @@ TOPIC_FAULT = "/ftc/fault"
 TOPIC_VERDICT = "/ftc/supervisor/step"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
+TOPIC_ROBOT_DESCRIPTION = "/robot_description"
 SERVICE_REPLAN = "/ftc_controller/replan"
 SERVICE_BRAKES = "/ftc_sim/brakes"
 
@@ -41,7 +47,8 @@ SERVICE_BRAKES = "/ftc_sim/brakes"
 # /parameter_events and its parameter services).  The stray-publisher guard, the SROS2 policy
 # (tools/sros2_policy.py) and a test of the running graph are all checked against it.
 INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
-    "ftc_sim": {"publish": (TOPIC_STATE, TOPIC_TRUTH, TOPIC_CLOCK, TOPIC_DIAGNOSTICS),
+    "ftc_sim": {"publish": (TOPIC_STATE, TOPIC_TRUTH, TOPIC_CLOCK, TOPIC_DIAGNOSTICS,
+                            TOPIC_ROBOT_DESCRIPTION),
                 "subscribe": (TOPIC_COMMAND, TOPIC_VERDICT),
                 "reply": (SERVICE_BRAKES,), "request": ()},
     "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_DIAGNOSTICS),

@@ -26,7 +26,7 @@ import time
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from std_srvs.srv import SetBool
 
 from ftc_core import build
@@ -79,6 +79,12 @@ class SimNode(FtcNode):
         self.pub_truth = (None if self.arm.sensor.exact else
                           self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE))
         self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
+        # the arm's URDF, latched (robot_state_publisher's /robot_description): RViz, Foxglove
+        # and the bags draw the arm from it
+        self.pub_description = self.create_publisher(String, qos.TOPIC_ROBOT_DESCRIPTION,
+                                                     qos.ROBOT_DESCRIPTION)
+        with open(self.arm.robot.arm.urdf_path, encoding="utf-8") as fh:
+            self.pub_description.publish(String(data=fh.read()))
         self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
         self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
         self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
