@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["bag/msg/*/msg/*.msg"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -22,5 +23,6 @@ setup(
         "ftc_replay = ftc_ros.bag.tools:replay_main",
         "ftc_report = ftc_ros.bag.tools:report_main",
         "ftc_bag = ftc_ros.bag.tools:bag_main",
+        "ftc_viz = ftc_ros.viz:main",
     ]},
 )

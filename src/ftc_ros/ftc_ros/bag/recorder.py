@@ -3,7 +3,9 @@
 Profile ``ros2``; one ``ros2msg`` schema per type (full text with dependencies); channels with
 message encoding ``cdr`` and ``offered_qos_profiles``; log_time = receive time, publish_time =
 the message's stamp where its first field is one; zstd chunks; summary and statistics; the
-``rosbag2`` metadata record.  SIGINT / SIGTERM finalize the file.  Chunks are small and
+``rosbag2`` metadata record.  SIGINT / SIGTERM finalize the file, and then add ``/tf`` and
+``/tf_static`` computed from the recorded ``/robot_description`` and ``/joint_states`` (what
+robot_state_publisher would have published), so the bag shows the arm on its own.  Chunks are small and
 flushed as they close, so after a SIGKILL everything but the open chunk is on disk
 (``ftc_bag recover``).
 """
@@ -25,7 +27,7 @@ from .schema import SchemaError, message_class, qos_yaml, ros2msg_schema, stamp_
 from .writer import BagWriter
 
 DEFAULT_PREFIXES = ("/ftc/",)
-DEFAULT_TOPICS = ("/joint_states", "/clock", "/diagnostics")
+DEFAULT_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/robot_description")
 
 
 def known_topics() -> dict[str, tuple[str, object]]:
@@ -38,7 +40,8 @@ def known_topics() -> dict[str, tuple[str, object]]:
             qos.TOPIC_COMMAND: (js, qos.COMMAND), qos.TOPIC_VERDICT: (hdr, qos.VERDICT),
             qos.TOPIC_FAULT: ("diagnostic_msgs/msg/DiagnosticStatus", qos.FAULT),
             qos.TOPIC_DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", qos.DIAGNOSTICS),
-            qos.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", qos.CLOCK)}
+            qos.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", qos.CLOCK),
+            qos.TOPIC_ROBOT_DESCRIPTION: ("std_msgs/msg/String", qos.ROBOT_DESCRIPTION)}
 
 
 def wanted(topic: str, explicit: list[str]) -> bool:
@@ -121,6 +124,16 @@ class RecorderNode(Node):
     def close(self) -> None:
         self.writer.close()
         self.get_logger().info(f"wrote {self.count} messages to {self.path}")
+        states = self.subs.get("/joint_states")
+        if states is None or "/robot_description" not in self.subs:
+            return
+        from .reader import BagError
+        from .tools import add_tf
+        try:
+            n = add_tf(self.path, self.path)
+            self.get_logger().info(f"added {n} /tf messages and /tf_static to {self.path}")
+        except (BagError, ValueError, RuntimeError) as exc:
+            self.get_logger().warning(f"no /tf in {self.path}: {exc}")
 
 
 def main(argv: list[str] | None = None) -> int:

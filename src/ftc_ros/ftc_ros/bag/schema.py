@@ -16,6 +16,7 @@ import re
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
               "int32", "uint32", "int64", "uint64", "string", "wstring"}
 SEPARATOR = "=" * 80
+SHIPPED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "msg")
 
 
 class SchemaError(LookupError):
@@ -60,6 +61,8 @@ def _find(pkg: str, name: str, ext: str) -> str:
     extra = _module_share(pkg)
     if extra and extra not in dirs:
         dirs.append(extra)
+    # last: the definitions ftc ships for types no PyPI wheel has (tf2_msgs/TFMessage)
+    dirs.append(SHIPPED)
     for share in dirs:
         path = os.path.join(share, pkg, "msg", f"{name}.{ext}")
         if os.path.exists(path):
