@@ -76,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override one parameter (repeatable), e.g. --set phase2.law=paper")
     ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--no-figures", action="store_true",
+                    help="skip the PNG figures and recovery.gif")
+    ap.add_argument("--no-animation", action="store_true", help="skip recovery.gif")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     p = load_for_cli("ftc_scenario", args.params_file, args.set)
@@ -112,9 +114,15 @@ def main(argv: list[str] | None = None) -> int:
         write_figures(args.out, out.traj.t, out.traj.q, out.traj.v, out.traj.tau_cmd,
                       fault_time=res["fault"]["injected_at"], phase1_end=ctrl.t_phase1_end,
                       cycle=p["phase2.cycle"], q_desired=ctrl.q_desired, **roles(res))
+        if not args.no_animation:
+            from . import build
+            from .animation import write_recovery_gif
+            write_recovery_gif(args.out, build.plant_robot(p), out.traj.t, out.traj.q,
+                               out.traj.phase, res)
     print(result_table(res, {"real-time factor": f"{res['real_time_factor']:.1f}x"}))
     print(f"wrote {args.out}/result.json, trajectory.npz"
-          + ("" if args.no_figures else " and fig4-10 PNGs"))
+          + ("" if args.no_figures else " and fig4-10 PNGs")
+          + ("" if args.no_figures or args.no_animation else ", recovery.gif"))
     return 0
 
 
