@@ -114,6 +114,50 @@ def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
     return rate
 
 
+VIZ_CPU: list[float] = []     # ftc_viz's CPU seconds per wall second, per run
+
+
+def lockstep_with_viz(tmp, steps: int, kind: str) -> float:
+    """The lockstep rate while ftc_viz serves a connected Foxglove client (/tf, scene,
+    series subscribed).  ftc_viz is not an expected reader: it joins before the run starts."""
+    import re
+    from ftc_ros.procs import executable, ros_env
+    from ros_graph import Graph, fresh_domain_id
+    from foxglove_client import FoxgloveClient
+    os.environ["FTC_EXECUTOR"] = kind
+    dom = fresh_domain_id()
+    viz = subprocess.Popen([executable("ftc_viz"), "--port", "0"], env=ros_env(dom),
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    client = None
+    try:
+        port = int(re.search(r":(\d+) ", viz.stdout.readline()).group(1))
+        client = FoxgloveClient(f"ws://127.0.0.1:{port}", ["/tf", "/ftc/scene", "/ftc/series",
+                                                            "/joint_states"])
+        client.wait(client.subscribed, 10)
+        time.sleep(1.0)                       # its ROS readers discovered
+        def cpu():     # ftc_viz's user + system time [s]
+            f = open(f"/proc/{viz.pid}/stat").read().rsplit(")", 1)[1].split()
+            return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        c0, w0 = cpu(), time.monotonic()
+        g = Graph(tmp, {"scenario.t_final": steps * 0.01, "sim.expected_subscribers": 2},
+                  domain_id=dom, streams=("diag",))
+        try:
+            sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
+            g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
+            rate = float(sim()["achieved_hz"])
+            VIZ_CPU.append((cpu() - c0) / (time.monotonic() - w0))
+        finally:
+            g.close()
+        if not client.messages["/tf"]:
+            raise RuntimeError("ftc_viz forwarded nothing: the measurement would be empty")
+    finally:
+        if client is not None:
+            client.close()
+        viz.terminate()
+        viz.wait(10)
+    return rate
+
+
 def realtime(tmp, period: float, seconds: float) -> dict:
     from ros_graph import Graph
     g = Graph(tmp, {"sim.mode": "realtime", "control.period": period, "sim.dt": min(0.001, period),
@@ -149,6 +193,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--rt-seconds", type=float, default=10.0)
     ap.add_argument("--pings", type=int, default=2000)
+    ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # as the nodes (runtime.dds_defaults)
@@ -160,6 +205,18 @@ def main() -> None:
     from ftc_ros.runtime import DEFAULT_EXECUTOR
     node_kind = os.environ.get("FTC_EXECUTOR", DEFAULT_EXECUTOR)   # what the nodes run
     rows = {}
+    if args.only_viz:
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        viz_costs = []
+        for _ in range(5):
+            a = lockstep(tmp, args.steps, record=False, kind=node_kind)
+            b = lockstep_with_viz(tmp, args.steps, node_kind)
+            viz_costs.append(100 * (1 - b / a))
+            print(f"[{node_kind:6}] lockstep {a:5.0f} steps/s, with ftc_viz + a Foxglove client "
+                  f"{b:5.0f} steps/s -> ftc_viz costs {viz_costs[-1]:.1f}%", flush=True)
+        print(f"ftc_viz cost, median of 5 pairs: {np.median(viz_costs):.1f}%; ftc_viz itself "
+              f"used {np.median(VIZ_CPU) * 100:.1f}% of one core (median)")
+        return
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
     for kind, qos_events in (("single", True), ("single", False), ("events", False)):
         os.environ["FTC_QOS_EVENTS"] = "1" if qos_events else "0"

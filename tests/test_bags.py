@@ -94,6 +94,15 @@ def test_report_of_bag_equals_offline(recorded, tmp_path):
     kinds = {e["kind"] for e in rep["timeline"]}
     assert {"fault", "phase", "replan"} <= kinds
     assert (tmp_path / "timeline.txt").exists() and (tmp_path / "fig6_joint1_phase2.png").exists()
+    # the animation: an animated GIF, one frame per 0.25 s of the run, under 2 MB
+    from PIL import Image
+    from ftc_core.animation import frame_times
+    gif = tmp_path / "recovery.gif"
+    im = Image.open(gif)
+    n_states = int(round(T_F / 0.01)) + 1
+    assert im.format == "GIF" and im.is_animated
+    assert im.n_frames == len(frame_times(np.arange(n_states) * 0.01)) == int(T_F / 0.25) + 1
+    assert gif.stat().st_size <= 2_000_000
 
 
 def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
@@ -283,3 +292,106 @@ def test_a_recorder_that_cannot_find_a_definition_refuses_to_start(tmp_path):
     assert res.returncode == 2, res.stderr
     assert "cannot record /joint_states" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+# ------------------------------------------------------------------ the arm in the bag
+def _decoded(bag, topics):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(bag, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        return [(ch.topic, msg, dec) for _, ch, msg, dec in
+                reader.iter_decoded_messages(topics=topics)]
+
+
+def _tf_matches_fk(bag) -> int:
+    """Every /tf message, decoded by mcap_ros2 (not ftc's code), chained from the root to
+    dh_frame_6, equals ftc's FK of the /joint_states sample with the same stamp; returns how
+    many were checked."""
+    import pinocchio as pin
+    from ftc_core.robot import Robot
+    robot = Robot()
+    f6 = robot.model.getFrameId("dh_frame_6")
+    states, tfs, static = {}, {}, {}
+    for topic, msg, dec in _decoded(bag, ["/joint_states", "/tf", "/tf_static"]):
+        if topic == "/joint_states":
+            states[dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec] = np.array(dec.position)
+        else:
+            for t in dec.transforms:
+                stamp = t.header.stamp.sec * 10**9 + t.header.stamp.nanosec
+                if topic == "/tf":
+                    assert msg.publish_time == stamp     # stamped like its state
+                tr, ro = t.transform.translation, t.transform.rotation
+                T = pin.XYZQUATToSE3(np.array([tr.x, tr.y, tr.z, ro.x, ro.y, ro.z, ro.w]))
+                (static if topic == "/tf_static" else tfs.setdefault(stamp, {}))[
+                    t.child_frame_id] = (t.header.frame_id, T)
+    assert static and tfs
+    checked = 0
+    for stamp, frames in tfs.items():
+        frames = {**static, **frames}
+        T, link = pin.SE3.Identity(), "dh_frame_6"
+        while link in frames:
+            parent, A = frames[link]
+            T, link = A * T, parent
+        assert link == "base_link"
+        pin.framesForwardKinematics(robot.model, robot.data, states[stamp])
+        ref = robot.data.oMf[f6]
+        assert np.max(np.abs(T.translation - ref.translation)) <= 1e-9
+        assert np.max(np.abs(T.rotation - ref.rotation)) <= 1e-9
+        checked += 1
+    assert checked == len(states)            # one /tf per /joint_states sample
+    return checked
+
+
+def test_the_bag_carries_the_arm_tf_equal_to_fk_of_the_states(recorded):
+    bag, _ = recorded
+    assert _tf_matches_fk(bag) == int(round(T_F / 0.01)) + 1
+    desc = [d for t, _, d in _decoded(bag, ["/robot_description"])]
+    from ftc_core.description import resolve
+    assert len(desc) == 1 and desc[0].data == open(resolve("puma600")[0]).read()
+
+
+def test_add_tf_gives_an_old_bag_the_same_arm(recorded, tmp_path):
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.tools import _copy
+    from ftc_ros.bag.writer import BagWriter
+    bag, _ = recorded
+    old = tmp_path / "old.mcap"
+    w = BagWriter(str(old))             # the bag as recorded before: no /tf, no URDF
+    _copy(read_bag(str(bag)), w, skip=("/tf", "/tf_static", "/robot_description"))
+    w.close()
+    assert not {"/tf", "/robot_description"} & set(read_bag(str(old)).topics())
+    out = tmp_path / "new.mcap"
+    res = subprocess.run([executable("ftc_bag"), "add-tf", str(old), "-o", str(out)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert _tf_matches_fk(out) == int(round(T_F / 0.01)) + 1
+    # from the parameters stored in the bag: the same URDF the sim published
+    a = [d.data for _, _, d in _decoded(bag, ["/robot_description"])]
+    assert [d.data for _, _, d in _decoded(out, ["/robot_description"])] == a
+
+
+def test_the_foxglove_layout_names_only_what_the_bag_has(recorded):
+    """Every topic and frame the layout's panels use is in the bag (/tf frames included)."""
+    import os
+    import re
+    bag, _ = recorded
+    layout = json.load(open(os.path.join(os.path.dirname(__file__), "..", "docs",
+                                         "foxglove-layout.json")))
+    from ftc_ros.bag.reader import read_bag
+    b = read_bag(str(bag))
+    topics = set(b.topics())
+    frames = set()
+    for topic, _, dec in _decoded(bag, ["/tf", "/tf_static"]):
+        for t in dec.transforms:
+            frames |= {t.header.frame_id, t.child_frame_id}
+    text = json.dumps(layout)
+    used_topics = set(re.findall(r'"(/[A-Za-z0-9_/]+)(?:\.[^"]*)?"', text))
+    assert used_topics and used_topics <= topics, used_topics - topics
+    panels = layout["configById"]
+    used_frames = set(re.findall(r'"frame:([^"]+)"', text))            # per-frame settings
+    used_frames |= set(re.findall(r'"(?:followTf|frameId)": "([^"]+)"', text))
+    assert {"base_link", "dh_frame_6"} <= used_frames and used_frames <= frames, \
+        used_frames - frames
+    kinds = {k.split("!")[0] for k in panels}
+    assert {"3D", "Plot", "DiagnosticSummary"} <= kinds

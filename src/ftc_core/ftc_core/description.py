@@ -74,6 +74,32 @@ def _package_roots() -> list[pathlib.Path]:
     return out
 
 
+def _share_roots() -> list[pathlib.Path]:
+    """Where package://<pkg>/... lives: <share>/<pkg>/... (example-robot-data's own
+    package:// URIs name the package ``example-robot-data``)."""
+    out = []
+    erd = example_robot_data_dir()
+    if erd is not None:
+        out.append(erd.parent.parent)          # .../cmeel.prefix/share
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            out.append(pathlib.Path(prefix) / "share")
+    return out
+
+
+def resolve_package_uri(uri: str) -> str | None:
+    """The file a URDF's ``package://pkg/path`` (a mesh) names, or None: only files inside
+    a share directory, so a client cannot make a server read anything else."""
+    if not uri.startswith("package://"):
+        return None
+    rel = uri[len("package://"):]
+    for root in _share_roots():
+        cand = (root / rel).resolve()
+        if root.resolve() in cand.parents and cand.is_file():
+            return str(cand)
+    return None
+
+
 def resolve(urdf: str) -> tuple[str, str]:
     """(URDF file path, default tool frame) for a ``robot.urdf`` value."""
     spec = urdf.strip()

@@ -1,0 +1,181 @@
+"""Seeing the arm: the PUMA URDF's looks, ftc_viz live over the Foxglove WebSocket protocol,
+the /robot_description the sim latches."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ftc_core.description import resolve
+from ftc_core.params import load
+from ftc_core.robot import Robot
+from ftc_ros.procs import executable, ros_env
+
+from ros_graph import CONFIG, Graph, fresh_domain_id
+
+T_F = 4.0     # the failure at 2.5 s, detected at 2.51 s, then phase 1
+
+
+def test_puma_urdf_has_looks_on_every_moving_link_that_join_its_joints():
+    """Visual geometry on the base and links 1-6 (cylinders sized from the DH table), the
+    rods end where the next joint is, and the model built from the file with its looks is
+    the model ftc controls (the kinematics test of test_model checks it against DH)."""
+    path = resolve("puma600")[0]
+    robot = Robot()
+    model = pin.buildModelFromUrdf(path)
+    geom = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL)
+    links = {model.frames[o.parentFrame].name for o in geom.geometryObjects}
+    assert {"base_link"} | {f"link_{i}" for i in range(1, 7)} <= links
+    gdata = geom.createData()
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q = rng.uniform(robot.lower, robot.upper)
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geom, gdata)
+        ends = []
+        for o, M in zip(geom.geometryObjects, gdata.oMg):
+            half = o.geometry.halfLength
+            ends += [M.act(np.array([0, 0, s * half])) for s in (-1, 1)]
+        ends = np.array(ends)
+        origins = robot.joint_origins(q)
+        for j in range(6):      # every joint origin is the end of a rod or the housing centre
+            d = np.min(np.linalg.norm(ends - origins[j], axis=1))
+            housing = np.min([np.linalg.norm(M.translation - origins[j]) for M in gdata.oMg])
+            assert min(d, housing) <= 1e-12
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """A lockstep run watched by ftc_viz and by a Foxglove protocol client."""
+    from foxglove_client import FoxgloveClient
+    tmp = tmp_path_factory.mktemp("viz")
+    dom = fresh_domain_id()
+    env = ros_env(dom)
+    log = open(tmp / "ftc_viz.log", "w")
+    viz = subprocess.Popen([executable("ftc_viz"), "--params-file", CONFIG, "--port", "0",
+                            "--max-rate", "1000"], env=env, stdout=subprocess.PIPE,
+                           stderr=log, text=True)
+    client = None
+    try:
+        line = viz.stdout.readline()
+        port = int(re.search(r"ws://127\.0\.0\.1:(\d+)", line).group(1))
+        client = FoxgloveClient(f"ws://127.0.0.1:{port}",
+                                ["/tf", "/ftc/scene", "/ftc/series", "/robot_description",
+                                 "/joint_states"])
+        assert client.wait(client.subscribed, 15), client.channels
+        # the test waits for ftc_viz's reader on purpose (4 readers); by default it is not
+        # expected and the sim never waits for it
+        g = Graph(tmp, {"scenario.t_final": T_F, "sim.expected_subscribers": 4},
+                  domain_id=dom)
+        try:
+            assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
+            assert client.wait(lambda: client.messages["/ftc/series"] and
+                               client.messages["/ftc/series"][-1][1]["t"] >= T_F - 1e-9, 10)
+        finally:
+            codes = g.close()
+        assert all(c == 0 for c in codes.values()), codes
+        yield g, client
+    finally:
+        if client is not None:
+            client.close()
+        viz.terminate()
+        viz.wait(10)
+        log.close()
+
+
+def test_viz_transforms_equal_fk_of_the_states(live):
+    g, client = live
+    assert not client.errors, client.errors
+    robot = Robot()
+    f6 = robot.model.getFrameId("dh_frame_6")
+    tfs = client.messages["/tf"]
+    assert len(tfs) >= 0.5 * (T_F / 0.01)           # most states forwarded (1000/s cap)
+    for ts, msg in tfs:
+        t = ts / 1e9
+        state = g.mon.states[round(t, 6)]
+        frames = {}
+        for tr in msg.transforms:
+            assert tr.timestamp.seconds * 10**9 + tr.timestamp.nanos == ts   # its state's stamp
+            p, r = tr.translation, tr.rotation
+            frames[tr.child_frame_id] = (tr.parent_frame_id, pin.XYZQUATToSE3(
+                np.array([p.x, p.y, p.z, r.x, r.y, r.z, r.w])))
+        T, link = pin.SE3.Identity(), "dh_frame_6"
+        while link in frames:
+            parent, A = frames[link]
+            T, link = A * T, parent
+        assert link == "base_link"
+        pin.framesForwardKinematics(robot.model, robot.data, state[1])
+        ref = robot.data.oMf[f6]
+        assert np.max(np.abs(T.translation - ref.translation)) <= 1e-9
+        assert np.max(np.abs(T.rotation - ref.rotation)) <= 1e-9
+
+
+def test_viz_scene_series_and_description(live):
+    g, client = live
+    p = load(CONFIG)
+    detected = g.mon.faults[0].time
+    scenes = client.messages["/ftc/scene"]
+    assert scenes
+    for ts, msg in scenes:
+        ents = {e.id: e for e in msg.entities}
+        s = ents["target"].spheres[0].pose.position
+        assert np.allclose([s.x, s.y, s.z], p["scenario.p_desired"], atol=1e-12)
+        assert ents["trail"].lines[0].points
+        # the failed link is drawn in red from its detection on (its /ftc/fault may reach
+        # ftc_viz a few states after the state it was detected at), never before
+        if ts / 1e9 < detected - 1e-9:
+            assert "failed_link" not in ents
+        elif ts / 1e9 >= detected + 0.2:
+            assert "failed_link" in ents
+        if "failed_link" in ents:
+            c = ents["failed_link"].lines[0].color
+            assert (c.r, c.g, c.b) == pytest.approx((1.0, 0.1, 0.1))
+    assert any("failed_link" in {e.id for e in m.entities} for _, m in scenes)
+    for ts, ser in client.messages["/ftc/series"]:
+        q = g.mon.states[round(ser["t"], 6)][1]
+        assert ser["q5"] == q[4] and "qdot5" in ser and "tau1" in ser
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    desc = client.messages["/robot_description"]
+    assert desc and deserialize_message(desc[-1][1], String).data == open(
+        resolve("puma600")[0]).read()
+    js = deserialize_message(client.messages["/joint_states"][-1][1], JointState)
+    assert list(js.name) == [f"joint_{i}" for i in range(1, 7)]
+
+
+def test_sim_latches_robot_description(tmp_path):
+    """A reader that joins after the sim has started still gets the URDF (transient_local)."""
+    from std_msgs.msg import String
+
+    from ftc_ros import qos
+    g = Graph(tmp_path, {"scenario.t_final": 0.5}, which=(("ftc_sim_node", "ftc_sim"),))
+    try:
+        got = []
+        g.mon.node.create_subscription(String, qos.TOPIC_ROBOT_DESCRIPTION,
+                                       lambda m: got.append(m.data), qos.ROBOT_DESCRIPTION)
+        assert g.mon.spin_until(lambda: bool(got), 20)
+    finally:
+        g.close()
+    assert got[0] == open(resolve("puma600")[0]).read()
+
+
+def test_viz_serves_urdf_meshes_from_share_directories_only(live):
+    """The UR and Panda URDFs name package:// meshes; the app fetches them from ftc_viz."""
+    from ftc_core.description import resolve_package_uri
+    _, client = live
+    uri = "package://example-robot-data/robots/ur_description/meshes/ur5/visual/base.dae"
+    path = resolve_package_uri(uri)
+    assert path is not None
+    status, err, data = client.fetch_asset(uri, 1)
+    assert status == 0 and data == open(path, "rb").read(), err
+    for bad in ("package://example-robot-data/../../../../etc/passwd", "file:///etc/passwd",
+                "package://example-robot-data/robots/nope.dae"):
+        assert resolve_package_uri(bad) is None
+        status, _, data = client.fetch_asset(bad, 2 + len(bad))
+        assert status != 0 and not data
