@@ -232,11 +232,14 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         rclpy.shutdown()
 
 
-def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path):
-    """One simulated arm for both runners: the sim node reads sim.noise_* as ftc_scenario
-    does, so the noisy measurements, the true state and the detection agree to 1e-9."""
-    over = {"scenario.t_final": 6.0, "sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5,
-            "sim.noise_seed": 7}
+@pytest.mark.parametrize("over", [
+    {"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5, "sim.noise_seed": 7},
+    {"sim.quantization": 2 * np.pi / 2**18}], ids=["noise", "quantized"])
+def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path, over):
+    """One simulated arm for both runners: the sim node reads sim.noise_* and
+    sim.quantization as ftc_scenario does, so the noisy (or quantized and differenced)
+    measurements, the true state and the detection agree to 1e-9."""
+    over = {"scenario.t_final": 6.0, **over}
     g, codes = _run(tmp_path, over)
     assert codes == {"ftc_sim": 0, "ftc_supervisor": 0, "ftc_controller": 0}
     off = run_offline(load(CONFIG).updated(over))

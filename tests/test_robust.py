@@ -168,3 +168,85 @@ def test_thresholds_hold_under_encoder_class_noise(paper_params):
     d = out.detection
     assert d is not None and d.joint == 4 and d.mode == "free_swinging"
     assert d.time - 2.5 <= 0.03 + 1e-9
+
+
+# ------------------------------------------------------------------ quantized encoders
+QUANT = 2 * np.pi / 2**18      # an 18-bit encoder
+
+
+def test_a_quantized_encoder_rounds_q_and_differences_it_for_qdot():
+    from ftc_core.arm import SensorModel
+    s = SensorModel(quantization=QUANT, period=0.01)
+    q0, q1 = np.array([0.1, -2.0]), np.array([0.1003, -2.0004])
+    a, va = s.read(q0, np.array([0.5, 0.0]))
+    b, vb = s.read(q1, np.array([9.0, 9.0]))      # the tachometer value is not used
+    assert np.allclose(a / QUANT, np.round(a / QUANT), atol=1e-9)
+    assert np.all(np.abs(a - q0) <= QUANT / 2 + 1e-15)
+    assert np.array_equal(va, [0.5, 0.0])         # the first reading: the initial velocity
+    assert np.allclose(vb, (b - a) / 0.01, atol=1e-12)
+    sq, sv = s.noise_std()
+    assert sq == pytest.approx(QUANT / np.sqrt(12)) and sv == pytest.approx(
+        np.sqrt(2) * QUANT / np.sqrt(12) / 0.01)
+
+
+def test_quantized_failure_is_isolated_without_a_false_second_failure(paper_params):
+    """A differenced velocity lags by half a sample: fed to the momentum observer as if it
+    were a tachometer's, the phase-2 torque steps of joint 1 make a false failure (joint_1 at
+    5.01 s, residual 8.6 N m over a 4.5 N m threshold); shifting the torque integral by half
+    a sample (differenced=True) leaves joint 5, detected within 30 ms, and nothing else."""
+    from ftc_core.detector import FaultIsolator, MomentumObserver
+    p = paper_params.updated({"sim.quantization": QUANT, "scenario.t_final": 12.0})
+    out = run_offline(p)
+    assert [d["joint"] for d in out.result["detections"]] == ["joint_5"]
+    assert out.result["fault"]["detection_delay"] <= 0.030 + 1e-9
+    tr = out.traj
+    _, iso_ref = build.detector(p, build.model_robot(p))
+    found = {}
+    for differenced in (True, False):
+        obs = MomentumObserver(build.model_robot(p), p["detector.gain"],
+                               *build.sensor_model(p).noise_std(), differenced=differenced)
+        iso = FaultIsolator(iso_ref.thresholds, 1, p["detector.relative_threshold"],
+                            p["detector.noise_margin"])
+        tau = np.zeros(6)
+        for k in range(len(tr.t)):
+            r = obs.update(tr.t[k], tr.q_measured[k], tr.v_measured[k], tau)
+            iso.update(tr.t[k], r, tau, obs.noise_std)
+            tau = tr.tau_cmd[k]
+        found[differenced] = [(d.joint, round(d.time, 2)) for d in iso.detections]
+    assert found[True] == [(4, 2.52)]
+    assert len(found[False]) > 1 or found[False][0][0] != 4
+
+
+def test_the_filter_ignores_a_differenced_velocity(paper_params):
+    p = paper_params.updated({"sim.quantization": QUANT})
+    e = build.estimator_config(p)
+    assert e.position_std == pytest.approx(QUANT / np.sqrt(12))
+    assert e.velocity_std == build.DIFFERENCED_VELOCITY_STD
+
+
+def test_com_error_moves_only_the_models_coms_within_the_bound(paper_params):
+    p = paper_params.updated({"model.com_error": 0.01, "model.com_error_seed": 3})
+    truth, model = build.plant_robot(p), build.model_robot(p)
+    exact = build.model_robot(paper_params)
+    d = [np.linalg.norm(model.model.inertias[j].lever - exact.model.inertias[j].lever)
+         for j in range(1, 7)]
+    assert max(d) <= 0.01 + 1e-12 and min(d) > 0
+    assert all(np.array_equal(truth.model.inertias[j].lever, exact.model.inertias[j].lever)
+               for j in range(1, 7))
+    assert all(model.model.inertias[j].mass == exact.model.inertias[j].mass for j in range(1, 7))
+    again = build.model_robot(p)       # the same seed, the same model
+    assert all(np.array_equal(again.model.inertias[j].lever, model.model.inertias[j].lever)
+               for j in range(1, 7))
+
+
+def test_com_uncertainty_keeps_the_isolator_from_false_failures(paper_params):
+    """COMs off by up to 1 cm make gravity-torque errors the relative threshold does not
+    cover (20 of 20 campaign runs tripped before the failure); the COM margin
+    (detector.com_uncertainty, default model.com_error) isolates joint 5 and nothing else."""
+    base = {"model.com_error": 0.01, "model.com_error_seed": 11, "scenario.t_final": 6.0}
+    with_margin = run_offline(paper_params.updated(base)).result
+    assert [d["joint"] for d in with_margin["detections"]] == ["joint_5"]
+    assert with_margin["fault"]["detection_delay"] <= 0.2
+    without = run_offline(paper_params.updated({**base, "detector.com_uncertainty": 0.0})).result
+    first = without["detections"][0]
+    assert first["joint"] != "joint_5" or first["time"] < 2.5

@@ -9,6 +9,7 @@ t = k * period; ``step(tau)`` holds tau for one period (zero-order hold).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -18,28 +19,48 @@ from .robot import Robot
 
 class SensorModel:
     """Joint encoders and tachometers: the true state plus white Gaussian noise
-    (``sim.noise_position`` [rad], ``sim.noise_velocity`` [rad/s]) from ``sim.noise_seed``."""
+    (``sim.noise_position`` [rad], ``sim.noise_velocity`` [rad/s]) from ``sim.noise_seed``;
+    or, with ``sim.quantization`` > 0, an incremental encoder: q rounded to its resolution and
+    qdot the difference of two readings one control period apart (no tachometer)."""
 
     def __init__(self, noise_position: float = 0.0, noise_velocity: float = 0.0,
-                 seed: int = 0) -> None:
-        if noise_position < 0 or noise_velocity < 0:
-            raise ValueError("sensor noise must be >= 0")
+                 seed: int = 0, quantization: float = 0.0, period: float = 0.01) -> None:
+        if noise_position < 0 or noise_velocity < 0 or quantization < 0:
+            raise ValueError("sensor noise and quantization must be >= 0")
         self.sq, self.sv = float(noise_position), float(noise_velocity)
+        self.step = float(quantization)
+        self.period = float(period)
+        self._last_q: np.ndarray | None = None
         self.rng = np.random.default_rng(seed)
 
     @property
     def exact(self) -> bool:
-        return not (self.sq or self.sv)
+        return not (self.sq or self.sv or self.step)
 
     def read(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One reading; each call draws new noise (position first, then velocity)."""
+        """One reading per control step, in order; each call draws new noise (position
+        first, then velocity)."""
         q_m, v_m = q.copy(), v.copy()
         n = len(q)
         if self.sq:
             q_m += self.rng.normal(0, self.sq, n)
+        if self.step:
+            q_m = self.step * np.round(q_m / self.step)
+            # velocity by differencing: the first reading has no predecessor (the arm starts
+            # from the rest it is given, so its velocity is taken as read)
+            if self._last_q is not None:
+                v_m = (q_m - self._last_q) / self.period
+            self._last_q = q_m.copy()
         if self.sv:
-            v_m += self.rng.normal(0, self.sv, n)
+            v_m = v_m + self.rng.normal(0, self.sv, n)
         return q_m, v_m
+
+    def noise_std(self) -> tuple[float, float]:
+        """The std of the reading's error on q and on qdot (for the filter and the detector):
+        rounding is uniform, step^2 / 12, and a difference of two of them, over the period."""
+        rq = self.step**2 / 12.0
+        return (math.sqrt(self.sq**2 + rq),
+                math.sqrt(self.sv**2 + (2 * rq / self.period**2 if self.step else 0.0)))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 from .arm import SensorModel, SimulatedArm
 from .controller import ControllerConfig, FaultTolerantController
 from .estimator import EstimatorConfig
-from .detector import FaultIsolator, MomentumObserver
+from .detector import FaultIsolator, MomentumObserver, com_margin
 from .params import Params
 from .phase2 import Phase2Config
 from .plant import Fault
@@ -31,8 +31,21 @@ def robot_config(p: Params, for_plant: bool) -> RobotConfig:
         kw.update(viscous=tuple(p["robot.viscous"]), coulomb=tuple(p["robot.coulomb"]))
     else:
         s = tuple(p["model.mass_scale"])
-        kw.update(mass_scale=s, inertia_scale=s)
+        kw.update(mass_scale=s, inertia_scale=s, com_offsets=com_offsets(p))
     return RobotConfig(**kw)
+
+
+def com_offsets(p: Params) -> tuple[float, ...]:
+    """The model's COM errors: per link a vector uniform in the ball of radius
+    model.com_error, drawn from model.com_error_seed (() when exact)."""
+    if p["model.com_error"] <= 0:
+        return ()
+    n = len(p["scenario.q0"])
+    rng = np.random.default_rng(p["model.com_error_seed"])
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = p["model.com_error"] * rng.uniform(0, 1, n) ** (1 / 3)
+    return tuple((d * r[:, None]).ravel().tolist())
 
 
 def joint_names(p: Params) -> tuple[str, ...]:
@@ -74,13 +87,22 @@ def controller_config(p: Params) -> ControllerConfig:
 
 
 def estimator_config(p: Params) -> EstimatorConfig:
-    """The controller's filter; -1 takes the sim's sensor noise (one params file, one arm)."""
-    def std(own: str, sim: str) -> float:
-        return p[sim] if p[own] == -1.0 else p[own]
-    return EstimatorConfig(position_std=std("estimator.position_std", "sim.noise_position"),
-                           velocity_std=std("estimator.velocity_std", "sim.noise_velocity"),
+    """The controller's filter; -1 takes the sim's sensor noise and quantization (one params
+    file, one arm)."""
+    sq, sv = sensor_model(p).noise_std()
+    if p["sim.quantization"] > 0:
+        # a differenced velocity says nothing the positions do not (and lags them by half a
+        # sample): the filter estimates the velocity from q alone
+        sv = DIFFERENCED_VELOCITY_STD
+    return EstimatorConfig(position_std=sq if p["estimator.position_std"] == -1.0
+                           else p["estimator.position_std"],
+                           velocity_std=sv if p["estimator.velocity_std"] == -1.0
+                           else p["estimator.velocity_std"],
                            accel_std=p["estimator.accel_std"],
                            accel_relative=p["estimator.accel_relative"])
+
+
+DIFFERENCED_VELOCITY_STD = 1e3   # [rad/s]: "no velocity measurement" for the filter
 
 
 def controller(p: Params, model: Robot) -> FaultTolerantController:
@@ -90,9 +112,17 @@ def controller(p: Params, model: Robot) -> FaultTolerantController:
 def detector(p: Params, model: Robot) -> tuple[MomentumObserver, FaultIsolator]:
     """The supervisor's momentum observer and isolator (on the model, not the truth)."""
     th = np.array(p["detector.thresholds"], dtype=float)
-    noise = estimator_config(p)      # the same sensor noise the controller's filter assumes
-    return (MomentumObserver(model.with_own_data(), p["detector.gain"],
-                             noise.position_std, noise.velocity_std),
+    c = p["model.com_error"] if p["detector.com_uncertainty"] == -1.0 else \
+        p["detector.com_uncertainty"]
+    if c > 0:
+        th = th + com_margin(model, c)
+    sq, sv = sensor_model(p).noise_std()     # what the readings' errors really are
+    if p["estimator.position_std"] != -1.0:
+        sq = p["estimator.position_std"]
+    if p["estimator.velocity_std"] != -1.0:
+        sv = p["estimator.velocity_std"]
+    return (MomentumObserver(model.with_own_data(), p["detector.gain"], sq, sv,
+                             differenced=p["sim.quantization"] > 0),
             FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"],
                           p["detector.noise_margin"]))
 
@@ -109,7 +139,8 @@ def plant_faults(p: Params) -> list[Fault]:
 
 
 def sensor_model(p: Params) -> SensorModel:
-    return SensorModel(p["sim.noise_position"], p["sim.noise_velocity"], p["sim.noise_seed"])
+    return SensorModel(p["sim.noise_position"], p["sim.noise_velocity"], p["sim.noise_seed"],
+                       quantization=p["sim.quantization"], period=p["control.period"])
 
 
 def simulated_arm(p: Params, robot: Robot | None = None) -> SimulatedArm:

@@ -48,10 +48,15 @@ class MomentumObserver:
     """Discrete momentum observer; ``update`` once per control sample."""
 
     def __init__(self, robot: Robot, gain: float | np.ndarray = 200.0,
-                 position_std: float = 0.0, velocity_std: float = 0.0) -> None:
+                 position_std: float = 0.0, velocity_std: float = 0.0,
+                 differenced: bool = False) -> None:
+        """``differenced``: the velocity is the difference of two position readings one
+        sample apart (a quantized encoder, ``sim.quantization``), i.e. the velocity half a
+        sample earlier; the torque integral is then shifted by half a sample to match."""
         self.robot = robot
         self.K = np.broadcast_to(np.asarray(gain, dtype=float), (robot.nv,)).copy()
         self.sq, self.sv = float(position_std), float(velocity_std)
+        self.differenced = differenced
         self.reset()
 
     def reset(self) -> None:
@@ -71,8 +76,11 @@ class MomentumObserver:
         g = self.robot.gravity(q)
         p = M @ v
         beta = self._beta(q, v, g)
+        lim = self.robot.effort_limit
+        tau_held = np.clip(np.asarray(tau_held, dtype=float), -lim, lim)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
+            self.tau_prev = None
             self.r = np.zeros(self.robot.nv)
             return self.r
         h = t - self.t
@@ -80,10 +88,19 @@ class MomentumObserver:
             return self.r
         # r_k = K (p_k - p_{k-1} - h tau - h/2 (beta_{k-1} + beta_k) - h/2 (r_{k-1} + r_k)) + r_{k-1}
         # written incrementally so p(0) and the integral need not be stored
-        # the actuators saturate at their known limits: a clamped command is not a fault
-        lim = self.robot.effort_limit
-        tau_held = np.clip(np.asarray(tau_held, dtype=float), -lim, lim)
-        rhs = p - self.p_prev - h * tau_held - 0.5 * h * (self.beta_prev + beta)
+        # the actuators saturate at their known limits (clipped above): a clamped command is
+        # not a fault.  A differenced velocity is the mean over the last interval, so its
+        # momentum spans [t_(k-1) - h/2, t_k - h/2]: half of each interval's torque
+        if not self.differenced:
+            rhs = p - self.p_prev - h * tau_held - 0.5 * h * (self.beta_prev + beta)
+        elif self.tau_prev is None:
+            # the first differenced reading: the initial velocity was exact (at t_0), the
+            # difference is the mean over [t_0, t_1], so the momentum spans half an interval
+            rhs = p - self.p_prev - 0.5 * h * tau_held - 0.25 * h * (self.beta_prev + beta)
+        else:
+            rhs = (p - self.p_prev - 0.5 * h * (tau_held + self.tau_prev)
+                   - 0.5 * h * (self.beta_prev + beta))
+        self.tau_prev = tau_held
         K = self.K
         r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
@@ -103,6 +120,16 @@ class MomentumObserver:
         rhs = np.sqrt(2 * (np.diag(M) * self.sv) ** 2
                       + 2 * (0.5 * h * np.abs(g) * np.sqrt(n) * self.sq) ** 2)
         return b * rhs / np.sqrt(np.maximum(1 - a * a, 1e-12))
+
+
+def com_margin(robot: Robot, uncertainty: float) -> np.ndarray:
+    """Per joint, the largest gravity-torque error that COMs known to within ``uncertainty``
+    [m] make: a COM of link j moved by d changes the gravity torque on every joint i <= j
+    by at most m_j g |d|, so margin_i = g c sum_{j >= i} m_j (a serial chain).  Model error
+    that is not proportional to the commanded torque (the relative threshold covers that)."""
+    m = np.array([robot.model.inertias[j].mass for j in range(1, robot.nv + 1)])
+    g = float(np.linalg.norm(robot.model.gravity.linear))
+    return g * float(uncertainty) * np.cumsum(m[::-1])[::-1]
 
 
 class FaultIsolator:

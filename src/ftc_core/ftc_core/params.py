@@ -96,6 +96,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("model.mass_scale", "double[]", [1.0] * 6,
               "controller/detector model error: per-link mass and inertia factor",
               _all_positive, per_joint=True),
+    ParamSpec("model.com_error", "double", 0.0,
+              "controller/detector model error: every link's COM moved by a random vector of "
+              "length up to this, uniform in the ball (0: exact COMs) [m]", _nonneg),
+    ParamSpec("model.com_error_seed", "int", 0, "seed of the COM errors"),
     ParamSpec("fault.joint", "int", 5, "failed joint 1..n, in the arm's joint order (0: no fault)",
               _nonneg),
     ParamSpec("fault.time", "double", 2.5, "fault injection time [s]", _nonneg),
@@ -126,6 +130,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("sim.noise_position", "double", 0.0, "sensor noise std on q [rad]", _nonneg),
     ParamSpec("sim.noise_velocity", "double", 0.0, "sensor noise std on qdot [rad/s]", _nonneg),
     ParamSpec("sim.noise_seed", "int", 0, "seed of the sensor noise"),
+    ParamSpec("sim.quantization", "double", 0.0,
+              "encoder resolution [rad]: q rounded to it and qdot from the difference of two "
+              "readings one control period apart (0: exact q, a tachometer qdot); e.g. "
+              "2.4e-5 = 2 pi / 2^18", _nonneg),
     ParamSpec("phase1.duration", "double", 5.0,
               "T1: phase 1 ends T1 after the start of the motion [s]", _positive),
     ParamSpec("phase1.min_remaining", "double", 2.0,
@@ -155,10 +163,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "supervisor's verdict before answering without failure information [s]",
               _positive),
     ParamSpec("estimator.position_std", "double", -1.0,
-              "sensor noise on q the controller's Kalman filter assumes (-1: sim.noise_position;"
-              " 0 with velocity_std 0: no filter) [rad]", _auto_or_nonneg),
+              "sensor noise on q the controller's Kalman filter assumes (-1: sim.noise_position"
+              " and sim.quantization; 0 with velocity_std 0: no filter) [rad]", _auto_or_nonneg),
     ParamSpec("estimator.velocity_std", "double", -1.0,
-              "sensor noise on qdot the filter assumes (-1: sim.noise_velocity) [rad/s]",
+              "sensor noise on qdot the filter assumes (-1: sim.noise_velocity and the "
+              "differenced quantization) [rad/s]",
               _auto_or_nonneg),
     ParamSpec("estimator.accel_std", "double", 1e-4,
               "the filter's process noise at rest: the model's acceleration error [rad/s^2]",
@@ -175,6 +184,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("detector.noise_margin", "double", 6.0,
               "each threshold also adds this many std of the residual the sensor noise makes "
               "(from M(q), the gain and estimator.*_std)", _nonneg),
+    ParamSpec("detector.com_uncertainty", "double", -1.0,
+              "how well the model knows the COMs: each threshold adds the largest gravity "
+              "torque error that makes, g c sum of the masses it carries (-1: "
+              "model.com_error; 0: none) [m]", _auto_or_nonneg),
     ParamSpec("detector.persistence", "int", 1, "samples over threshold before a trip",
               _int_range(1, 1000)),
     ParamSpec("interface.sim_node", "string", "ftc_sim",

@@ -35,6 +35,8 @@ class RobotConfig:
         data is known for the PUMA 600 only).
     viscous / coulomb: link-side friction per joint [N m s/rad], [N m] (plant only); () = 0.
     mass_scale / inertia_scale: per-link factors, to build a deliberately wrong model; () = 1.
+    com_offsets: per-link COM shifts [m], 3 per link in the link's frame (a wrong model);
+        () = none.
     lower / upper / effort_limit: override the URDF's limits; () = the URDF's.
     """
 
@@ -48,6 +50,7 @@ class RobotConfig:
     coulomb: tuple[float, ...] = ()
     mass_scale: tuple[float, ...] = ()
     inertia_scale: tuple[float, ...] = ()
+    com_offsets: tuple[float, ...] = ()
     lower: tuple[float, ...] = ()
     upper: tuple[float, ...] = ()
     effort_limit: tuple[float, ...] = ()
@@ -80,10 +83,13 @@ class Robot:
         model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
         s_m = _per_joint(self.config.mass_scale, n, 1.0, "mass_scale")
         s_i = _per_joint(self.config.inertia_scale, n, 1.0, "inertia_scale")
+        dc = (as_vector(self.config.com_offsets, 3 * n, "com_offsets").reshape(n, 3)
+              if self.config.com_offsets else np.zeros((n, 3)))
         for i in range(n):
             jid = i + 1
             old = model.inertias[jid]
-            model.inertias[jid] = pin.Inertia(old.mass * s_m[i], old.lever, old.inertia * s_i[i])
+            model.inertias[jid] = pin.Inertia(old.mass * s_m[i], old.lever + dc[i],
+                                              old.inertia * s_i[i])
         ft = model.getFrameId(arm.tool_frame)
         tool_joint = model.frames[ft].parentJoint
         placement = model.frames[ft].placement  # tool frame in its joint's frame

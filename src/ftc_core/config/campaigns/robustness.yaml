@@ -60,3 +60,12 @@ variations:
     count: 20
     params:
       fault.time: {uniform: [0.5, 6.0], round: 2}
+  - name: quantized encoder 2^18
+    count: 20
+    params:
+      sim.quantization: 2.3968449810713143e-05      # 2 pi / 2^18; qdot by differencing
+  - name: model COM 1 cm
+    count: 20
+    params:
+      model.com_error: 0.01
+      model.com_error_seed: {randint: [0, 1000000]}
