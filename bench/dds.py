@@ -194,6 +194,10 @@ def main() -> None:
     ap.add_argument("--rt-seconds", type=float, default=10.0)
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
+    ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
+                    help="with --only-rt: just these settings ('' = default), in order")
+    ap.add_argument("--only-rt", action="store_true",
+                    help="only realtime 100 Hz under each FTC_RT setting, side by side")
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # as the nodes (runtime.dds_defaults)
@@ -205,6 +209,24 @@ def main() -> None:
     from ftc_ros.runtime import DEFAULT_EXECUTOR
     node_kind = os.environ.get("FTC_EXECUTOR", DEFAULT_EXECUTOR)   # what the nodes run
     rows = {}
+    if args.only_rt:
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        os.environ["FTC_EXECUTOR"] = node_kind
+        settings = (("default", ""), ("gc", "gc"), ("mlock", "mlock"), ("fifo", "fifo"),
+                    ("cpu:1", "cpu:1"), ("fifo,gc,mlock", "fifo,gc,mlock"),
+                    ("default again", ""))
+        if args.rt_only:
+            settings = tuple((s_, s_) for s_ in args.rt_only)
+        for label, spec in settings:
+            os.environ["FTC_RT"] = spec
+            r = realtime(tmp, 0.01, args.rt_seconds)
+            n = float(r["step"] or 0) or args.rt_seconds * 100
+            late = float(r["late"] or 0)
+            print(f"FTC_RT={label:14} 100 Hz {args.rt_seconds:.0f} s: late steps "
+                  f"{late:.0f} ({100 * late / n:.2f} %), inter-arrival p50 {r['p50']:.2f} ms "
+                  f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms", flush=True)
+        os.environ["FTC_RT"] = ""
+        return
     if args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"
         viz_costs = []

@@ -100,6 +100,8 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         executor = make_executor()   # before the node: a signal during start-up finds it whole
+        from . import rt
+        rt.parse(os.environ.get("FTC_RT", ""))     # a bad FTC_RT: exit 2 before anything
     except ValueError as exc:
         print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
         rclpy.shutdown()
@@ -118,6 +120,9 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             if not stop.is_set():
                 drop_event_handlers(node)
                 executor.add_node(node)
+                from . import rt
+                for line in rt.apply():        # FTC_RT: off unless asked for
+                    node.get_logger().info(f"realtime: {line}")
                 spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,0 +1,73 @@
+"""Real-time settings for a node process, off by default: ``FTC_RT`` names the ones to apply.
+
+``FTC_RT=fifo[:PRIO],gc,mlock,cpu:N`` (any subset, comma separated):
+
+* ``fifo`` -- ``SCHED_FIFO`` at PRIO (default 50) on every thread of the process: the kernel
+  runs the node before every normal process when it wakes (needs root or CAP_SYS_NICE / an
+  rtprio limit);
+* ``gc`` -- ``gc.freeze()`` then ``gc.disable()``: no collection pause inside the loop (the
+  objects alive at start are never scanned again; cyclic garbage made later is not freed);
+* ``mlock`` -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page swapped out;
+* ``cpu:N`` -- pin the process to CPU N (``sched_setaffinity``).
+
+What each one did (or why it could not) is returned as text for the node's log and
+/diagnostics; a setting the machine refuses is reported, never fatal.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import os
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def parse(spec: str) -> dict[str, int | None]:
+    """'fifo:80,gc' -> {'fifo': 80, 'gc': None}; raises ValueError naming a bad item."""
+    out: dict[str, int | None] = {}
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        name, _, arg = item.partition(":")
+        if name not in ("fifo", "gc", "mlock", "cpu"):
+            raise ValueError(f"FTC_RT: unknown setting {name!r} (fifo[:PRIO], gc, mlock, cpu:N)")
+        if name == "cpu" and not arg:
+            raise ValueError("FTC_RT: cpu needs a CPU number, cpu:N")
+        try:
+            out[name] = int(arg) if arg else None
+        except ValueError:
+            raise ValueError(f"FTC_RT: {item!r}: {arg!r} is not an integer") from None
+    return out
+
+
+def apply(spec: str | None = None) -> list[str]:
+    """Apply FTC_RT (or ``spec``); one line per setting saying what happened."""
+    spec = os.environ.get("FTC_RT", "") if spec is None else spec
+    done = []
+    for name, arg in parse(spec).items():
+        try:
+            if name == "fifo":
+                prio = 50 if arg is None else arg
+                # every thread of the process: the middleware's receive threads were made
+                # at rclpy.init, before this, and a policy is per thread
+                tids = [int(t) for t in os.listdir("/proc/self/task")]
+                for tid in tids:
+                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+                done.append(f"SCHED_FIFO priority {prio} on {len(tids)} threads")
+            elif name == "gc":
+                gc.collect()
+                gc.freeze()
+                gc.disable()
+                done.append(f"gc frozen ({gc.get_freeze_count()} objects) and disabled")
+            elif name == "mlock":
+                libc = ctypes.CDLL("libc.so.6", use_errno=True)
+                if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+                    raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+                done.append("memory locked (mlockall)")
+            else:
+                os.sched_setaffinity(0, {arg})
+                done.append(f"pinned to CPU {arg}")
+        except (OSError, ValueError) as exc:
+            done.append(f"{name}: not applied ({exc})")
+    return done

@@ -1,0 +1,45 @@
+"""FTC_RT: real-time settings for node processes, off by default."""
+
+from __future__ import annotations
+
+import gc
+import os
+import subprocess
+
+import pytest
+
+from ftc_ros import rt
+
+
+def test_parse_names_each_setting_and_refuses_unknown_ones():
+    assert rt.parse("fifo:80, gc,mlock,cpu:1") == {"fifo": 80, "gc": None, "mlock": None,
+                                                   "cpu": 1}
+    assert rt.parse("") == {}
+    for bad, why in (("turbo", "unknown setting 'turbo'"), ("cpu", "cpu needs a CPU number"),
+                     ("fifo:high", "is not an integer")):
+        with pytest.raises(ValueError, match=why):
+            rt.parse(bad)
+
+
+def test_apply_reports_what_it_did_in_a_child_process():
+    """In a child, so the test process keeps its scheduler, GC and memory."""
+    code = ("import gc, os; from ftc_ros import rt; "
+            "print('|'.join(rt.apply('gc,cpu:0'))); "
+            "print(gc.isenabled(), sorted(os.sched_getaffinity(0)))")
+    out = subprocess.run([os.sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "FTC_RT": ""})
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert "gc frozen" in lines[0] and "pinned to CPU 0" in lines[0]
+    assert lines[1] == "False [0]"
+    assert gc.isenabled()
+
+
+def test_a_bad_ftc_rt_stops_a_node_with_exit_2(tmp_path):
+    from ftc_ros.procs import executable, ros_args, ros_env
+    from ros_graph import CONFIG, fresh_domain_id
+    env = {**ros_env(fresh_domain_id()), "FTC_RT": "turbo"}
+    res = subprocess.run([executable("ftc_supervisor_node")] + ros_args(CONFIG, {}),
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "unknown setting 'turbo'" in res.stderr
+    assert "Traceback" not in res.stderr
