@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ..profiles import cyclic_profile
-from .coupling import Coupling, cycle_map_2r, rk4_free
+from .coupling import Coupling, cycle_map_2r
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,16 +154,28 @@ class SampledCyclePredictor(CyclePredictor):
             xr, vr, _ = cyclic_profile(s, v, T)
             return xr, vr
 
-        f = self.c.passive_accel
-        if self.gain != 1.0:
-            g, f0 = self.gain, f
-            f = lambda q_, v1, a1: g * f0(q_, v1, a1)   # noqa: E731
+        f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
+        beta, k1, k2 = self.beta, self.k1, self.k2
+        half, sixth = hs / 2, hs / 6
         for k in range(k_start, n_end):
             xr1, vr1 = ref((k + 1) * h)
-            a = (vr1 - vr0) / h - self.k1 * (x - xr0) - self.k2 * (xd - vr0)
+            a = (vr1 - vr0) / h - k1 * (x - xr0) - k2 * (xd - vr0)
             for i in range(m):
-                q, w = rk4_free(f, q, w, xd + a * i * hs, a, hs, self.beta)
+                # rk4_free written out (the call was a fifth of an offline run): the same
+                # arithmetic in the same order, so the same bits
+                v1 = xd + a * i * hs
+                v1m = v1 + a * hs / 2
+                v1b = v1 + a * hs
+                k1w = f(q, v1, a) - beta * w
+                k2q = w + half * k1w
+                k2w = f(q + half * w, v1m, a) - beta * k2q
+                k3q = w + half * k2w
+                k3w = f(q + half * k2q, v1m, a) - beta * k3q
+                k4q = w + hs * k3w
+                k4w = f(q + hs * k3q, v1b, a) - beta * k4q
+                q, w = (q + sixth * (w + 2 * k2q + 2 * k3q + k4q),
+                        w + sixth * (k1w + 2 * k2w + 2 * k3w + k4w))
             x += xd * h + 0.5 * a * h * h
             xd += a * h
             xr0, vr0 = xr1, vr1
