@@ -88,6 +88,15 @@ def pingpong(env, n_round: int, kind: str = "single") -> float:
         rclpy.shutdown(context=ctx)
 
 
+REC_CPU: list[float] = []     # ftc_record's CPU seconds per wall second, per run
+
+
+def _cpu(pid: int) -> float:
+    """A process's user + system time [s] (/proc)."""
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
     from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
@@ -104,8 +113,11 @@ def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
               domain_id=dom, streams=("diag",))
     try:
         sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
+        c0, w0 = (_cpu(rec.pid), time.monotonic()) if rec else (0.0, 0.0)
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
         rate = float(sim()["achieved_hz"])
+        if rec:
+            REC_CPU.append((_cpu(rec.pid) - c0) / (time.monotonic() - w0))
     finally:
         g.close()
         if rec:
@@ -194,6 +206,7 @@ def main() -> None:
     ap.add_argument("--rt-seconds", type=float, default=10.0)
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
+    ap.add_argument("--only-record", action="store_true", help="only the ftc_record cost")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
     ap.add_argument("--only-rt", action="store_true",
@@ -226,6 +239,18 @@ def main() -> None:
                   f"{late:.0f} ({100 * late / n:.2f} %), inter-arrival p50 {r['p50']:.2f} ms "
                   f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms", flush=True)
         os.environ["FTC_RT"] = ""
+        return
+    if args.only_record:
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        costs = []
+        for _ in range(5):        # alternating pairs: the machine's drift cancels in the median
+            a = lockstep(tmp, args.steps, record=False, kind=node_kind)
+            b = lockstep(tmp, args.steps, record=True, kind=node_kind)
+            costs.append(100 * (1 - b / a))
+            print(f"[{node_kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} "
+                  f"steps/s -> recorder costs {costs[-1]:.1f}%", flush=True)
+        print(f"recorder cost, median of 5 pairs: {np.median(costs):.1f}% (goal <= 5%); "
+              f"ftc_record itself used {np.median(REC_CPU) * 100:.1f}% of one core (median)")
         return
     if args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"
