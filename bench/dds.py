@@ -200,6 +200,18 @@ def realtime(tmp, period: float, seconds: float) -> dict:
             "step": sim.get("step")}
 
 
+def paired_costs(n: int, without, with_, kind: str, what: str) -> list[float]:
+    """n alternating (without, with) lockstep rates: the machine's drift cancels in the
+    median; returns each pair's cost in percent."""
+    costs = []
+    for _ in range(n):
+        a, b = without(), with_()
+        costs.append(100 * (1 - b / a))
+        print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with {what} {b:5.0f} steps/s -> "
+              f"costs {costs[-1]:.1f}%", flush=True)
+    return costs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=1000)
@@ -240,29 +252,20 @@ def main() -> None:
                   f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms", flush=True)
         os.environ["FTC_RT"] = ""
         return
-    if args.only_record:
+    if args.only_record or args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"
-        costs = []
-        for _ in range(5):        # alternating pairs: the machine's drift cancels in the median
-            a = lockstep(tmp, args.steps, record=False, kind=node_kind)
-            b = lockstep(tmp, args.steps, record=True, kind=node_kind)
-            costs.append(100 * (1 - b / a))
-            print(f"[{node_kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} "
-                  f"steps/s -> recorder costs {costs[-1]:.1f}%", flush=True)
-        print(f"recorder cost, median of 5 pairs: {np.median(costs):.1f}% (goal <= 5%); "
-              f"ftc_record itself used {np.median(REC_CPU) * 100:.1f}% of one core (median)")
-        return
-    if args.only_viz:
-        os.environ["FTC_QOS_EVENTS"] = "0"
-        viz_costs = []
-        for _ in range(5):
-            a = lockstep(tmp, args.steps, record=False, kind=node_kind)
-            b = lockstep_with_viz(tmp, args.steps, node_kind)
-            viz_costs.append(100 * (1 - b / a))
-            print(f"[{node_kind:6}] lockstep {a:5.0f} steps/s, with ftc_viz + a Foxglove client "
-                  f"{b:5.0f} steps/s -> ftc_viz costs {viz_costs[-1]:.1f}%", flush=True)
-        print(f"ftc_viz cost, median of 5 pairs: {np.median(viz_costs):.1f}%; ftc_viz itself "
-              f"used {np.median(VIZ_CPU) * 100:.1f}% of one core (median)")
+        if args.only_record:
+            what, cpu = "ftc_record", REC_CPU
+            costs = paired_costs(5, lambda: lockstep(tmp, args.steps, False, node_kind),
+                                 lambda: lockstep(tmp, args.steps, True, node_kind),
+                                 node_kind, "ftc_record")
+        else:
+            what, cpu = "ftc_viz", VIZ_CPU
+            costs = paired_costs(5, lambda: lockstep(tmp, args.steps, False, node_kind),
+                                 lambda: lockstep_with_viz(tmp, args.steps, node_kind),
+                                 node_kind, "ftc_viz + a Foxglove client")
+        print(f"{what} cost, median of 5 pairs: {np.median(costs):.1f}% (goal <= 5%); "
+              f"{what} itself used {np.median(cpu) * 100:.1f}% of one core (median)")
         return
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
     for kind, qos_events in (("single", True), ("single", False), ("events", False)):
@@ -279,13 +282,8 @@ def main() -> None:
           + ", ".join(f"{k} {v[1] / base:.2f}x" for k, v in rows.items() if k != "single +qos-events"))
     os.environ["FTC_QOS_EVENTS"] = "0"
     kind = node_kind
-    costs = []
-    for _ in range(3):        # alternating pairs: the machine's drift cancels in the median
-        a = lockstep(tmp, args.steps, record=False, kind=kind)
-        b = lockstep(tmp, args.steps, record=True, kind=kind)
-        costs.append(100 * (1 - b / a))
-        print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with ftc_record {b:5.0f} steps/s -> "
-              f"recorder costs {costs[-1]:.1f}%", flush=True)
+    costs = paired_costs(3, lambda: lockstep(tmp, args.steps, False, kind),
+                         lambda: lockstep(tmp, args.steps, True, kind), kind, "ftc_record")
     print(f"recorder cost, median of 3 pairs: {np.median(costs):.1f}% (goal <= 5%)")
     os.environ["FTC_EXECUTOR"] = kind
     for period in (0.01, 0.001):

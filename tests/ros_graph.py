@@ -19,6 +19,17 @@ def fresh_domain_id() -> int:
     return 101 + (base + next(_ids)) % 100
 
 
+def assert_states_equal(mon, traj, tol: float = 1e-9) -> None:
+    """The monitored /joint_states (q, qdot at every step) equal a trajectory to tol."""
+    import numpy as np
+    keys = sorted(mon.states)
+    q = np.array([mon.states[k][1] for k in keys])
+    v = np.array([mon.states[k][2] for k in keys])
+    assert q.shape == traj.q.shape
+    assert np.max(np.abs(q - traj.q)) <= tol
+    assert np.max(np.abs(v - traj.v)) <= tol
+
+
 class Graph:
     """Start nodes on their own domain with an in-process monitor; always clean up."""
 

@@ -171,7 +171,7 @@ def test_ur10_and_panda_scenarios_converge_offline(arm):
 
 
 def test_ur5_lockstep_over_dds_equals_offline(tmp_path, ur5_offline):
-    from ros_graph import Graph
+    from ros_graph import Graph, assert_states_equal
 
     from ftc_ros.collect import report
     g = Graph(tmp_path, {"sim.expected_subscribers": 3}, config=CFG["ur5"])
@@ -184,12 +184,7 @@ def test_ur5_lockstep_over_dds_equals_offline(tmp_path, ur5_offline):
     finally:
         codes = g.close()
     assert all(c == 0 for c in codes.values()), (codes, g.logs())
-    keys = sorted(g.mon.states)
-    q = np.array([g.mon.states[k][1] for k in keys])
-    v = np.array([g.mon.states[k][2] for k in keys])
-    assert q.shape == ur5_offline.traj.q.shape
-    assert np.max(np.abs(q - ur5_offline.traj.q)) <= 1e-9
-    assert np.max(np.abs(v - ur5_offline.traj.v)) <= 1e-9
+    assert_states_equal(g.mon, ur5_offline.traj, 1e-9)
     assert g.mon.faults[0].joint == 4          # wrist_2_joint, by name on /ftc/fault
     res, _ = report(load(CFG["ur5"]), g.mon)
     assert res["converged"] is True and res["fault"]["detected_joint"] == "wrist_2_joint"

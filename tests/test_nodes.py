@@ -8,7 +8,7 @@ import pytest
 from ftc_core.params import load
 from ftc_core.scenario import run_offline
 
-from ros_graph import CONFIG, Graph
+from ros_graph import CONFIG, Graph, assert_states_equal
 
 NODES = {"ftc_sim", "ftc_supervisor", "ftc_controller"}
 T_FULL = 35.0   # the whole paper scenario: nominal, failure, phase 1, phase 2, landing
@@ -89,12 +89,7 @@ def test_lockstep_equals_offline(lockstep_run):
     g, _ = lockstep_run
     p = load(CONFIG).updated({"scenario.t_final": T_FULL})
     off = run_offline(p)
-    keys = sorted(g.mon.states)
-    q = np.array([g.mon.states[k][1] for k in keys])
-    v = np.array([g.mon.states[k][2] for k in keys])
-    assert q.shape == off.traj.q.shape
-    assert np.max(np.abs(q - off.traj.q)) <= 1e-9
-    assert np.max(np.abs(v - off.traj.v)) <= 1e-9
+    assert_states_equal(g.mon, off.traj, 1e-9)
 
 
 def test_late_joiner_learns_latched_fault(lockstep_run):
