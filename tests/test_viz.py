@@ -74,6 +74,12 @@ def live(tmp_path_factory):
                   domain_id=dom)
         try:
             assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
+            # the monitor's /ftc/fault reader can match after the failure on a loaded machine:
+            # wait for the latched sample (as test_bags does) before the tests read it
+            assert g.mon.spin_until(lambda: bool(g.mon.faults), 15), g.mon.diag
+            # and ftc_viz's: it redraws the last scene with the failed link when it learns
+            assert client.wait(lambda: client.messages["/ftc/scene"] and "failed_link" in {
+                e.id for e in client.messages["/ftc/scene"][-1][1].entities}, 15)
             assert client.wait(lambda: client.messages["/ftc/series"] and
                                client.messages["/ftc/series"][-1][1]["t"] >= T_F - 1e-9, 10)
         finally:
@@ -121,21 +127,23 @@ def test_viz_scene_series_and_description(live):
     detected = g.mon.faults[0].time
     scenes = client.messages["/ftc/scene"]
     assert scenes
+    shown = False
     for ts, msg in scenes:
         ents = {e.id: e for e in msg.entities}
         s = ents["target"].spheres[0].pose.position
         assert np.allclose([s.x, s.y, s.z], p["scenario.p_desired"], atol=1e-12)
         assert ents["trail"].lines[0].points
-        # the failed link is drawn in red from its detection on (its /ftc/fault may reach
-        # ftc_viz a few states after the state it was detected at), never before
+        # the failed link is drawn in red from its detection on, never before; its
+        # /ftc/fault reaches ftc_viz some states after the state it was detected at (how
+        # many depends on the machine's load), and from then on every scene has it
         if ts / 1e9 < detected - 1e-9:
             assert "failed_link" not in ents
-        elif ts / 1e9 >= detected + 0.2:
-            assert "failed_link" in ents
+        assert "failed_link" in ents or not shown, ts
+        shown = shown or "failed_link" in ents
         if "failed_link" in ents:
             c = ents["failed_link"].lines[0].color
             assert (c.r, c.g, c.b) == pytest.approx((1.0, 0.1, 0.1))
-    assert any("failed_link" in {e.id for e in m.entities} for _, m in scenes)
+    assert shown and "failed_link" in {e.id for e in scenes[-1][1].entities}
     for ts, ser in client.messages["/ftc/series"]:
         q = g.mon.states[round(ser["t"], 6)][1]
         assert ser["q5"] == q[4] and "qdot5" in ser and "tau1" in ser

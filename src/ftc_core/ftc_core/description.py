@@ -64,23 +64,13 @@ def example_robot_data_dir() -> pathlib.Path | None:
 
 
 def _package_roots() -> list[pathlib.Path]:
+    """Where package://<pkg>/... lives: example-robot-data's robots/ (package://ur_description/
+    ...), its share/ (its meshes are package://example-robot-data/robots/...) and <prefix>/share
+    of every AMENT_PREFIX_PATH entry."""
     out = []
     erd = example_robot_data_dir()
     if erd is not None:
-        out.append(erd)
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            out.append(pathlib.Path(prefix) / "share")
-    return out
-
-
-def _share_roots() -> list[pathlib.Path]:
-    """Where package://<pkg>/... lives: <share>/<pkg>/... (example-robot-data's own
-    package:// URIs name the package ``example-robot-data``)."""
-    out = []
-    erd = example_robot_data_dir()
-    if erd is not None:
-        out.append(erd.parent.parent)          # .../cmeel.prefix/share
+        out += [erd, erd.parent.parent]        # .../robots, .../cmeel.prefix/share
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if prefix:
             out.append(pathlib.Path(prefix) / "share")
@@ -93,7 +83,7 @@ def resolve_package_uri(uri: str) -> str | None:
     if not uri.startswith("package://"):
         return None
     rel = uri[len("package://"):]
-    for root in _share_roots():
+    for root in _package_roots():
         cand = (root / rel).resolve()
         if root.resolve() in cand.parents and cand.is_file():
             return str(cand)

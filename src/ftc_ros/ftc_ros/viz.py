@@ -27,6 +27,11 @@ import time
 from collections import deque
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
 
 from ftc_core import build
 from ftc_core.description import resolve
@@ -51,6 +56,10 @@ def foxglove_transforms(tf: TfModel, stamp_ns: int, names, q):
                                   child_frame_id=t.child, translation=Vector3(x=x, y=y, z=z),
                                   rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
     return FrameTransforms(transforms=out)
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
 
 
 def series(t: float, q, v, effort) -> dict:
@@ -99,6 +108,7 @@ class Viz:
         self.failed: int | None = None
         self.detected_at: float | None = None
         self.phase = ""
+        self._last_scene: tuple[int, np.ndarray] | None = None
         self.lock = threading.Lock()
 
         viz = self
@@ -134,8 +144,13 @@ class Viz:
 
     def on_fault(self, joint: int, t: float) -> None:
         with self.lock:
-            if self.failed is None:
-                self.failed, self.detected_at = joint, t
+            if self.failed is not None:
+                return
+            self.failed, self.detected_at = joint, t
+        # the failure can arrive after the states that follow its detection (and after the
+        # last one of a run): redraw the last scene, so the link turns red at once
+        if self._last_scene is not None and self._last_scene[0] >= _ns(t):
+            self.ch_scene.log(self.scene(*self._last_scene), log_time=self._last_scene[0])
 
     def forward_msg(self, topic: str, msg, stamp_ns: int | None = None) -> None:
         from rclpy.serialization import serialize_message
@@ -143,13 +158,14 @@ class Viz:
                                 log_time=stamp_ns if stamp_ns is not None else time.time_ns())
 
     def on_state(self, t: float, q, v, effort, msg=None) -> None:
-        stamp = int(round(t * 1e9))
+        stamp = _ns(t)
         if msg is not None:
             self.forward_msg(qos.TOPIC_STATE, msg, stamp)
         self.ch_tf.log(foxglove_transforms(self.tf, stamp, self.names, q), log_time=stamp)
         self.ch_series.log(series(t, q, v, effort), log_time=stamp)
         pts = np.vstack([self.robot.joint_origins(q), self.robot.fk(q)])
         self.trail.append(pts[-1])
+        self._last_scene = (stamp, pts)
         self.ch_scene.log(self.scene(stamp, pts), log_time=stamp)
         self.server.broadcast_time(stamp)
 
@@ -185,8 +201,8 @@ class Viz:
                                                      r=1.0, g=1.0, b=1.0, a=1.0),
                                                  text=self.phase or "nominal")])]
         with self.lock:
-            failed = self.failed
-        if failed is not None:
+            failed, t_d = self.failed, self.detected_at
+        if failed is not None and stamp >= _ns(t_d):      # from the detection on
             ents.append(SceneEntity(
                 timestamp=ts, frame_id=frame, id="failed_link",
                 lines=[line(pts[failed:], red, 0.02)],
@@ -252,63 +268,50 @@ def main(argv: list[str] | None = None) -> int:
         viz.close()
 
 
-def _node_class():
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
+class VizNode(Node):
+    """The ROS side: three subscriptions feeding :class:`Viz`."""
 
-    class _VizNode(Node):
-        """The ROS side: three subscriptions feeding :class:`Viz`."""
+    def __init__(self, viz: Viz, p, min_interval: float) -> None:
+        super().__init__("ftc_viz")
+        self.viz = viz
+        self.min_interval = min_interval
+        self._last = -1e18
+        self.dropped = 0
+        # best effort: a reliable writer never waits for this reader; raw: the states
+        # it skips (all but --max-rate per second) are never deserialized
+        be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=qos.STATE.durability)
+        self.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, be, raw=True)
+        self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
+        self.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
+                                 qos.DIAGNOSTICS)
+        viz.publish_description()
 
-        def __init__(self, viz: Viz, p, min_interval: float) -> None:
-            super().__init__("ftc_viz")
-            self.viz = viz
-            self.min_interval = min_interval
-            self._last = -1e18
-            self.dropped = 0
-            # best effort: a reliable writer never waits for this reader; raw: the states
-            # it skips (all but --max-rate per second) are never deserialized
-            be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
-                            durability=qos.STATE.durability)
-            self.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, be, raw=True)
-            self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
-            self.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
-                                     qos.DIAGNOSTICS)
-            viz.publish_description()
+    def on_state(self, data) -> None:
+        now = time.monotonic()
+        if now - self._last < self.min_interval:
+            return
+        try:
+            msg = deserialize_message(data, JointState)
+            t, q, v, e = joint_state_from_msg(msg, names=self.viz.names)
+        except (MessageError, RuntimeError, ValueError):
+            self.dropped += 1
+            return
+        self._last = now
+        self.viz.on_state(t, q, v, e, msg)
 
-        def on_state(self, data) -> None:
-            now = time.monotonic()
-            if now - self._last < self.min_interval:
-                return
-            from rclpy.serialization import deserialize_message
-            try:
-                msg = deserialize_message(data, JointState)
-                t, q, v, e = joint_state_from_msg(msg, names=self.viz.names)
-            except (MessageError, RuntimeError, ValueError):
-                self.dropped += 1
-                return
-            self._last = now
-            self.viz.on_state(t, q, v, e, msg)
+    def on_fault(self, msg) -> None:
+        try:
+            d = fault_from_msg(msg, names=self.viz.names)
+        except MessageError:
+            self.dropped += 1
+            return
+        self.viz.on_fault(d.joint, d.time)
+        self.viz.forward_msg(qos.TOPIC_FAULT, msg)
 
-        def on_fault(self, msg) -> None:
-            try:
-                d = fault_from_msg(msg, names=self.viz.names)
-            except MessageError:
-                self.dropped += 1
-                return
-            self.viz.on_fault(d.joint, d.time)
-            self.viz.forward_msg(qos.TOPIC_FAULT, msg)
-
-        def on_diag(self, msg) -> None:
-            self.viz.on_diag(msg.status)
-            self.viz.forward_msg(qos.TOPIC_DIAGNOSTICS, msg)
-
-    return _VizNode
-
-
-def VizNode(viz: Viz, p, min_interval: float):      # noqa: N802 - a factory, like a class
-    return _node_class()(viz, p, min_interval)
+    def on_diag(self, msg) -> None:
+        self.viz.on_diag(msg.status)
+        self.viz.forward_msg(qos.TOPIC_DIAGNOSTICS, msg)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ class TfModel:
         self._frame = {f.name: i for i, f in enumerate(self.model.frames)
                        if f.type == pin.FrameType.BODY}
         self._q0 = pin.neutral(self.model)
+        self._static = self._relative(self.fixed, self._q0)    # the same at every state
 
     def _q(self, names: Sequence[str], q: Sequence[float]) -> np.ndarray:
         out = self._q0.copy()
@@ -76,12 +77,8 @@ class TfModel:
         return self._relative(self.moving, self._q(names, q))
 
     def static_transforms(self) -> list[Transform]:
-        return self._relative(self.fixed, self._q0)
-
-    def link_pose(self, names: Sequence[str], q: Sequence[float], link: str) -> pin.SE3:
-        """World pose of a link (FK), to check the transforms against."""
-        pin.framesForwardKinematics(self.model, self.data, self._q(names, q))
-        return pin.SE3(self.data.oMf[self._frame[link]])
+        """The fixed joints' transforms (they do not depend on q)."""
+        return list(self._static)
 
 
 def tf_message(stamp_ns: int, transforms: Iterable[Transform]) -> dict:
