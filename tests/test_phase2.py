@@ -98,8 +98,9 @@ MODEL_ERROR_CASES = [
 
 @pytest.mark.parametrize("case", MODEL_ERROR_CASES)
 def test_predictive_law_learns_the_coupling_gain_under_model_error(paper_params, case):
+    """Without the identifier (phase2.identify false) the law learns a gain instead."""
     from ftc_core.scenario import run_offline
-    out = run_offline(paper_params.updated(case))
+    out = run_offline(paper_params.updated({**case, "phase2.identify": False}))
     gain = out.controller.law.predict.gain
     assert abs(gain - 1.0) > 0.01            # the wrong model was measured ...
     r = out.result

@@ -67,12 +67,17 @@ def test_a_noisy_paper_scenario_lands_with_the_filter_and_not_without(paper_para
     """1e-6 rad / 1e-5 rad/s sensor noise: raw measurements make the held joints jitter
     (~3e-5 rad/s) and, through the coupling, the free link at ~1e-4 rad/s, over the goal."""
     p = paper_params.updated(NOISE)
-    r = run_offline(p).result
+    out = run_offline(p)
+    r = out.result
     assert r["converged"], r["errors"]
     assert r["errors"]["qB_dot"] <= 5e-5 and r["errors"]["qB"] <= 2e-3
     raw = run_offline(p.updated({"estimator.position_std": 0.0,
-                                 "estimator.velocity_std": 0.0})).result
-    assert not raw["converged"] and raw["errors"]["qB_dot"] > 5e-5, raw["errors"]
+                                 "estimator.velocity_std": 0.0}))
+    # judged over the last 3 s, not on one sample at t_f (since the decisions use the free
+    # joint's momentum, the raw run lands too, and its t_f sample may fall inside the goal)
+    def jitter(o):
+        return float(np.std(o.traj.v[o.traj.t > 32.0, 4]))
+    assert jitter(out) < 5e-5 < jitter(raw), (jitter(out), jitter(raw))
 
 
 def _law(paper_params):

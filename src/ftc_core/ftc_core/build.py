@@ -83,7 +83,8 @@ def controller_config(p: Params) -> ControllerConfig:
         estimator=estimator_config(p),
         settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]
                    if p["phase2.settle_time"] > 0 else None),
-        deadline=p["scenario.t_final"] if p["phase2.settle_time"] > 0 else None)
+        deadline=p["scenario.t_final"] if p["phase2.settle_time"] > 0 else None,
+        identify=p["phase2.identify"], velocity_std=sensor_model(p).noise_std()[1])
 
 
 def estimator_config(p: Params) -> EstimatorConfig:

@@ -15,8 +15,8 @@ import numpy as np
 
 from .control import SampledPFL
 from .estimator import EstimatorConfig, JointStateEstimator
-from .phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, SampledCyclePredictor,
-                     coupling_constants, fit_coast)
+from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
+                     SampledCyclePredictor, coupling_constants, fit_coast)
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
                      plan_final_configuration)
@@ -69,6 +69,8 @@ class ControllerConfig:
     estimator: EstimatorConfig = EstimatorConfig()   # off unless sensor noise is configured
     settle_at: float | None = None    # predictive law: from then on only brake (None: never)
     deadline: float | None = None     # the task's end t_f: no excursion that ends after it
+    identify: bool = True             # predictive law: identify the coupling on line
+    velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,6 +200,8 @@ class FaultTolerantController:
         self.estimator = JointStateEstimator(robot, cfg.period, cfg.estimator)
         self._tau_held = np.zeros(self.n)
         self.phase2_start_speed: float | None = None
+        self.identifier: CouplingIdentifier | None = None
+        self._measured: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------- the state
     @property
@@ -275,6 +279,9 @@ class FaultTolerantController:
             self.law = PredictiveLaw(coupling, qB_d, self.cfg.phase2, predictor=pred,
                                      settle_at=self.cfg.settle_at,
                                      deadline=self.cfg.deadline)
+            if self.cfg.identify:
+                self.identifier = CouplingIdentifier(coupling, self.cfg.period,
+                                                     self.cfg.velocity_std)
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
         self._enter(t, Phase.PHASE1)
@@ -302,6 +309,7 @@ class FaultTolerantController:
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The torque to hold until the next sample, from the measured (q, qdot) at t."""
+        self._measured = (q, v)
         q, v = self.estimator.update(q, v, self._tau_held)
         self._tau_held = self._step(t, q, v)
         return self._tau_held
@@ -326,7 +334,14 @@ class FaultTolerantController:
 
     def _phase2_step(self, t, q, v):
         B = self.failed
-        self._history.append((t, float(q[B]), float(v[B]), self._driving_ref(t) == (0.0, 0.0)))
+        at_rest = self._driving_ref(t) == (0.0, 0.0)
+        qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
+        self._history.append((t, qB, wB, at_rest))
+        if self.identifier is not None:
+            # the raw readings: the filter's estimates lean on the (wrong) model
+            qm, vm = self._measured
+            self.identifier.add(float(qm[self.nz]), float(vm[self.nz]), float(qm[B]),
+                                float(vm[B]))
         if len(self._history) > 200:
             del self._history[:100]
         if not self.segments or t >= self.segments[-1].t1 - 1e-9:
@@ -335,9 +350,14 @@ class FaultTolerantController:
                 # the driver just stopped: watch the free link a moment before deciding
                 self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
                 return self._hold_driving(t, q, v)
-            qB, wB = self._estimate_free_state(t, float(q[B]), float(v[B]))
+            qB, wB = self._estimate_free_state(t, qB, wB)
             if self.phase2_start_speed is None:
                 self.phase2_start_speed = abs(wB)
+            idf = self.identifier
+            if idf is not None and idf.identified:
+                c = idf.coupling()
+                self.law.predict.use_identified(c, idf.beta)
+                self.law.set_coupling(c)
             self.segments = self.law.decide(t, qB, wB)
             kinds = {s.kind for s in self.segments}
             if kinds & {"landing", "cycle", "braking"}:
@@ -350,6 +370,21 @@ class FaultTolerantController:
                 kinds = "/".join(s.kind for s in self.segments)
                 self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
         return self._hold_driving(t, q, v)
+
+    def _momentum_state(self, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+        """(q_B, qdot_B) the free link will have once the actuated joints have settled at
+        q^d.  With its axis vertical and no torque the free joint's momentum
+        p_B = M_B. qdot is conserved up to terms quadratic in the velocities, so
+        qdot_B + sum_j M_Bj / M_BB qdot_j is what qdot_B becomes when the others stop, and
+        q_B moves by sum_j M_Bj / M_BB (q_j - q_j^d) as they return.  Under model error the
+        driver settles for a few tenths of a second after a cycle: at 1e-5 rad/s times
+        M_1B / M_BB = 2.7 that tail was half the landing tolerance, and decisions taken on
+        the raw qdot_B declared landings that then drifted out (model masses +-10 %)."""
+        B, act = self.failed, self.active
+        M = self.robot.mass_matrix(q)
+        r = M[B, act] / M[B, B]
+        return (float(q[B] + r @ (q[act] - self.q_desired[act])),
+                float(v[B] + r @ v[act]))
 
     def _estimate_free_state(self, t: float, qB: float, wB: float) -> tuple[float, float]:
         """(q_B, qdot_B) at t fitted over the samples since the driver stopped (averages

@@ -148,6 +148,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "peak velocity limit of the driving joint [rad/s]", _positive),
     ParamSpec("phase2.approach_velocity", "double", 0.4,
               "predictive law: free-joint speed of the final approach [rad/s]", _positive),
+    ParamSpec("phase2.identify", "bool", True,
+              "predictive law: identify the coupling (a2bar, a3bar, qB_offset) and the free "
+              "joint's viscous decay from the measured motion by least squares on the "
+              "passive row, instead of trusting the model's (false: the model's, with a "
+              "learnt gain)"),
     ParamSpec("phase2.settle_time", "double", 6.0,
               "predictive law: this long before scenario.t_final a run not landed stops trying"
               " and only brakes the free link, so it never ends spinning (0: never) [s]",

@@ -97,6 +97,9 @@ class PredictiveTuning:
     # a larger residual on the far side cannot be braked near q_B^d (the coupling has one
     # sign there) and would need a whole excursion
     final_landing_tol_w: float = 25.0
+    # ... but up to this many tol_w, when a stage no longer fits before the target, land in
+    # one cycle anyway (passing the target at a creep costs an excursion)
+    direct_landing_tol_w: float = 100.0
     # a stage ends this many cycles (at its end speed) short of the target
     stage_margin_cycles: float = 3.0
     # the link is in the landing window up to this many w_app
@@ -109,14 +112,17 @@ class PredictiveTuning:
     crawl_max_coast_cycles: float = 6.0
     # farther than this many cycles at the current speed: coast on, re-solved every cycle
     near_target_cycles: float = 3.0
-    # near the target with no landing found: halve the speed (factor on qdot_B)
+    # near the target with no landing found: halve the speed (factor on qdot_B), or slow
+    # further, to what a staged landing needs, times this margin, in the way left
     slow_down_factor: float = 0.5
+    landable_margin: float = 1.3
     # a touch-up creeps in again when within this many cycles at w_creep of the target
     touch_up_cycles: float = 4.0
     # just past the target, within this many tol_q: stop there (it cannot be braked back)
     past_target_tol_q: float = 4.0
     # a residual within (hold_tol_q tol_q, hold_tol_w tol_w) that no cycle improves: hold
-    hold_tol_q: float = 10.0
+    # (1e-3 rad: half the task tolerance; 5e-3 held a landing 2.7e-3 rad off that drifted)
+    hold_tol_q: float = 2.0
     hold_tol_w: float = 5.0
     # once landed, hold until the state leaves (release_tol_q tol_q, release_tol_w tol_w):
     # hysteresis, so that sensor noise on an estimate at the landing tolerance does not
@@ -161,7 +167,13 @@ class PredictiveLaw(Phase2Law):
         self.deadline = deadline     # the end of the task (t_f): no excursion past it
         self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
-        k_d = coupling.authority(qB_d, cfg.T)
+        self.set_coupling(coupling)
+
+    def set_coupling(self, coupling: Coupling) -> None:
+        """Use this coupling from now on (the model's, or one identified from the motion)."""
+        cfg, tn = self.cfg, self.tuning
+        self.c = coupling
+        k_d = coupling.authority(self.qB_d, cfg.T)
         self.s_a = -1.0 if k_d > 0 else 1.0              # approach direction that can brake
         self.k_d = k_d
         brake = abs(k_d) * cfg.v_max**2
@@ -179,6 +191,17 @@ class PredictiveLaw(Phase2Law):
         if d * wB < 0:
             d += 2 * math.pi * math.copysign(1.0, wB)
         return qB + d
+
+    def _landable_speed(self, ahead: float, wB: float) -> float:
+        """The fastest |qdot_B| a cycle from |wB| can end at that still leaves room for a
+        staged landing (:meth:`_landing_plan`) before the target ``ahead`` away: the
+        cycle itself covers about (|wB| + w) T / 2, a braking stage from w about
+        (1 + 1 / creep_ratio) w T / 2 and its margin stage_margin_cycles w T / creep_ratio
+        (times landable_margin)."""
+        tn, T = self.tuning, self.cfg.T
+        stage = ((1 + 1 / tn.creep_ratio) / 2 + tn.stage_margin_cycles / tn.creep_ratio) \
+            * tn.landable_margin
+        return max((ahead - 0.5 * abs(wB) * T) / ((0.5 + stage) * T), 0.0)
 
     def solve_landing(self, qB: float, wB: float, target: float, w_end: float = 0.0):
         """(tau, v) with predict(qB, wB, v, tau) = (target, w_end), or None."""
@@ -324,6 +347,10 @@ class PredictiveLaw(Phase2Law):
             margin = tn.stage_margin_cycles * abs(w_end) * T
             sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB, margin), w_end)
         else:
+            sol = None
+        if sol is None and abs(wB) <= tn.direct_landing_tol_w * self.cfg.tol_w:
+            # slow, and no room left for a stage: land in one cycle (with the coupling
+            # identified on line its error is a few percent) rather than pass the target
             sol = self.solve_landing(qB, wB, self._target_ahead(qB, wB))
         if sol is None:
             return None
@@ -341,6 +368,16 @@ class PredictiveLaw(Phase2Law):
         if self._pending is not None:
             self.predict.learn_gain(*self._pending, wB)
         segs = self._decide(t, qB, wB)
+        if self.deadline is not None and any(
+                s.v_max > 0 and s.t1 > self.deadline + 1e-9 for s in segs):
+            # a cycle still running at t_f leaves the free link mid-swing (a braking cycle
+            # begun 0.13 s before t_f ended a COM-error run at 0.09 rad/s): none is started
+            segs = [Phase2Segment(t, self.cfg.T, 0.0, "coast")]
+            if not self.note:
+                self.note = (f"not landed by t = {t:.2f} s: no cycle fits before t_f = "
+                             f"{self.deadline:.2f} s (|q_B - q_B^d| = "
+                             f"{abs(float(wrap_angle(qB - self.qB_d))):.3g} rad, "
+                             f"|qdot_B| = {abs(wB):.3g} rad/s)")
         self._pending = None
         drive = [s for s in segs if s.v_max > 0]
         if drive and self.predict.learns:
@@ -388,7 +425,12 @@ class PredictiveLaw(Phase2Law):
                     return [Phase2Segment(t, T, 0.0, "coast")]
                 # a crawl far from the target: fall through and speed up toward w_app
             else:
-                w_goal = tn.slow_down_factor * wB   # near the target, no landing: slow down
+                # near the target, no landing: slow down -- to a speed from which a staged
+                # landing still fits in the way left after this cycle (halving blindly left
+                # the link 0.03 rad short at 0.21 rad/s, too fast to land: a whole turn)
+                w_goal = math.copysign(min(tn.slow_down_factor * abs(wB),
+                                           max(self._landable_speed(ahead, wB),
+                                               self.w_creep)), wB)
         if abs(wB) < self.w_creep and abs(err) < tn.touch_up_cycles * self.w_creep * T:
             if err * self.s_a < 0:
                 w_goal = self.s_a * self.w_creep             # touch-up: creep in again

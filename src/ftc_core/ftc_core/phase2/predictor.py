@@ -105,11 +105,19 @@ class SampledCyclePredictor(CyclePredictor):
         self.tuning = tuning
         self.beta = 0.0   # viscous decay of the free joint, estimated on line from coasts
         self.gain = 1.0   # measured / modelled coupling, estimated on line from each cycle
+        self.identified = False
+
+    def use_identified(self, coupling: Coupling, beta: float) -> None:
+        """The coupling and decay identified from the motion (:mod:`.identify`) replace the
+        model's and what learn_gain / learn_decay would learn, from now on."""
+        self.c, self.beta, self.gain, self.identified = coupling, beta, 1.0, True
 
     def learn_gain(self, w_coast: float, w_pred: float, w_meas: float) -> None:
         """A model off by some percent of the masses makes every cycle change qdot_B by
         that much more or less than predicted: measure the ratio and use it from then on
         (a filtered, bounded estimate; no change while the predicted effect is small)."""
+        if self.identified:
+            return
         tn = self.tuning
         d_pred = w_pred - w_coast
         if abs(d_pred) < tn.min_predicted_change:
@@ -123,7 +131,7 @@ class SampledCyclePredictor(CyclePredictor):
     def learn_decay(self, w0: float, dw: float, n_samples: int) -> None:
         """Viscous decay beta = -dw / w0 of a long enough coast, filtered and bounded."""
         tn = self.tuning
-        if n_samples < tn.decay_min_samples or abs(w0) <= tn.decay_min_velocity:
+        if self.identified or n_samples < tn.decay_min_samples or abs(w0) <= tn.decay_min_velocity:
             return
         beta = float(np.clip(-dw / w0, *tn.decay_bounds))
         a = tn.decay_filter

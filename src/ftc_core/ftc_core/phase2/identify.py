@@ -1,0 +1,120 @@
+"""On-line identification of the phase-2 coupling from the measured motion (eq. 27).
+
+The model's 2R reduction (:func:`~.coupling.coupling_constants`) is only as good as the
+model: masses off by 20 % scale the coupling a2bar / M_BB by up to 20 % and the one-cycle
+effect, which goes with its square, by up to 44 %; link COMs off by 1 cm move its phase
+qB_offset by 0.30 rad (median) and up to 1.06 rad.  A scalar gain learnt cycle by cycle
+cannot represent a phase, and a big cycle, over which q_B itself turns, does not even
+measure a gain.  The passive row, however, is linear in the coupling's coefficients:
+
+    qdd_B = -[t0 qdd_1 + t1 (cos q_B qdd_1 + s sin q_B qd_1^2)
+                       + t2 (sin q_B qdd_1 - s cos q_B qd_1^2)] - beta qd_B
+
+with t0 = a3bar / M_BB, t1 = a2bar cos(qB_offset) / M_BB, t2 = -a2bar sin(qB_offset) / M_BB
+and s the axes' sign (geometry, not masses).  Every sample of phase 2 is one equation in
+(t0, t1, t2, beta); the least-squares estimate with the model as prior is a plain
+4 x 4 solve, refreshed at every decision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .coupling import Coupling
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentificationTuning:
+    """The identifier's constants, each with its reason."""
+
+    # prior std of t1 and t2, relative to the model's a2bar / M_BB: the model is off by
+    # tens of percent and its phase by up to a radian
+    prior_coupling: float = 0.5
+    # prior std of t0 = a3bar / M_BB: exactly +-1 whenever both axes are vertical, whatever
+    # the masses (M_1B = M_BB + a2bar cos), so only a little freedom
+    prior_a3: float = 0.02
+    # prior std of the free joint's viscous decay [1/s]
+    prior_beta: float = 0.5
+    # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
+    # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
+    row_std: float = 1e-2
+    # the driver must have moved this much [rad/s^2 * samples] before the estimate replaces
+    # the model: a coast alone says nothing of the coupling
+    min_excitation: float = 1.0
+
+
+IDENTIFICATION = IdentificationTuning()
+
+
+class CouplingIdentifier:
+    """``add(q_nz, qd_nz, q_B, qd_B)`` once per control sample of phase 2; ``coupling()``
+    is the least-squares coupling (the model's until the driver has moved), ``beta`` the
+    free joint's viscous decay."""
+
+    def __init__(self, model: Coupling, period: float, velocity_std: float = 0.0,
+                 tuning: IdentificationTuning = IDENTIFICATION) -> None:
+        self.model, self.h, self.tuning = model, period, tuning
+        m = model.m_bb
+        prior = np.array([model.a3bar / m, model.a2bar * math.cos(model.qB_offset) / m,
+                          -model.a2bar * math.sin(model.qB_offset) / m, 0.0])
+        std = np.array([tuning.prior_a3 * abs(prior[0]) or tuning.prior_a3,
+                        tuning.prior_coupling * model.ratio,
+                        tuning.prior_coupling * model.ratio, tuning.prior_beta])
+        std = np.maximum(std, 1e-12)
+        self._info = np.diag(1.0 / std**2)
+        self._rhs = self._info @ prior
+        self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / period**2)
+        self._last: tuple[float, float, float, float] | None = None
+        self.excitation = 0.0     # sum of |qdd_1| over the samples seen [rad/s^2]
+        self.rows = 0
+
+    def gap(self) -> None:
+        """The next sample does not follow the last one (a restart): no row across it."""
+        self._last = None
+
+    def add(self, q1: float, v1: float, qB: float, wB: float) -> None:
+        last = self._last
+        self._last = (q1, v1, qB, wB)
+        if last is None:
+            return
+        h = self.h
+        _, v1a, qBa, wBa = last
+        a = (v1 - v1a) / h                       # the driver's acceleration over the sample
+        v2 = (v1a * v1a + v1a * v1 + v1 * v1) / 3.0   # mean of qd_1^2 (qd_1 linear in t)
+        qm = 0.5 * (qBa + qB)
+        s = self.model.sign
+        c, sn = math.cos(qm), math.sin(qm)
+        phi = np.array([-a, -(c * a + s * sn * v2), -(sn * a - s * c * v2),
+                        -0.5 * (wBa + wB)])
+        y = (wB - wBa) / h
+        w = self._weight
+        self._info += w * np.outer(phi, phi)
+        self._rhs += w * y * phi
+        self.excitation += abs(a)
+        self.rows += 1
+
+    @property
+    def identified(self) -> bool:
+        return self.excitation >= self.tuning.min_excitation
+
+    def theta(self) -> np.ndarray:
+        """(t0, t1, t2, beta), the posterior mean."""
+        return np.linalg.solve(self._info, self._rhs)
+
+    def coupling(self) -> Coupling:
+        """The identified coupling (the model's until :attr:`identified`)."""
+        if not self.identified:
+            return self.model
+        t0, t1, t2, _ = self.theta()
+        m = self.model.m_bb
+        return dataclasses.replace(self.model, a3bar=float(t0 * m),
+                                   a2bar=float(math.hypot(t1, t2) * m),
+                                   qB_offset=float(math.atan2(-t2, t1)))
+
+    @property
+    def beta(self) -> float:
+        """The free joint's viscous decay [1/s] (never negative: a coast does not speed up)."""
+        return max(float(self.theta()[3]), 0.0) if self.identified else 0.0
