@@ -23,7 +23,7 @@ BETA = 0.02
 
 
 def drive(coupling: Coupling, cycles, qB=0.4, wB=0.3, beta=BETA, noise=0.0, seed=0):
-    """Samples (q1, qd1, qB, qdB) every 10 ms of the 2R passive row (eq. 27) driven by Fig. 3
+    """Samples (qd1 filtered, qd1 reference, qB, qdB) every 10 ms of the 2R passive row (eq. 27) driven by Fig. 3
     cycles of the given peaks (0: a coast), integrated at 1.25 ms (segments on the grid)."""
     rng = np.random.default_rng(seed)
     f = coupling.passive_accel
@@ -32,8 +32,9 @@ def drive(coupling: Coupling, cycles, qB=0.4, wB=0.3, beta=BETA, noise=0.0, seed
     for v in cycles:
         n = int(round(1.0 / H))
         for k in range(n):
-            x, v1, _ = cyclic_profile(k * H, v, 1.0)
-            out.append((x, v1 + noise * rng.standard_normal(), qB,
+            _, v1, _ = cyclic_profile(k * H, v, 1.0)
+            out.append((v1 + 0.1 * noise * rng.standard_normal(), v1,
+                        qB + 0.1 * noise * rng.standard_normal(),
                         wB + noise * rng.standard_normal()))
             for i in range(sub):
                 s = k * H + i * hs
@@ -88,8 +89,8 @@ def test_a_coast_alone_does_not_move_the_coupling_off_the_model():
 
 
 # campaign draws (robustness.yaml, seed 11) that no run landed before the identifier
-COM_CASE = {"fault.time": 2.76, "model.com_error": 0.01, "model.com_error_seed": 673237,
-            "scenario.p_desired": [0.390468, 0.457826, -0.403686]}
+COM_CASE = {"fault.time": 3.9, "model.com_error": 0.01, "model.com_error_seed": 382398,
+            "scenario.p_desired": [0.502543, 0.275425, -0.405766]}
 MASS_20_CASE = {"fault.time": 2.78, "scenario.p_desired": [0.574749, 0.260414, -0.402129],
                 "model.mass_scale": [0.975, 0.919, 0.863, 0.963, 1.079, 1.177]}
 
@@ -107,8 +108,8 @@ def test_a_com_error_run_identifies_the_plants_coupling_and_lands(paper_params, 
     assert abs(model.qB_offset - truth.qB_offset) > 0.1     # the model's phase is off
     if identify:
         # the plant is not exactly its 2R reduction (the held joints give a little under
-        # the COM error): the identified, effective coupling is 1.5 % off the 2R truth here,
-        # the model's 2R constants are off by 0.34 rad in phase
+        # the COM error): the identified coupling is the effective one, within a few
+        # percent of the 2R truth, where the model's phase is off by more than 0.1 rad
         assert used.ratio == pytest.approx(truth.ratio, rel=2.5e-2)
         assert used.qB_offset == pytest.approx(truth.qB_offset, abs=1e-2)
         assert out.result["converged"], out.result["errors"]
@@ -151,3 +152,42 @@ def test_the_free_state_is_the_one_the_link_keeps_once_the_others_stop(paper_par
     assert naive_w > 2e-3 and naive_q > 1e-4           # the raw reading would be this off
     assert abs(v[4] - wB_pred) < 0.02 * naive_w        # 1.3 % left: terms quadratic in qdot
     assert abs(q[4] - (qB_pred + wB_pred * t_end)) < 0.05 * naive_q
+
+
+def test_an_identified_coupling_replaces_the_learnt_gain():
+    from ftc_core.phase2 import SampledCyclePredictor
+    pred = SampledCyclePredictor(MODEL, 1.0, H, 2500.0, 87.5)
+    pred.learn_gain(0.0, 0.5, 0.6)                    # the model's: a cycle teaches a gain
+    assert pred.gain > 1.0
+    pred.use_identified(TRUE, 0.01)
+    assert pred.gain == 1.0 and pred.c is TRUE and pred.beta == 0.01
+    pred.learn_gain(-4e-3, 0.0, 4e-5)
+    pred.learn_decay(0.3, -0.3, 50)
+    assert pred.gain == 1.0 and pred.beta == 0.01
+
+
+def test_noise_on_a_resting_driver_is_no_excitation():
+    """A quantized encoder's differenced velocity jitters by ~2e-3 rad/s at rest; the
+    reference does not move, so the model stays."""
+    rng = np.random.default_rng(1)
+    idf = CouplingIdentifier(MODEL, H, 2e-3)
+    for k in range(300):
+        idf.add(2e-3 * rng.standard_normal(), 0.0, 0.4 + 0.3 * k * H,
+                0.3 + 2e-3 * rng.standard_normal())
+    assert not idf.identified and idf.coupling() is MODEL
+
+
+def test_the_disturbance_observer_holds_the_wrist_against_com_error(paper_params):
+    """COMs off by 1 cm: the gravity load of the swinging free link on the held wrist joint
+    is wrong in the model; the integral action alone lets joint_4 give (tilting the free
+    axis, so gravity speeds the link up and slows it down on every coast)."""
+    def held_error(gain):
+        out = run_offline(paper_params.updated({**COM_CASE,
+                                                "control.disturbance_gain": gain}))
+        tr, qd = out.traj, np.array(out.result["q_desired"])
+        rest = (tr.t > 6.0) & (np.abs(tr.v[:, 0]) < 1e-3)      # phase 2, driver at rest
+        return float(np.percentile(np.abs(tr.q[rest, 3] - qd[3]), 90)), out.result
+    without, _ = held_error(0.0)
+    with_dob, r = held_error(50.0)
+    assert with_dob < without / 5, (with_dob, without)      # measured: 3.3e-6 vs 6.3e-5
+    assert r["converged"], r["errors"]

@@ -47,13 +47,14 @@ def test_restarted_controller_resyncs_and_still_lands(paper_params, t_restart):
     assert r["errors"]["qB"] <= 2e-3 and r["errors"]["qB_dot"] <= 5e-5
 
 
-# (a restart at 16 s now finds the link at 7e-5 rad/s next to the target, and it ends
-# within the goals: the free state from its momentum landed the first run sooner)
-@pytest.mark.parametrize("t_restart", [12.0, 14.0])
+@pytest.mark.parametrize("t_restart", [12.0, 13.0])
 def test_a_restart_too_late_to_land_by_t_f_settles_instead(paper_params, t_restart):
-    """At t_f = 35 s the restarted run cannot land: from settle_at on the law only brakes,
-    and the free link ends slower than phase 2 found it, with the reason in result.json."""
-    r = run_offline(paper_params, restart_controller_at=t_restart).result
+    """With t_f = 22 s the restarted run cannot land (phase 1 again until 14-15 s, settle at
+    16 s): from settle_at on the law only brakes, and the free link ends slower than phase 2
+    found it, with the reason in result.json.  (At t_f = 35 s restarts at 12-16 s now land
+    or end within the goals.)"""
+    p = paper_params.updated({"scenario.t_final": 22.0})
+    r = run_offline(p, restart_controller_at=t_restart).result
     p2 = r["phase2"]
     assert not r["converged"] and "not landed by" in p2["note"]
     assert r["errors"]["qB_dot"] < p2["qdot_B_at_start"], (r["errors"], p2)

@@ -29,13 +29,18 @@ def _blocks(active: np.ndarray, passive: np.ndarray) -> tuple:
 
 
 def pfl_torque(robot: Robot, q: np.ndarray, v: np.ndarray, a_A: np.ndarray,
-               active: np.ndarray, passive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               active: np.ndarray, passive: np.ndarray,
+               disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Reduced-order inverse dynamics (eqs. 14-16 with Pi_A = I): tau with tau_B = 0.
 
+    ``disturbance``: an estimate d of what the model leaves out (M q'' + n = tau + d), taken
+    off n in every row -- the actuated rows' torque and the passive row's prediction.
     Returns (tau, S) where S = D_AA - D_AB D_BB^-1 D_BA maps a change of tau_A to qA_ddot.
     """
     M = robot.mass_matrix(q)
     n = robot.nle(q, v)
+    if disturbance is not None:
+        n = n - disturbance
     tau = np.zeros(robot.nv)
     aa, ab, ba, bb = _blocks(active, passive)
     if passive.size == 0:
@@ -83,8 +88,10 @@ class SampledPFL:
         self._active_key: tuple[int, ...] | None = None
 
     def torque(self, q: np.ndarray, v: np.ndarray, active: np.ndarray, passive: np.ndarray,
-               q_ref: np.ndarray, v_ref: np.ndarray, a_ref_mean: np.ndarray) -> np.ndarray:
-        """tau (n,) with tau[passive] = 0; references are for the active joints only."""
+               q_ref: np.ndarray, v_ref: np.ndarray, a_ref_mean: np.ndarray,
+               disturbance: np.ndarray | None = None) -> np.ndarray:
+        """tau (n,) with tau[passive] = 0; references are for the active joints only.
+        ``disturbance``: see :func:`pfl_torque` (the model's prediction includes it)."""
         e = q[active] - q_ref
         de = v[active] - v_ref
         a_A = a_ref_mean - self.k1 * e - self.k2 * de
@@ -96,9 +103,10 @@ class SampledPFL:
             resting = (np.abs(v_ref) < 1e-12) & (np.abs(a_ref_mean) < 1e-12)
             self._integral = np.where(resting, self._integral + e * self.period, self._integral)
             a_A = a_A - self.ki * np.where(resting, self._integral, 0.0)
-        tau, S = pfl_torque(self.robot, q, v, a_A, active, passive)
+        tau, S = pfl_torque(self.robot, q, v, a_A, active, passive, disturbance)
         for _ in range(self.corrections):
-            _, v_next = rk4_hold(self.robot, q, v, tau, self.period, self.predict_substeps)
+            held = tau if disturbance is None else tau + disturbance
+            _, v_next = rk4_hold(self.robot, q, v, held, self.period, self.predict_substeps)
             a_got = (v_next[active] - v[active]) / self.period
             tau[active] += S @ (a_A - a_got)
         return tau

@@ -14,6 +14,7 @@ import enum
 import numpy as np
 
 from .control import SampledPFL
+from .detector import MomentumObserver
 from .estimator import EstimatorConfig, JointStateEstimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
@@ -70,6 +71,7 @@ class ControllerConfig:
     settle_at: float | None = None    # predictive law: from then on only brake (None: never)
     deadline: float | None = None     # the task's end t_f: no excursion that ends after it
     identify: bool = True             # predictive law: identify the coupling on line
+    disturbance_gain: float = 0.0     # the disturbance observer's gain [1/s] (0: off)
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
 
 
@@ -201,6 +203,14 @@ class FaultTolerantController:
         self._tau_held = np.zeros(self.n)
         self.phase2_start_speed: float | None = None
         self.identifier: CouplingIdentifier | None = None
+        # what the model leaves out (gravity of COMs off by a centimetre, masses off by
+        # 20 %), estimated by a momentum observer on the controller's own model and taken
+        # off in the PFL: the integral action alone let a held wrist joint give ~4e-4 rad to
+        # the swinging free link's changing gravity load, which tilted the free axis and
+        # let gravity speed the link up and slow it down on every coast
+        self.dob = (MomentumObserver(robot.with_own_data(), cfg.disturbance_gain)
+                    if cfg.disturbance_gain > 0 else None)
+        self._disturbance: np.ndarray | None = None
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------- the state
@@ -311,6 +321,8 @@ class FaultTolerantController:
         """The torque to hold until the next sample, from the measured (q, qdot) at t."""
         self._measured = (q, v)
         q, v = self.estimator.update(q, v, self._tau_held)
+        if self.dob is not None:
+            self._disturbance = self.dob.update(t, q, v, self._tau_held).copy()
         self._tau_held = self._step(t, q, v)
         return self._tau_held
 
@@ -323,7 +335,8 @@ class FaultTolerantController:
         idx = self._idx(self.profile, self.active)
         q_r, v_r, _ = self.profile.sample(t)
         a_m = self.profile.mean_accel(t, h)
-        return self.pfl.torque(q, v, self.active, self.passive, q_r[idx], v_r[idx], a_m[idx])
+        return self.pfl.torque(q, v, self.active, self.passive, q_r[idx], v_r[idx], a_m[idx],
+                               self._disturbance)
 
     def _driving_ref(self, t: float) -> tuple[float, float]:
         for s in self.segments:
@@ -338,9 +351,10 @@ class FaultTolerantController:
         qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
         self._history.append((t, qB, wB, at_rest))
         if self.identifier is not None:
-            # the raw readings: the filter's estimates lean on the (wrong) model
+            # the free joint's raw readings (the filter's estimates lean on the wrong
+            # model); the driver's filtered velocity and its reference
             qm, vm = self._measured
-            self.identifier.add(float(qm[self.nz]), float(vm[self.nz]), float(qm[B]),
+            self.identifier.add(float(v[self.nz]), self._driving_ref(t)[1], float(qm[B]),
                                 float(vm[B]))
         if len(self._history) > 200:
             del self._history[:100]
@@ -383,6 +397,12 @@ class FaultTolerantController:
         B, act = self.failed, self.active
         M = self.robot.mass_matrix(q)
         r = M[B, act] / M[B, B]
+        idf = self.identifier
+        if idf is not None and idf.identified:
+            # the driver's entry from the identified coupling: with COMs off by 1 cm the
+            # model's M_1B / M_BB is off by up to tens of percent
+            c = idf.coupling()
+            r[act == self.nz] = (c.a3bar + c.a2bar * np.cos(q[B] + c.qB_offset)) / c.m_bb
         return (float(q[B] + r @ (q[act] - self.q_desired[act])),
                 float(v[B] + r @ v[act]))
 
@@ -417,7 +437,8 @@ class FaultTolerantController:
         v_r[k] = v0
         a_m = np.zeros(len(self.active))
         a_m[k] = (v1 - v0) / h
-        return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r, a_m)
+        return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r, a_m,
+                               self._disturbance)
 
 
 class _Hold(Profile):

@@ -117,6 +117,10 @@ SPECS: tuple[ParamSpec, ...] = (
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
     ParamSpec("control.integral_time", "double", 0.3,
               "integral time of the joint feedback, against model error (0: off) [s]", _nonneg),
+    ParamSpec("control.disturbance_gain", "double", 50.0,
+              "gain of the controller's disturbance observer (a momentum observer on its "
+              "model whose estimate of what the model leaves out is taken off in the PFL; "
+              "0: off) [1/s]", _nonneg),
     ParamSpec("sim.dt", "double", 0.001, "plant RK4 step [s]", _positive),
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),

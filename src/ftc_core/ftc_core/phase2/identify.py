@@ -41,8 +41,8 @@ class IdentificationTuning:
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
-    # the driver must have moved this much [rad/s^2 * samples] before the estimate replaces
-    # the model: a coast alone says nothing of the coupling
+    # the driver's reference must have moved this much [rad/s^2 * samples] before the
+    # estimate replaces the model: a coast alone says nothing of the coupling
     min_excitation: float = 1.0
 
 
@@ -50,9 +50,16 @@ IDENTIFICATION = IdentificationTuning()
 
 
 class CouplingIdentifier:
-    """``add(q_nz, qd_nz, q_B, qd_B)`` once per control sample of phase 2; ``coupling()``
-    is the least-squares coupling (the model's until the driver has moved), ``beta`` the
-    free joint's viscous decay."""
+    """``add(qd_nz, qd_nz_ref, q_B, qd_B)`` once per control sample of phase 2;
+    ``coupling()`` is the least-squares coupling (the model's until the driver has been
+    driven), ``beta`` the free joint's viscous decay.
+
+    The driver's velocity should be the filtered estimate (it moves after its reference
+    has stopped -- a settling tail under model error whose coupling a reference would
+    leave to the decay term), and excitation is counted on its reference: a quantized
+    encoder's raw differenced velocity puts ~0.3 rad/s^2 of noise on each sample's
+    acceleration, which as a regressor biased the estimate toward zero (0.89 for 2.38)
+    and counted as excitation during coasts."""
 
     def __init__(self, model: Coupling, period: float, velocity_std: float = 0.0,
                  tuning: IdentificationTuning = IDENTIFICATION) -> None:
@@ -75,13 +82,13 @@ class CouplingIdentifier:
         """The next sample does not follow the last one (a restart): no row across it."""
         self._last = None
 
-    def add(self, q1: float, v1: float, qB: float, wB: float) -> None:
+    def add(self, v1: float, v1_ref: float, qB: float, wB: float) -> None:
         last = self._last
-        self._last = (q1, v1, qB, wB)
+        self._last = (v1, v1_ref, qB, wB)
         if last is None:
             return
         h = self.h
-        _, v1a, qBa, wBa = last
+        v1a, v1_refa, qBa, wBa = last
         a = (v1 - v1a) / h                       # the driver's acceleration over the sample
         v2 = (v1a * v1a + v1a * v1 + v1 * v1) / 3.0   # mean of qd_1^2 (qd_1 linear in t)
         qm = 0.5 * (qBa + qB)
@@ -93,7 +100,7 @@ class CouplingIdentifier:
         w = self._weight
         self._info += w * np.outer(phi, phi)
         self._rhs += w * y * phi
-        self.excitation += abs(a)
+        self.excitation += abs(v1_ref - v1_refa) / h
         self.rows += 1
 
     @property

@@ -116,6 +116,8 @@ class PredictiveTuning:
     # further, to what a staged landing needs, times this margin, in the way left
     slow_down_factor: float = 0.5
     landable_margin: float = 1.3
+    # ... but no slower than this many tol_w (half the one-cycle landing speed)
+    slow_down_floor_tol_w: float = 12.5
     # a touch-up creeps in again when within this many cycles at w_creep of the target
     touch_up_cycles: float = 4.0
     # just past the target, within this many tol_q: stop there (it cannot be braked back)
@@ -428,9 +430,12 @@ class PredictiveLaw(Phase2Law):
                 # near the target, no landing: slow down -- to a speed from which a staged
                 # landing still fits in the way left after this cycle (halving blindly left
                 # the link 0.03 rad short at 0.21 rad/s, too fast to land: a whole turn)
+                # (down to half the one-cycle landing speed, below the creep: slowed only
+                # to w_creep = 4e-3 rad/s a COM-error run passed the target at that speed)
                 w_goal = math.copysign(min(tn.slow_down_factor * abs(wB),
                                            max(self._landable_speed(ahead, wB),
-                                               self.w_creep)), wB)
+                                               tn.slow_down_floor_tol_w * cfg.tol_w)),
+                                       wB)
         if abs(wB) < self.w_creep and abs(err) < tn.touch_up_cycles * self.w_creep * T:
             if err * self.s_a < 0:
                 w_goal = self.s_a * self.w_creep             # touch-up: creep in again

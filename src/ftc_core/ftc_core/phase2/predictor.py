@@ -117,6 +117,9 @@ class SampledCyclePredictor(CyclePredictor):
         that much more or less than predicted: measure the ratio and use it from then on
         (a filtered, bounded estimate; no change while the predicted effect is small)."""
         if self.identified:
+            # the identified coupling replaces the gain: learnt from the landing's small
+            # cycles as well it made 3 of 20 tool-mass and viscous runs miss (the per-cycle
+            # ratio of those is noise of the decision states, 0.93-1.2, not a bias)
             return
         tn = self.tuning
         d_pred = w_pred - w_coast
