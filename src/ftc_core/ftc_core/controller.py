@@ -354,8 +354,11 @@ class FaultTolerantController:
             # the free joint's raw readings (the filter's estimates lean on the wrong
             # model); the driver's filtered velocity and its reference
             qm, vm = self._measured
+            held = self.active[self.active != self.nz]
+            rigid = held.size == 0 or float(np.max(np.abs(v[held]))) < \
+                self.identifier.tuning.rigid_velocity
             self.identifier.add(float(v[self.nz]), self._driving_ref(t)[1], float(qm[B]),
-                                float(vm[B]))
+                                float(vm[B]), rigid)
         if len(self._history) > 200:
             del self._history[:100]
         if not self.segments or t >= self.segments[-1].t1 - 1e-9:

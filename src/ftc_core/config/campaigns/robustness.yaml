@@ -1,4 +1,4 @@
-# The robustness campaign (README "Campaigns"): the paper scenario varied ten ways, 20 draws
+# The robustness campaign (README "Campaigns"): the paper scenario varied 14 ways, 20 draws
 # each.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
 # Draws: a fixed value, {uniform: [a, b]}, {normal: [mu, sigma]}, {choice: [...]},
 # {randint: [a, b]} (both ends included), optional round: N; a per-joint vector is a list of
@@ -69,3 +69,25 @@ variations:
     params:
       model.com_error: 0.01
       model.com_error_seed: {randint: [0, 1000000]}
+  # each failed joint on its own constraint manifold (issue 10): the wrist joints the PUMA
+  # can recover in principle
+  - name: joint 4 on its manifold
+    count: 20
+    params:
+      fault.joint: 4
+      scenario.p_desired:
+        target_on_manifold:
+          q_center: [0.0987, 1.2770, 0.2938, 1.5707963, 0.9103, 0.61]
+          q_spread: [0.5, 0.15, 0.15, 0.3, 0.6, 0.3]
+          joint: 4
+  - name: joint 6, payload 5 cm off its axis
+    count: 20
+    params:
+      fault.joint: 6
+      robot.tool_mass: 0.5
+      robot.tool_com: [0.05, 0.0, 0.10]       # off joint 6's axis: coupling authority
+      scenario.p_desired:
+        target_on_manifold:
+          q_center: [0.0987, 1.2770, 0.2938, 1.5707963, 0.9103, 0.61]
+          q_spread: [0.5, 0.15, 0.15, 0.0, 0.6, 0.6]
+          joint: 6

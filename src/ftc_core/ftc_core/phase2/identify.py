@@ -41,6 +41,12 @@ class IdentificationTuning:
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
+    # a sample is a row of the 2R reduction only while the other actuated joints move slower
+    # than this [rad/s]: a wrist failure (joint 6, 0.5 kg 5 cm off its axis) spinning at
+    # 11 rad/s shakes the held wrist (99th percentile 0.25 rad/s), and rows from then drove
+    # a3bar / M_BB from 1 to 0.39; with masses off by 20 % they move up to 1.2e-2 rad/s in a
+    # cycle at full speed (1e-3 excluded nearly every row, and the model was never replaced)
+    rigid_velocity: float = 0.05
     # the driver's reference must have moved this much [rad/s^2 * samples] before the
     # estimate replaces the model: a coast alone says nothing of the coupling
     min_excitation: float = 1.0
@@ -82,10 +88,12 @@ class CouplingIdentifier:
         """The next sample does not follow the last one (a restart): no row across it."""
         self._last = None
 
-    def add(self, v1: float, v1_ref: float, qB: float, wB: float) -> None:
+    def add(self, v1: float, v1_ref: float, qB: float, wB: float, rigid: bool = True) -> None:
+        """One sample.  ``rigid``: the other actuated joints are still (the 2R reduction
+        holds); a row ending on a sample where they are not is left out."""
         last = self._last
         self._last = (v1, v1_ref, qB, wB)
-        if last is None:
+        if last is None or not rigid:
             return
         h = self.h
         v1a, v1_refa, qBa, wBa = last

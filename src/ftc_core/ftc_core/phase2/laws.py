@@ -168,6 +168,8 @@ class PredictiveLaw(Phase2Law):
         self.settle_at = settle_at
         self.deadline = deadline     # the end of the task (t_f): no excursion past it
         self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
+        self._settle_from: float | None = None   # |qdot_B| before the last braking cycle
+        self._settle_gave_up = False
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.set_coupling(coupling)
 
@@ -477,11 +479,21 @@ class PredictiveLaw(Phase2Law):
         return [Phase2Segment(t, T, 0.0, "coast")]
 
     def _settle(self, t, qB, wB):
-        """Past settle_at and no landing: brake the free link toward rest, never speed it up."""
+        """Past settle_at and no landing: brake the free link toward rest, never speed it up.
+
+        A braking cycle that left the link faster than it found it (a prediction far off --
+        a fast wrist link shaking the held joints) ends the braking: coast from then on."""
         T = self.cfg.T
-        if abs(wB) >= self.cfg.tol_w:
+        last = self._settle_from
+        if last is not None and abs(wB) > last:
+            self._settle_gave_up = True
+            self.note += (f"; a braking cycle sped the free link up ({last:.3g} -> "
+                          f"{abs(wB):.3g} rad/s): coasting from t = {t:.2f} s")
+        self._settle_from = None
+        if abs(wB) >= self.cfg.tol_w and not self._settle_gave_up:
             v = self.solve_velocity(qB, wB, 0.0)
             if v is not None and v > 0:
+                self._settle_from = abs(wB)
                 return [Phase2Segment(t, T, v, "braking")]
         return [Phase2Segment(t, T, 0.0, "coast")]
 
