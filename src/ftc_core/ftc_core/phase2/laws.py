@@ -368,7 +368,8 @@ class PredictiveLaw(Phase2Law):
 
     # ---------------------------------------------------------------- decision
     def decide(self, t, qB, wB):
-        """One decision; first learns the coupling gain from the cycle just driven."""
+        """One decision; first lets the predictor learn from the cycle just driven (a gain, when
+        the coupling is not identified on line)."""
         if self._pending is not None:
             self.predict.learn_gain(*self._pending, wB)
         segs = self._decide(t, qB, wB)
