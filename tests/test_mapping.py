@@ -124,6 +124,12 @@ def test_controller_summary_round_trips_through_diagnostics(paper_run):
     assert back.landed_at == s.landed_at and back.t_phase1_end == s.t_phase1_end
     assert np.array_equal(back.q_desired, s.q_desired)
     assert back.replan.success and back.replan.coupling.a2bar == s.replan.coupling.a2bar
+    # the coupling identified on line, and the viscous decay, reach /diagnostics and back
+    assert s.identified is not None and s.identified_beta is not None
+    assert back.identified.a2bar == s.identified.a2bar
+    assert back.identified.qB_offset == s.identified.qB_offset
+    assert back.identified.ratio == s.identified.ratio
+    assert back.identified_beta == s.identified_beta
     with pytest.raises(MessageError):
         summary_from_values({"phase": "dancing"})
 

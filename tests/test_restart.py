@@ -62,15 +62,21 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     assert res["errors"]["p_mm"] <= 0.5
 
 
+T_KILLED = 14.0
+
+
 def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
-    over = {"sim.expected_subscribers": 3, "scenario.t_final": 8.0}
+    # t_f well after the kill: the in-process monitor may lag the sim by a second of wall
+    # time on a busy machine, and with t_f = 8 s the run once ended before the kill (CI)
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": T_KILLED}
     g = Graph(tmp_path, over)
     try:
         _spin_to(g, 4.0)                          # after the failure (2.51 s)
         g.kill("ftc_supervisor")
-        assert g.mon.spin_until(lambda: "supervisor verdict" in _messages(g, "ftc_sim"), 30)
+        assert g.mon.spin_until(lambda: "supervisor verdict" in _messages(g, "ftc_sim"), 30), \
+            g.logs()
         g.start("ftc_supervisor_node", "ftc_supervisor", "ftc_supervisor.restarted.log")
-        _spin_to(g, 8.0)
+        _spin_to(g, T_KILLED)
         assert g.mon.spin_until(
             lambda: "restored" in g.mon.diag["ftc_supervisor"].get("replan", ""), 10.0), \
             g.mon.diag["ftc_supervisor"]
@@ -86,9 +92,11 @@ def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
     assert [(f.joint, round(f.time, 6)) for f in g.mon.faults] == [(4, 2.51)]
     ctrl_log = open(tmp_path / "ftc_controller.log").read()
     assert ctrl_log.count("supervisor reports joint_5 failed") == 1
-    assert sum(1 for _, ph in g.mon.events if ph == "phase1") == 1
+    # one re-plan (from the controller's log: the monitor's /diagnostics reader may match
+    # the controller's publisher after its phase1 change and miss it)
+    assert ctrl_log.count("re-planned for free joint_5") == 1
     # and the run is the offline run: the restart changed no command
-    off = run_offline(load(CONFIG).updated({"scenario.t_final": 8.0}))
+    off = run_offline(load(CONFIG).updated({"scenario.t_final": T_KILLED}))
     q = np.array([g.mon.states[k][1] for k in sorted(g.mon.states)])
     assert q.shape == off.traj.q.shape and np.max(np.abs(q - off.traj.q)) <= 1e-9
 

@@ -38,6 +38,9 @@ def result_table(res: dict, extra: dict | None = None) -> str:
          str(PAPER["q_desired"])),
         ("a2bar/a3bar", f(c.get("ratio")), str(PAPER["a2bar/a3bar"])),
         ("qB_offset [rad]", f(c.get("qB_offset")), str(PAPER["qB_offset"])),
+        ("identified on line", "-" if not p2.get("identified") else
+         f"a2bar/a3bar {f(p2['identified']['ratio'])}, qB_offset "
+         f"{f(p2['identified']['qB_offset'])} rad", "-"),
         ("|qA - qA^d| at T1 [rad]", f((res.get("phase1") or {}).get("qA_error_at_T1")), "0 (plot)"),
         ("phase-2 law / driver", f"{p2['law']} / {p2['driving_joint']}", "eq. 17-23 / joint_1"),
         ("landed at [s] / cycles", f"{f(p2['landed_at'])} / {p2['cycles']}", "-"),

@@ -112,6 +112,8 @@ class ControllerSummary:
     events: tuple[tuple[float, str], ...] = ()
     note: str = ""                   # phase 2: why it is not landing (settling), or ""
     phase2_start_speed: float | None = None   # |qdot_B| at phase 2's first decision [rad/s]
+    identified: Coupling | None = None        # the coupling identified on line, once it is
+    identified_beta: float | None = None      # ... and the free joint's viscous decay [1/s]
 
     @property
     def active(self) -> np.ndarray:
@@ -234,6 +236,7 @@ class FaultTolerantController:
             self.events.append((t, self.label))
 
     def summary(self) -> ControllerSummary:
+        idf = self.identifier
         return ControllerSummary(
             phase=self.phase, label=self.label, n_joints=self.n, failed=self.failed,
             second_failed=self.second_failed,
@@ -241,7 +244,9 @@ class FaultTolerantController:
             t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
             landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events),
             note=self.law.note if self.law is not None else "",
-            phase2_start_speed=self.phase2_start_speed)
+            phase2_start_speed=self.phase2_start_speed,
+            identified=idf.coupling() if idf is not None and idf.identified else None,
+            identified_beta=idf.beta if idf is not None and idf.identified else None)
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,

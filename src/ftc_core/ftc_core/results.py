@@ -67,7 +67,13 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
                    "driving_joint": (names[ctrl.driving_joint]
                                      if ctrl.driving_joint is not None else None),
                    "landed_at": ctrl.landed_at, "cycles": ctrl.cycles, "note": ctrl.note,
-                   "qdot_B_at_start": ctrl.phase2_start_speed},
+                   "qdot_B_at_start": ctrl.phase2_start_speed,
+                   # the coupling identified on line (phase2.identify), null until it is
+                   "identified": None if ctrl.identified is None else {
+                       "a2bar": ctrl.identified.a2bar, "a3bar": ctrl.identified.a3bar,
+                       "m_bb": ctrl.identified.m_bb, "ratio": ctrl.identified.ratio,
+                       "qB_offset": ctrl.identified.qB_offset,
+                       "viscous_decay": ctrl.identified_beta}},
         "tau_peak": np.max(np.abs(traj.tau_cmd), axis=0).tolist(),
         "events": [{"t": t, "phase": ph} for t, ph in ctrl.events],
     }

@@ -236,6 +236,11 @@ def summary_to_values(s: ControllerSummary, names: Sequence[str] = JOINT_NAMES) 
         if rr.coupling is not None:
             values.update({"a2bar": rr.coupling.a2bar, "a3bar": rr.coupling.a3bar,
                            "m_bb": rr.coupling.m_bb, "qB_offset": rr.coupling.qB_offset})
+    if s.identified is not None:
+        c = s.identified
+        values.update({"identified_a2bar": c.a2bar, "identified_a3bar": c.a3bar,
+                       "identified_qB_offset": c.qB_offset,
+                       "identified_viscous_decay": s.identified_beta})
     return values
 
 
@@ -266,6 +271,11 @@ def summary_from_values(vals: dict[str, str], names: Sequence[str] = JOINT_NAMES
                                 float("nan"), float("nan"))
         rr = ReplanResult(vals["replan_success"] == "True", vals.get("replan_reason", ""),
                           vals.get("replan_message", ""), coupling=coupling)
+    identified = None
+    if "identified_a2bar" in vals and rr is not None and rr.coupling is not None:
+        identified = Coupling(float(vals["identified_a2bar"]), float(vals["identified_a3bar"]),
+                              rr.coupling.m_bb, float(vals["identified_qB_offset"]),
+                              float("nan"), float("nan"))
     label = vals.get("phase", Phase.NOMINAL.value)
     return ControllerSummary(
         phase=phase_of_label(label), label=label, n_joints=len(names),
@@ -274,7 +284,8 @@ def summary_from_values(vals: dict[str, str], names: Sequence[str] = JOINT_NAMES
         t_phase1_end=opt("phase1_end"), driving_joint=opt("driving_joint", joint),
         cycles=int(vals.get("cycles", 0)), landed_at=opt("landed_at"), replan=rr,
         events=tuple(events), note=vals.get("phase2_note", ""),
-        phase2_start_speed=opt("phase2_start_speed"))
+        phase2_start_speed=opt("phase2_start_speed"), identified=identified,
+        identified_beta=opt("identified_viscous_decay") if identified is not None else None)
 
 
 def _floats(text: str) -> np.ndarray:
