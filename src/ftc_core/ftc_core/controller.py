@@ -207,8 +207,9 @@ class FaultTolerantController:
         self.identifier: CouplingIdentifier | None = None
         # what the model leaves out (gravity of COMs off by a centimetre, masses off by
         # 20 %), estimated by a momentum observer on the controller's own model and taken
-        # off in the PFL: the integral action alone let a held wrist joint give ~4e-4 rad to
-        # the swinging free link's changing gravity load, which tilted the free axis and
+        # off in the PFL: the integral action alone let the held wrist joint_4 give to the
+        # swinging free link's changing gravity load (90th percentile 6.3e-5 rad at rest
+        # with COMs off by 1 cm; 3.3e-6 with the observer), which tilted the free axis and
         # let gravity speed the link up and slow it down on every coast
         self.dob = (MomentumObserver(robot.with_own_data(), cfg.disturbance_gain)
                     if cfg.disturbance_gain > 0 else None)
