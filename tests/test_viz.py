@@ -49,16 +49,19 @@ def test_puma_urdf_has_looks_on_every_moving_link_that_join_its_joints():
             assert min(d, housing) <= 1e-12
 
 
-@pytest.fixture(scope="module")
-def live(tmp_path_factory):
-    """A lockstep run watched by ftc_viz and by a Foxglove protocol client."""
+import contextlib
+
+
+@contextlib.contextmanager
+def watched_run(tmp, t_final: float, max_rate: float):
+    """A lockstep run to t_final watched by ftc_viz (--max-rate) and a Foxglove client;
+    yields (graph, client) once ftc_viz has drawn the run's last state."""
     from foxglove_client import FoxgloveClient
-    tmp = tmp_path_factory.mktemp("viz")
     dom = fresh_domain_id()
     env = ros_env(dom)
     log = open(tmp / "ftc_viz.log", "w")
     viz = subprocess.Popen([executable("ftc_viz"), "--params-file", CONFIG, "--port", "0",
-                            "--max-rate", "1000"], env=env, stdout=subprocess.PIPE,
+                            "--max-rate", str(max_rate)], env=env, stdout=subprocess.PIPE,
                            stderr=log, text=True)
     client = None
     try:
@@ -70,18 +73,23 @@ def live(tmp_path_factory):
         assert client.wait(client.subscribed, 15), client.channels
         # the test waits for ftc_viz's reader on purpose (4 readers); by default it is not
         # expected and the sim never waits for it
-        g = Graph(tmp, {"scenario.t_final": T_F, "sim.expected_subscribers": 4},
+        g = Graph(tmp, {"scenario.t_final": t_final, "sim.expected_subscribers": 4},
                   domain_id=dom)
         try:
-            assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
-            # the monitor's /ftc/fault reader can match after the failure on a loaded machine:
-            # wait for the latched sample (as test_bags does) before the tests read it
-            assert g.mon.spin_until(lambda: bool(g.mon.faults), 15), g.mon.diag
-            # and ftc_viz's: it redraws the last scene with the failed link when it learns
-            assert client.wait(lambda: client.messages["/ftc/scene"] and "failed_link" in {
-                e.id for e in client.messages["/ftc/scene"][-1][1].entities}, 15)
+            assert g.mon.spin_until(lambda: g.mon.last_time() >= t_final - 1e-9, 120), \
+                g.logs()
+            # the monitor's /ftc/fault reader can match after the failure on a loaded
+            # machine: wait for the latched sample (as test_bags does)
+            if t_final > 2.6:
+                assert g.mon.spin_until(lambda: bool(g.mon.faults), 15), g.mon.diag
+                # and ftc_viz's: it redraws the last scene with the failed link
+                assert client.wait(lambda: client.messages["/ftc/scene"] and "failed_link" in {
+                    e.id for e in client.messages["/ftc/scene"][-1][1].entities}, 15)
+            # the last state is drawn even when the rate limit skipped it (ftc_viz draws
+            # the newest skipped state once the stream pauses)
             assert client.wait(lambda: client.messages["/ftc/series"] and
-                               client.messages["/ftc/series"][-1][1]["t"] >= T_F - 1e-9, 10)
+                               client.messages["/ftc/series"][-1][1]["t"] >= t_final - 1e-9,
+                               10), client.messages["/ftc/series"][-1:]
         finally:
             codes = g.close()
         assert all(c == 0 for c in codes.values()), codes
@@ -92,6 +100,22 @@ def live(tmp_path_factory):
         viz.terminate()
         viz.wait(10)
         log.close()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """A lockstep run watched by ftc_viz and by a Foxglove protocol client."""
+    with watched_run(tmp_path_factory.mktemp("viz"), T_F, 1000) as gc:
+        yield gc
+
+
+def test_a_rate_limited_viz_still_draws_the_runs_last_state(tmp_path):
+    """At --max-rate 2 ftc_viz skips nearly every state of a 1 s run (~350 states/s); the
+    newest skipped one is drawn when the stream pauses, so the last drawn is t_f."""
+    with watched_run(tmp_path, 1.0, 2) as (g, client):
+        series = client.messages["/ftc/series"]
+        assert 1 <= len(series) <= 10                  # rate-limited, not every state
+        assert series[-1][1]["t"] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_viz_transforms_equal_fk_of_the_states(live):

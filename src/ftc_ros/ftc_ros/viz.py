@@ -277,6 +277,10 @@ class VizNode(Node):
         self.min_interval = min_interval
         self._last = -1e18
         self.dropped = 0
+        # the newest state the rate limit skipped: drawn once the stream pauses, so the last
+        # state of a run (or of a burst the executor delivers at once) is never left out
+        self._skipped = None
+        self.create_timer(max(min_interval, 0.02), self._flush)
         # best effort: a reliable writer never waits for this reader; raw: the states
         # it skips (all but --max-rate per second) are never deserialized
         be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -290,7 +294,17 @@ class VizNode(Node):
     def on_state(self, data) -> None:
         now = time.monotonic()
         if now - self._last < self.min_interval:
+            self._skipped = data
             return
+        self._forward(data, now)
+
+    def _flush(self) -> None:
+        now = time.monotonic()
+        if self._skipped is not None and now - self._last >= self.min_interval:
+            self._forward(self._skipped, now)
+
+    def _forward(self, data, now: float) -> None:
+        self._skipped = None
         try:
             msg = deserialize_message(data, JointState)
             t, q, v, e = joint_state_from_msg(msg, names=self.viz.names)
