@@ -406,11 +406,11 @@ class FaultTolerantController:
         B, act = self.failed, self.active
         M = self.robot.mass_matrix(q)
         r = M[B, act] / M[B, B]
-        idf = self.identifier
-        if idf is not None and idf.identified:
-            # the driver's entry from the identified coupling: with COMs off by 1 cm the
-            # model's M_1B / M_BB is off by up to tens of percent
-            c = idf.coupling()
+        if self.identifier is not None and self.identifier.identified:
+            # the driver's entry from the identified coupling the law uses (set at each
+            # decision): with COMs off by 1 cm the model's M_1B / M_BB is off by tens of
+            # percent
+            c = self.law.c
             r[act == self.nz] = (c.a3bar + c.a2bar * np.cos(q[B] + c.qB_offset)) / c.m_bb
         return (float(q[B] + r @ (q[act] - self.q_desired[act])),
                 float(v[B] + r @ v[act]))

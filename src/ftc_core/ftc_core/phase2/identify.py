@@ -81,12 +81,7 @@ class CouplingIdentifier:
         self._rhs = self._info @ prior
         self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / period**2)
         self._last: tuple[float, float, float, float] | None = None
-        self.excitation = 0.0     # sum of |qdd_1| over the samples seen [rad/s^2]
-        self.rows = 0
-
-    def gap(self) -> None:
-        """The next sample does not follow the last one (a restart): no row across it."""
-        self._last = None
+        self.excitation = 0.0     # sum of |qdd_1 reference| over the samples seen [rad/s^2]
 
     def add(self, v1: float, v1_ref: float, qB: float, wB: float, rigid: bool = True) -> None:
         """One sample.  ``rigid``: the other actuated joints are still (the 2R reduction
@@ -109,7 +104,6 @@ class CouplingIdentifier:
         self._info += w * np.outer(phi, phi)
         self._rhs += w * y * phi
         self.excitation += abs(v1_ref - v1_refa) / h
-        self.rows += 1
 
     @property
     def identified(self) -> bool:
