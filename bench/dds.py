@@ -1,9 +1,10 @@
 """DDS benchmarks, measured side by side in one run (loopback, own ROS_DOMAIN_ID):
 
-1. the floor: rclpy ping-pong between two processes (same QoS and executor as the nodes),
-   round trips per second;
-2. the lockstep three-node run as control steps per second, and its ratio to the floor
-   (goal >= 0.7);
+1. the floor: a JointState passed around three processes (A -> B -> C -> A, same QoS and
+   executor as the nodes), cycles per second; rclpy ping-pong between two for reference;
+2. the lockstep three-node run as control steps per second (two hops a step: the sim's
+   state to the controller and the supervisor in parallel, their answers back), and its
+   ratio to the ring (goal >= 0.7);
 3. the recorder's cost on the lockstep run (goal <= 5 % slower);
 4. realtime mode at 100 Hz and 1 kHz: late steps and inter-arrival jitter percentiles.
 
@@ -25,15 +26,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 CONFIG = os.path.join(HERE, "..", "config", "paper_puma600.yaml")
 
-PONG = r"""
-import os, sys, rclpy
+RELAY = r"""
+import sys, rclpy
 from sensor_msgs.msg import JointState
 from ftc_ros import qos
 from ftc_ros.runtime import drop_event_handlers, make_executor, spin
 rclpy.init()
-n = rclpy.create_node("bench_pong")
-pub = n.create_publisher(JointState, "/bench/pong", qos.STATE)
-n.create_subscription(JointState, "/bench/ping", pub.publish, qos.STATE)
+n = rclpy.create_node("bench_relay_" + sys.argv[2].rsplit("/", 1)[-1])
+pub = n.create_publisher(JointState, sys.argv[3], qos.STATE)
+n.create_subscription(JointState, sys.argv[2], pub.publish, qos.STATE)
 drop_event_handlers(n)      # as the nodes, unless FTC_QOS_EVENTS=1
 ex = make_executor(sys.argv[1]); ex.add_node(n)
 try:
@@ -43,8 +44,10 @@ except Exception:  # noqa: BLE001 - terminated by the bench (any shutdown error 
 """
 
 
-def pingpong(env, n_round: int, kind: str = "single") -> float:
-    """Round trips/s between two processes with the nodes' QoS and executor ``kind``."""
+def ring(env, n_round: int, kind: str = "single", hops: int = 2) -> float:
+    """Round trips/s of a JointState passed around ``hops`` processes (this one and
+    hops - 1 relays: 2 = ping-pong, 3 = A -> B -> C -> A) with the nodes' QoS and executor
+    ``kind``."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
@@ -52,43 +55,46 @@ def pingpong(env, n_round: int, kind: str = "single") -> float:
     from ftc_ros import qos
     from ftc_ros.mapping import joint_state_to_msg
     from ftc_ros.runtime import drop_event_handlers
-    proc = subprocess.Popen([sys.executable, "-c", PONG, kind], env=env)
+    topics = [f"/bench/hop{i}" for i in range(hops + 1)]
+    procs = [subprocess.Popen([sys.executable, "-c", RELAY, kind, topics[i], topics[i + 1]],
+                              env=env) for i in range(hops - 1)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("bench_ping", context=ctx)
+    node = rclpy.create_node("bench_ring", context=ctx)
     ex = (EventsExecutor if kind == "events" else SingleThreadedExecutor)(context=ctx)
     ex.add_node(node)
     got = []
-    pub = node.create_publisher(JointState, "/bench/ping", qos.STATE)
-    node.create_subscription(JointState, "/bench/pong", got.append, qos.STATE)
+    pub = node.create_publisher(JointState, topics[0], qos.STATE)
+    node.create_subscription(JointState, topics[hops - 1], got.append, qos.STATE)
     drop_event_handlers(node)
     try:
-        while pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1:
+        while pub.get_subscription_count() < 1 or node.count_publishers(topics[hops - 1]) < 1:
             ex.spin_once(timeout_sec=0.05)
         time.sleep(0.5)
         z = np.zeros(6)
         msg = joint_state_to_msg(0.0, z, z, z)
-        for _ in range(20):  # warm up
-            pub.publish(msg)
-            while not got:
-                ex.spin_once(timeout_sec=0.1)
-            got.clear()
+
+        def go(n):
+            for _ in range(n):
+                pub.publish(msg)
+                while not got:
+                    ex.spin_once(timeout_sec=0.1)
+                got.clear()
+        go(20)                    # warm up (the relays matched each other too)
         t0 = time.perf_counter()
-        for _ in range(n_round):
-            pub.publish(msg)
-            while not got:
-                ex.spin_once(timeout_sec=0.1)
-            got.clear()
+        go(n_round)
         return n_round / (time.perf_counter() - t0)
     finally:
-        proc.terminate()
-        proc.wait(10)
+        for proc in procs:
+            proc.terminate()
+            proc.wait(10)
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
 
 
 REC_CPU: list[float] = []     # ftc_record's CPU seconds per wall second, per run
+NODE_CPU: list[dict] = []     # each node's CPU milliseconds per lockstep step, per run
 
 
 def _cpu(pid: int) -> float:
@@ -97,7 +103,7 @@ def _cpu(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
+def lockstep(tmp, steps: int, record: bool, kind: str = "single", extra=None) -> float:
     from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
     os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
@@ -109,13 +115,18 @@ def lockstep(tmp, steps: int, record: bool, kind: str = "single") -> float:
     t_f = steps * 0.01
     # the product alone: the monitor reads /diagnostics only (not the 100 Hz streams, which
     # would cost the 2 cores a 4th consumer); the sim reports its own steps per wall second
-    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record else 2},
-              domain_id=dom, streams=("diag",))
+    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record else 2,
+                    **(extra or {})}, domain_id=dom, streams=("diag",))
     try:
         sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
         c0, w0 = (_cpu(rec.pid), time.monotonic()) if rec else (0.0, 0.0)
+        # each node's CPU per step, from step 100 on (start-up and imports left out)
+        g.mon.spin_until(lambda: int(sim().get("step", 0)) >= 100, 600)
+        k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in g.procs.items()}
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
         rate = float(sim()["achieved_hz"])
+        dk = max(int(sim()["step"]) - k0, 1)
+        NODE_CPU.append({n: (_cpu(p.pid) - n0[n]) / dk * 1e3 for n, p in g.procs.items()})
         if rec:
             REC_CPU.append((_cpu(rec.pid) - c0) / (time.monotonic() - w0))
     finally:
@@ -219,6 +230,9 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
     ap.add_argument("--only-record", action="store_true", help="only the ftc_record cost")
+    ap.add_argument("--only-hops", type=int, default=0, metavar="N",
+                    help="only the lockstep protocol (three hops vs two) against the "
+                    "three-process ring, N alternating rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
     ap.add_argument("--only-rt", action="store_true",
@@ -252,6 +266,26 @@ def main() -> None:
                   f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms", flush=True)
         os.environ["FTC_RT"] = ""
         return
+    if args.only_hops:
+        # the lockstep protocol against its floor, alternating (the machine drifts)
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        rings, threes, twos = [], [], []
+        for _ in range(args.only_hops):
+            rings.append(ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3))
+            threes.append(lockstep(tmp, args.steps, False, node_kind,
+                                   extra={"control.wait_for_verdict": True}))
+            twos.append(lockstep(tmp, args.steps, False, node_kind))
+            print(f"[{node_kind}] ring A->B->C->A {rings[-1]:5.0f} cycles/s; lockstep three "
+                  f"hops {threes[-1]:4.0f} steps/s, two hops {twos[-1]:4.0f} steps/s", flush=True)
+            for label, cpu in (("three hops", NODE_CPU[-2]), ("two hops", NODE_CPU[-1])):
+                print(f"    CPU per step, {label}: " + ", ".join(
+                    f"{n} {ms:.2f} ms" for n, ms in cpu.items())
+                    + f" (sum {sum(cpu.values()):.2f} ms)", flush=True)
+        r3, l3, l2 = (float(np.median(x)) for x in (rings, threes, twos))
+        print(f"medians of {args.only_hops}: ring {r3:.0f} cycles/s; lockstep three hops "
+              f"{l3:.0f} steps/s ({l3 / r3:.2f} of the ring), two hops {l2:.0f} steps/s "
+              f"({l2 / r3:.2f} of the ring, goal >= 0.70; {l2 / l3:.2f}x three hops)")
+        return
     if args.only_record or args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"
         if args.only_record:
@@ -270,13 +304,17 @@ def main() -> None:
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
     for kind, qos_events in (("single", True), ("single", False), ("events", False)):
         os.environ["FTC_QOS_EVENTS"] = "1" if qos_events else "0"
-        floor = pingpong(ros_env(fresh_domain_id()), args.pings, kind)
+        pong = ring(ros_env(fresh_domain_id()), args.pings, kind, hops=2)
+        ring3 = ring(ros_env(fresh_domain_id()), args.pings, kind, hops=3)
+        ls3 = lockstep(tmp, args.steps, record=False, kind=kind,
+                       extra={"control.wait_for_verdict": True})
         ls = lockstep(tmp, args.steps, record=False, kind=kind)
         name = f"{kind}{' +qos-events' if qos_events else ''}"
-        rows[name] = (floor, ls)
-        print(f"[{name:18}] floor (rclpy ping-pong, 2 processes): {floor:6.0f} round trips/s; "
-              f"lockstep 3 nodes: {ls:5.0f} steps/s -> {ls / floor:.2f} of the floor "
-              f"(goal >= 0.70)", flush=True)
+        rows[name] = (ring3, ls)
+        print(f"[{name:18}] rclpy ping-pong (2 processes) {pong:6.0f} round trips/s, ring "
+              f"A->B->C->A {ring3:6.0f} cycles/s; lockstep 3 nodes: three hops a step "
+              f"{ls3:5.0f} steps/s, two hops {ls:5.0f} steps/s ({ls / ls3:.2f}x) -> "
+              f"{ls / ring3:.2f} of the ring (goal >= 0.70)", flush=True)
     base = rows["single +qos-events"][1]
     print("lockstep vs rclpy's defaults (single +qos-events): "
           + ", ".join(f"{k} {v[1] / base:.2f}x" for k, v in rows.items() if k != "single +qos-events"))

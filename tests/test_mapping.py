@@ -77,11 +77,27 @@ def test_a_command_with_non_finite_position_or_velocity_is_malformed():
 
 
 def test_effort_command_round_trip_and_clamp():
-    t, tau = effort_command_from_msg(effort_command_to_msg(1.23, Q * 100))
-    assert t == pytest.approx(1.23) and np.array_equal(tau, Q * 100)
+    t, tau, known = effort_command_from_msg(effort_command_to_msg(1.23, Q * 100))
+    assert t == pytest.approx(1.23) and np.array_equal(tau, Q * 100) and known is None
     out, which = clamp_effort(np.array([200.0, 0, 0, 0, 0, -50.0]),
                               np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3]))
     assert out[0] == 97.6 and out[5] == -21.3 and which == [0, 5]
+
+
+def test_effort_command_says_how_many_failures_it_accounts_for():
+    # the two-hop lockstep: the sim applies an answer only if it knows every failure the
+    # supervisor's verdict on that state reports
+    for n in (0, 1, 2):
+        assert effort_command_from_msg(effort_command_to_msg(0.5, Q, faults_known=n))[2] == n
+    for bad in ("faults x", "faults -1"):
+        msg = effort_command_to_msg(0.5, Q)
+        msg.header.frame_id = bad
+        with pytest.raises(MessageError) as exc:
+            effort_command_from_msg(msg)
+        assert exc.value.kind == "bad_command" and bad in str(exc.value)
+    msg = effort_command_to_msg(0.5, Q)
+    msg.header.frame_id = "base_link"             # another controller's: it does not say
+    assert effort_command_from_msg(msg)[2] is None
 
 
 def test_fault_message_fields():

@@ -92,6 +92,17 @@ def test_lockstep_equals_offline(lockstep_run):
     assert_states_equal(g.mon, off.traj, 1e-9)
 
 
+def test_the_detection_step_is_answered_twice_and_the_second_answer_applied(lockstep_run):
+    # two hops a step: the controller answered state 2.51 s before the supervisor's verdict
+    # on it (nominal control), the verdict reported the failure, the controller answered
+    # again knowing it -- and that is the answer the sim applied (the states equal offline's)
+    g, _ = lockstep_run
+    assert g.mon.answered_again == [(2.51, 1)]
+    assert "step 251: the verdict reports a new failure; answering again" in g.logs()
+    off = run_offline(load(CONFIG).updated({"scenario.t_final": 2.6}))
+    assert np.array_equal(g.mon.cmds[2.51], off.traj.tau_cmd[251])
+
+
 def test_late_joiner_learns_latched_fault(lockstep_run):
     g, _ = lockstep_run
     assert len(g.late) == 1 and g.late[0].hardware_id == "joint_5"

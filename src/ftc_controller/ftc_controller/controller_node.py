@@ -1,8 +1,12 @@
 """ftc_controller: nominal control, then the two-phase fault-tolerant controller.
 
-Answers every /joint_states sample with /ftc/effort_command stamped like the state.  In
-lockstep it first waits for the supervisor's verdict on that sample, so a failure detected
-at step k changes the command of step k in every run.  It learns of a failure only from the
+Answers every /joint_states sample with /ftc/effort_command stamped like the state, saying
+how many failures the answer accounts for.  In lockstep it answers at once, in parallel with
+the supervisor's verdict on the same sample (two hops a step: sim -> controller and
+supervisor -> sim); when the verdict on step k reports a failure the answer did not know,
+the step is taken back (ftc_core.rewind) and answered again knowing it, and the sim applies
+only that answer -- so a failure detected at step k changes the command of step k in every
+run, as offline.  It learns of a failure only from the
 supervisor (the verdict, the latched /ftc/fault, or /ftc_controller/replan), never from the
 sim.  The re-plan uses the state stamped ``detected_at``, so its outcome does not depend on
 which of those messages arrives first.
@@ -28,9 +32,11 @@ from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
 from ftc_core.detector import Detection
+from ftc_core.rewind import Rewindable
 from ftc_ros import qos
-from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg, joint_state_from_msg,
-                             step_of, summary_to_values, verdict_from_msg)
+from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg, faults_known_from_msg,
+                             joint_state_from_msg, step_of, summary_to_values,
+                             verdict_from_msg)
 from ftc_ros.node_kit import INF, FtcNode, RetryingCall, StepBuffer
 from ftc_ros.runtime import run, wall_timer
 
@@ -47,7 +53,8 @@ class ControllerNode(FtcNode):
     def __init__(self) -> None:
         super().__init__("ftc_controller")
         p = self.p
-        self.ctrl = build.controller(p, build.model_robot(p))
+        # lockstep: an answer may be taken back (a verdict reporting a new failure)
+        self.rew = Rewindable(build.controller(p, build.model_robot(p)))
         self.states: StepBuffer[tuple[float, np.ndarray, np.ndarray]] = StepBuffer()
         self.verdicts: StepBuffer[list[Detection]] = StepBuffer()   # step -> known faults
         self.answers: StepBuffer[JointState] = StepBuffer()
@@ -71,6 +78,10 @@ class ControllerNode(FtcNode):
         self.brake_client = self.create_client(SetBool, qos.SERVICE_BRAKES)
         wall_timer(self, WATCHDOG_S, self._watchdog)
         self.get_logger().info(f"ftc_controller: {p['sim.mode']}, phase-2 law {p['phase2.law']}")
+
+    @property
+    def ctrl(self):
+        return self.rew.obj
 
     @property
     def fault(self) -> Detection | None:
@@ -105,7 +116,7 @@ class ControllerNode(FtcNode):
                 else:
                     k = max(self.states)  # realtime: re-plan from where the arm is now
             t, q, v = self.states[k]
-            self.ctrl.on_fault(joint, t, q, v, mode)
+            self.rew.call("on_fault", joint, t, q, v, mode)
             self.handled += 1
             self._report_replan()
         return True
@@ -184,7 +195,23 @@ class ControllerNode(FtcNode):
         self.verdicts[k] = faults
         for d in faults:
             self._learn_fault(d)
+        if (self.lockstep and k in self.answers
+                and (faults_known_from_msg(self.answers[k]) or 0) < len(faults)):
+            self._answer_again(k)
         self._try_answer(k)
+
+    def _answer_again(self, k: int) -> None:
+        """The verdict on step k reports a failure the answer to k did not know: take the
+        step back and answer again (below) knowing it, as the offline runner would have."""
+        last = self.rew.last_call
+        if last is None or last[0] != "step" or step_of(last[1][0], self.h) != k:
+            # not the last step answered (the sim went on without the verdict:
+            # sim.wait_for_supervisor false): the failure is handled at the next state
+            return
+        self.rew.undo()
+        del self.answers[k]
+        self.get_logger().info(f"step {k}: the verdict reports a new failure; answering "
+                               "again knowing it")
 
     def _resynced(self) -> bool:
         """A controller that joined mid-run commands only once it knows the failure state."""
@@ -219,15 +246,15 @@ class ControllerNode(FtcNode):
     def _try_answer(self, k: int) -> None:
         if k in self.answers or k not in self.states or k in self.pending:
             return
-        if self.lockstep and k not in self.verdicts:
+        if self.lockstep and self.p["control.wait_for_verdict"] and k not in self.verdicts:
             return
         if not self._resynced():
             return
         if self.handled < len(self.faults):
             self._handle_faults(k)
         t, q, v = self.states[k]
-        tau = self.ctrl.step(t, q, v)
-        msg = effort_command_to_msg(t, tau, names=self.names)
+        tau = self.rew.call("step", t, q, v)
+        msg = effort_command_to_msg(t, tau, names=self.names, faults_known=self.handled)
         if self.ctrl.brakes_requested and not self.brakes_called:
             self._request_brakes(k, msg)
             return

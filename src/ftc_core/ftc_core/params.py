@@ -167,6 +167,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("supervisor.restore_window", "double", 30.0,
               "a kept failure state is restored only if the run's sim time resumed within "
               "this long of when it was last written (else it is another run) [s]", _positive),
+    ParamSpec("control.wait_for_verdict", "bool", False,
+              "lockstep: answer a state only after the supervisor's verdict on it (three "
+              "hops a step, sim -> supervisor -> controller -> sim); false: answer at once, "
+              "in parallel with the verdict, and again if it reports a new failure"),
     ParamSpec("control.resync_timeout", "double", 1.0,
               "realtime: a controller that joins mid-run waits this long (wall) for the "
               "supervisor's verdict before answering without failure information [s]",

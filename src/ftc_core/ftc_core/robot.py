@@ -132,6 +132,11 @@ class Robot:
             self._axis_col.append(k if a[k] == 1.0 and np.count_nonzero(a) == 1 else None)
         self._local_axes = arm.local_axes.copy()
 
+    def __deepcopy__(self, memo) -> "Robot":
+        # the model is immutable and the data buffer scratch: a deep copy of a controller
+        # (ftc_core.rewind) shares its Robot, as two users of one model would
+        return self
+
     def with_own_data(self) -> "Robot":
         """The same (immutable) model with a data buffer of its own: one model per role,
         one data per user (Pinocchio's model/data split)."""

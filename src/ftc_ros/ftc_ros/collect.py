@@ -31,7 +31,9 @@ class Collector:
         self.names = tuple(names) if names is not None else load_arm().joint_names
         self.states: dict[float, tuple] = {}
         self.truth: dict[float, tuple] = {}
-        self.cmds: dict[float, np.ndarray] = {}
+        self.cmds: dict[float, np.ndarray] = {}      # the last answer to each state
+        # (t, failures known) of each answer given again: a verdict reported a new failure
+        self.answered_again: list[tuple[float, int | None]] = []
         self.faults: list[Detection] = []
         self.diag: dict[str, dict[str, str]] = {}
         self.events: list[tuple[float, str]] = []
@@ -59,8 +61,12 @@ class Collector:
 
     def on_cmd(self, msg) -> None:
         c = self._parse(effort_command_from_msg, msg)
-        if c is not None:
-            self.cmds[round(c[0], 6)] = c[1]
+        if c is None:
+            return
+        key = round(c[0], 6)
+        if key in self.cmds and c[2] is not None and not np.array_equal(self.cmds[key], c[1]):
+            self.answered_again.append((key, c[2]))
+        self.cmds[key] = c[1]
 
     def on_fault(self, msg) -> None:
         f = self._parse(fault_from_msg, msg)

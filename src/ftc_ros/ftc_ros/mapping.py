@@ -118,18 +118,29 @@ def joint_state_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
     return time_from_msg(msg.header.stamp), q, v, e
 
 
-def effort_command_to_msg(t: float, tau: np.ndarray,
-                          names: Sequence[str] = JOINT_NAMES) -> JointState:
-    """The controller's answer to the state stamped t: names + effort only."""
+# header.frame_id of an effort command: "faults <n>", how many failures the answer accounts
+# for.  The two-hop lockstep answers a state before the supervisor's verdict on it; a verdict
+# that reports more failures than the answer knew makes the controller answer again, and the
+# sim and the supervisor use only an answer that knows every failure of the verdict.
+FAULTS_KNOWN = "faults "
+
+
+def effort_command_to_msg(t: float, tau: np.ndarray, names: Sequence[str] = JOINT_NAMES,
+                          faults_known: int | None = None) -> JointState:
+    """The controller's answer to the state stamped t: names + effort only (+ how many
+    failures it accounts for, in frame_id)."""
     msg = JointState()
     msg.header.stamp = time_to_msg(t)
+    if faults_known is not None:
+        msg.header.frame_id = f"{FAULTS_KNOWN}{int(faults_known)}"
     msg.name = list(names)
     msg.effort = [float(x) for x in tau]
     return msg
 
 
 def effort_command_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
-                            ) -> tuple[float, np.ndarray]:
+                            ) -> tuple[float, np.ndarray, int | None]:
+    """(t, tau, how many failures the answer accounts for -- None: it does not say)."""
     if not msg.name:
         raise MessageError("empty", "effort command has no joint names")
     order = _ordered(msg.name, names)
@@ -139,7 +150,23 @@ def effort_command_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
     for what, values in (("position", msg.position), ("velocity", msg.velocity)):
         if len(values):
             _field(values, order, what, n)
-    return time_from_msg(msg.header.stamp), _field(msg.effort, order, "effort", n)
+    return (time_from_msg(msg.header.stamp), _field(msg.effort, order, "effort", n),
+            faults_known_from_msg(msg))
+
+
+def faults_known_from_msg(msg: JointState) -> int | None:
+    """How many failures an effort command accounts for; None if it does not say (a
+    command from another controller: it is taken as it is)."""
+    f = msg.header.frame_id
+    if f.startswith(FAULTS_KNOWN):
+        try:
+            n = int(f[len(FAULTS_KNOWN):])
+        except ValueError:
+            raise MessageError("bad_command", f"unreadable effort command frame_id {f!r}") from None
+        if n < 0:
+            raise MessageError("bad_command", f"effort command frame_id {f!r}: negative count")
+        return n
+    return None
 
 
 def clamp_effort(tau: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, list[int]]:

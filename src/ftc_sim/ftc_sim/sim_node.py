@@ -5,7 +5,10 @@ Publishes /clock and /joint_states (effort = torque the actuators really applied
 
 sim.mode = lockstep: step k+1 is computed only when the controller has answered state k
 (command stamped k) and, with sim.wait_for_supervisor, the supervisor has given its verdict
-on state k.  The run is then deterministic and equals the offline ``ftc_scenario``.
+on state k and the answer knows every failure that verdict reports.  The controller and the
+supervisor answer state k in parallel (two hops a step); a verdict that reports a new
+failure makes the controller answer again, and that answer is the one applied.  The run is
+then deterministic and equals the offline ``ftc_scenario``.
 sim.mode = realtime: a wall timer at control.period; the last command is held; a command
 older than sim.command_timeout is lost and the brakes engage (the arm is held where it is,
 the industrial answer to a lost controller) until commands resume; late steps are counted.
@@ -65,8 +68,8 @@ class SimNode(FtcNode):
         self.applied_step: int | None = None
         self.last_report: tuple = ("waiting for the controller and the supervisor", None)
         self.finished = False
-        self.cmds: dict[int, np.ndarray] = {}
-        self.verdicts: set[int] = set()
+        self.cmds: dict[int, tuple[np.ndarray, int | None]] = {}   # tau, failures known
+        self.verdicts: dict[int, int] = {}                          # step -> failures
         self.last_cmd = np.zeros(self.robot.nv)
         self.last_cmd_wall = None
         self.late_steps = 0
@@ -174,12 +177,12 @@ class SimNode(FtcNode):
         got = self.stamped(partial(effort_command_from_msg, names=self.names), msg, "effort command")
         if got is None:
             return
-        k, (_, tau) = got
+        k, (_, tau, known) = got
         if self.lockstep:
             # lockstep: the command of the current step only (an older one is a re-send
             # of an answer already applied, a newer one cannot be the controller's answer)
             if k >= self.k and self.stamp_ok(k, self.k, 0, "command"):
-                self.cmds[k] = tau
+                self.cmds[k] = (tau, known)      # an answer again replaces the first
                 self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
                 self._try_step()
             return
@@ -192,20 +195,30 @@ class SimNode(FtcNode):
         got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
         if got is None:
             return
-        k = got[0]
+        k, (_, faults) = got
         if self.lockstep and k == self.k:
-            self.verdicts.add(k)
+            self.verdicts[k] = len(faults)
             self._try_step()
 
     def _try_step(self) -> None:
         # a stray publisher on an input: no step until it has gone (its samples are dropped,
         # and one that slipped in before the graph showed it must not be applied now)
-        while (self.started and not self.finished and self.k in self.cmds
-               and (not self.wait_sup or self.k in self.verdicts)
+        while (self.started and not self.finished and self._answered(self.k)
                and not self.guard.intruded()):
-            tau = self.cmds.pop(self.k)
-            self.verdicts.discard(self.k)
+            tau, _ = self.cmds.pop(self.k)
+            self.verdicts.pop(self.k, None)
             self._advance(tau, self.k)
+
+    def _answered(self, k: int) -> bool:
+        """Step k may go: a command for it and (wait_for_supervisor) the verdict on it, the
+        command knowing every failure the verdict reports (or not saying: another
+        controller's)."""
+        if k not in self.cmds:
+            return False
+        if not self.wait_sup:
+            return True
+        known = self.cmds[k][1]
+        return k in self.verdicts and (known is None or known >= self.verdicts[k])
 
     # ------------------------------------------------------------ lockstep
     def _missing_participants(self) -> list[str]:
@@ -253,7 +266,11 @@ class SimNode(FtcNode):
             missing = [n for n, ok in ((f"controller command ({self._controller_missing()})",
                                         self.k in self.cmds),
                                        ("supervisor verdict",
-                                        not self.wait_sup or self.k in self.verdicts)) if not ok]
+                                        not self.wait_sup or self.k in self.verdicts),
+                                       ("a controller answer that knows the verdict's "
+                                        f"{self.verdicts.get(self.k)} failure(s)",
+                                        self._answered(self.k) or self.k not in self.cmds
+                                        or self.k not in self.verdicts)) if not ok]
             self.diag.warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
                        "re-publishing the state")
             self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)

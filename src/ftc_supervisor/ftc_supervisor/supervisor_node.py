@@ -47,6 +47,7 @@ class SupervisorNode(FtcNode):
         # step -> t, q, v, braked, step of the command the sim held (from its frame_id)
         self.states: dict[int, tuple] = {}
         self.cmds: StepBuffer[np.ndarray] = StepBuffer()
+        self.cmd_known: StepBuffer[int | None] = StepBuffer()   # failures each accounts for
         self.next_k: int | None = None
         self.last_cmd = np.zeros(self.nv)
         self.newest_cmd: int | None = None
@@ -110,7 +111,7 @@ class SupervisorNode(FtcNode):
         got = self.stamped(partial(effort_command_from_msg, names=self.names), msg, "effort command")
         if got is None:
             return
-        j, (_, tau) = got
+        j, (_, tau, known) = got
         if self.next_k is None:
             return          # state k is judged with command k-1: none is needed before a state
         if j < self.next_k - 1 and j in self.cmds:
@@ -120,6 +121,7 @@ class SupervisorNode(FtcNode):
         if not self.stamp_ok(j, self.next_k - 1, HISTORY + 1, "command"):
             return
         self.cmds[j] = tau
+        self.cmd_known[j] = known
         self.last_cmd = tau
         self.newest_cmd = j if self.newest_cmd is None else max(self.newest_cmd, j)
         self._process()
@@ -183,6 +185,16 @@ class SupervisorNode(FtcNode):
             t, q, v, _, _ = self.states.pop(k)
             r = self.observer.update(t, q, v, self.cmds[held])
             return t, r, self.isolator.update(t, r, self.cmds[held], self.observer.noise_std)
+        if (self.lockstep and k > 0 and (k - 1) in self.cmds and self.observer.t is not None
+                and not self._final_answer(k - 1)):
+            # two-hop lockstep: the controller answers again when the verdict on k-1 told it
+            # of a failure; the sim applied that answer, which is on its way here
+            if len(self.states) < HISTORY:
+                return None
+            self.diag.warn("lost_command", f"no answer to step {k - 1} that knows the "
+                           f"{len(self.isolator.detections)} failure(s) of its verdict: "
+                           f"residual restarted at {k * self.h:.3f} s")
+            return self._restart_at(k)
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
             if not self.lockstep:
                 # realtime: the sim itself holds the last command it got
@@ -208,6 +220,12 @@ class SupervisorNode(FtcNode):
         r = self.observer.update(t, q, v, tau_prev)
         return t, r, self.isolator.update(t, r, tau_prev, self.observer.noise_std)
 
+    def _final_answer(self, j: int) -> bool:
+        """Command j knows every failure of the verdict on state j (judged last, so that is
+        every detection now), or does not say (another controller's)."""
+        known = self.cmd_known.get(j)
+        return known is None or known >= len(self.isolator.detections)
+
     def _process(self) -> None:
         while self.next_k is not None and self.next_k in self.states:
             k = self.next_k
@@ -229,6 +247,7 @@ class SupervisorNode(FtcNode):
                 self._request_replan()
             self.verdicts.prune(k)
             self.cmds.prune(k)
+            self.cmd_known.prune(k)
             self.next_k = k + 1
             if k % STATUS_EVERY == 0:
                 self._publish_status(stamp=time_to_msg(t), residual=r)
