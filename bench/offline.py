@@ -1,41 +1,75 @@
 """Offline runner speed: simulated seconds per wall second for the paper scenario (goal >= 100x).
 
-Also times the plant alone and the controller alone in the same run, so the ratio of where the
-time goes is measured side by side on this (noisy, 2-core) machine.
+Side by side in one run, for the plant's two integrators (``sim.integrator``): the full
+closed loop (plant, detector, controller), the plant alone replaying the same commands, and
+where the time goes; the dopri5 trajectory's distance to the 1 ms RK4 one.  Best of
+``--repeat`` runs each (the machine is noisy), alternating.
+
+Usage: python bench/offline.py [--repeat 3]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
 import numpy as np
 
+from ftc_core import build
 from ftc_core.params import load
 from ftc_core.plant import Plant
 from ftc_core.robot import Robot
 from ftc_core.scenario import run_offline
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+INTEGRATORS = {"rk4 1 ms": {"sim.integrator": "rk4"},
+               "dopri5 1e-9": {"sim.integrator": "dopri5", "sim.tolerance": 1e-9}}
+
+
+def plant_alone(p, taus) -> tuple[float, int]:
+    """Wall seconds of the bare plant loop under the recorded commands, and its model
+    evaluations."""
+    plant = Plant(Robot(), np.array(p["scenario.q0"]), dt=p["sim.dt"],
+                  faults=build.plant_faults(p), integrator=p["sim.integrator"],
+                  tolerance=p["sim.tolerance"])
+    w = time.perf_counter()
+    for tau in taus:
+        plant.step(tau, p["control.period"])
+    return time.perf_counter() - w, plant.evaluations
 
 
 def main() -> None:
-    p = load(CONFIG)
-    t_f = p["scenario.t_final"]
-    w0 = time.perf_counter()
-    out = run_offline(p)
-    wall = time.perf_counter() - w0
-    # the plant alone over the same 35 s with the recorded commands
-    r = Robot()
-    plant = Plant(r, np.array(p["scenario.q0"]), dt=p["sim.dt"])
-    w1 = time.perf_counter()
-    for tau in out.traj.tau_cmd[:-1]:
-        plant.step(tau, p["control.period"])
-    plant_wall = time.perf_counter() - w1
-    print(f"full offline run : {wall:7.2f} s wall for {t_f:.0f} s simulated -> {t_f / wall:6.1f}x real time")
-    print(f"plant alone      : {plant_wall:7.2f} s wall -> {t_f / plant_wall:6.1f}x real time")
-    print(f"controller+detector share of the run: {(wall - plant_wall) / wall:5.1%}")
-    print(f"goal 100x: {'met' if t_f / wall >= 100 else 'NOT met'} (ratio {t_f / wall / 100:.2f} of goal)")
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    base = load(CONFIG)
+    t_f = base["scenario.t_final"]
+    full = {k: [] for k in INTEGRATORS}
+    alone = {k: [] for k in INTEGRATORS}
+    evals, outs = {}, {}
+    for _ in range(args.repeat):
+        for name, over in INTEGRATORS.items():
+            p = base.updated(over)
+            w = time.perf_counter()
+            outs[name] = run_offline(p)
+            full[name].append(time.perf_counter() - w)
+            wall, evals[name] = plant_alone(p, outs[name].traj.tau_cmd[:-1])
+            alone[name].append(wall)
+    ref = outs["rk4 1 ms"].traj
+    for name in INTEGRATORS:
+        f, a = min(full[name]), min(alone[name])
+        d = np.max(np.abs(outs[name].traj.q - ref.q))
+        print(f"{name:12}: full run {f:5.2f} s -> {t_f / f:5.1f}x real time; plant alone "
+              f"{a:5.2f} s -> {t_f / a:5.1f}x ({evals[name]} model evaluations); controller + "
+              f"detector {(f - a) / f:4.0%} of the run; max |q - q_rk4 1 ms| {d:.1e} rad")
+    r, d5 = "rk4 1 ms", "dopri5 1e-9"
+    print(f"dopri5 vs rk4: full run {min(full[r]) / min(full[d5]):.2f}x faster, plant alone "
+          f"{min(alone[r]) / min(alone[d5]):.2f}x; closed loop (dopri5) vs the bare rk4 plant "
+          f"loop: {min(alone[r]) / min(full[d5]):.2f} (goal > 1)")
+    best = t_f / min(min(v) for v in full.values())
+    print(f"goal 100x: {'met' if best >= 100 else 'NOT met'} (best {best:.1f}x, "
+          f"{best / 100:.2f} of the goal)")
 
 
 if __name__ == "__main__":

@@ -95,3 +95,58 @@ def test_tool_mass_changes_dynamics_and_armature_option():
     arm = Robot(RobotConfig(armature=True)).mass_matrix(q)
     assert np.allclose(np.diag(arm - base), P.reflected_armature(), atol=1e-12)
     assert P.reflected_armature()[4] == pytest.approx(0.17, rel=0.03)  # errata figure
+
+
+# ---------------------------------------------------------------- the plant's integrators
+def _hold_run(integrator: str, fault_time: float, dt: float = 1e-3, steps: int = 120,
+              tol: float = 1e-9):
+    """The PUMA under a fixed torque profile (gravity held, a push on joints 1 and 5),
+    joint 5 failing free-swinging at ``fault_time``; (q, qdot) every 10 ms."""
+    from ftc_core.plant import Fault
+    r = Robot()
+    q0 = np.array([0.1, -0.4, 0.3, 0.2, 0.5, 0.1])
+    plant = Plant(r, q0, dt=dt, faults=[Fault(4, fault_time, "free_swinging")],
+                  integrator=integrator, tolerance=tol)
+    tau0 = r.gravity(q0)
+    out = []
+    for k in range(steps):
+        tau = tau0 + np.array([0.5, 0, 0, 0, 0.02, 0]) * math.sin(0.3 * k)
+        plant.step(tau, 0.01)
+        out.append(np.concatenate((plant.q, plant.v)))
+    return np.array(out), plant
+
+
+def _close(got, ref):
+    # the free link swings up to 11 rad/s: positions to 1e-8 rad, velocities to 5e-8 rad/s
+    assert np.max(np.abs(got[:, :6] - ref[:, :6])) < 1e-8
+    assert np.max(np.abs(got[:, 6:] - ref[:, 6:])) < 5e-8
+
+
+def test_dopri5_matches_fine_rk4_and_takes_one_step_per_period_when_smooth():
+    ref, _ = _hold_run("rk4", 0.5, dt=2.5e-4)
+    got, plant = _hold_run("dopri5", 0.5)
+    _close(got, ref)
+    # smooth held-torque dynamics: one Dormand-Prince step (7 evaluations) per 10 ms
+    assert plant.evaluations <= 8 * 120
+
+
+def test_dopri5_cuts_the_interval_at_a_fault_onset():
+    # the failure at 0.505 s, inside a control period: integrated up to it with the
+    # actuator's torque, then without (rk4 at 0.5 ms lands on 0.505 exactly)
+    ref, _ = _hold_run("rk4", 0.505, dt=5e-4)
+    got, _ = _hold_run("dopri5", 0.505)
+    _close(got, ref)
+    late, _ = _hold_run("dopri5", 0.51)      # the onset a period later: measurably different
+    assert np.max(np.abs(late - ref)) > 1e-5
+
+
+def test_integrator_parameters_are_checked():
+    from ftc_core.params import ParameterError, load
+    import os
+    cfg = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+    with pytest.raises(ParameterError):
+        load(cfg).updated({"sim.integrator": "euler"})
+    # dopri5 has no fixed step: sim.dt need not divide the control period
+    assert load(cfg).updated({"sim.integrator": "dopri5", "sim.dt": 0.003})["sim.dt"] == 0.003
+    with pytest.raises(ValueError):
+        Plant(Robot(), np.zeros(6), integrator="euler")

@@ -27,6 +27,16 @@ def test_paper_scenario_predictive_converges(paper_run):
     assert r["converged"] is True
 
 
+def test_the_two_plant_integrators_give_the_same_run(paper_run, paper_params):
+    # dopri5 (error-controlled, 7 model evaluations a period) against RK4 at 1 ms (40):
+    # measured 3.9e-9 rad apart over the 35 s, the same landing (issue: within 1e-6)
+    other = "rk4" if paper_params["sim.integrator"] == "dopri5" else "dopri5"
+    alt = run_offline(paper_params.updated({"sim.integrator": other}))
+    assert np.max(np.abs(alt.traj.q - paper_run.traj.q)) < 1e-7
+    assert alt.result["phase2"]["landed_at"] == paper_run.result["phase2"]["landed_at"]
+    assert alt.result["converged"] is paper_run.result["converged"] is True
+
+
 def test_paper_law_runs_and_reports_nonconvergence(paper_params):
     out = run_offline(paper_params.updated({"phase2.law": "paper"}))
     r = out.result

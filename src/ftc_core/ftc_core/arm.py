@@ -79,12 +79,14 @@ class SimulatedArm:
     """The plant a controller commands: ``measure()``, then ``step(tau)``."""
 
     def __init__(self, robot: Robot, q0: np.ndarray, dt: float, period: float,
-                 faults: list[Fault] | None = None, sensor: SensorModel | None = None) -> None:
+                 faults: list[Fault] | None = None, sensor: SensorModel | None = None,
+                 integrator: str = "rk4", tolerance: float = 1e-9) -> None:
         if period <= 0:
             raise ValueError("control.period must be > 0")
         self.robot = robot
         self.period = period
-        self.plant = Plant(robot, q0, dt=dt, faults=faults)
+        self.plant = Plant(robot, q0, dt=dt, faults=faults, integrator=integrator,
+                           tolerance=tolerance)
         self.sensor = sensor or SensorModel()
         self.k = 0
         self._measured: Measurement | None = None

@@ -149,4 +149,5 @@ def simulated_arm(p: Params, robot: Robot | None = None) -> SimulatedArm:
     """The plant, its faults and its sensors, as the sim node and the offline runner use it."""
     return SimulatedArm(robot or plant_robot(p), np.array(p["scenario.q0"]),
                         dt=p["sim.dt"], period=p["control.period"], faults=plant_faults(p),
-                        sensor=sensor_model(p))
+                        sensor=sensor_model(p), integrator=p["sim.integrator"],
+                        tolerance=p["sim.tolerance"])

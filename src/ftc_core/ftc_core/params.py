@@ -121,7 +121,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "gain of the controller's disturbance observer (a momentum observer on its "
               "model whose estimate of what the model leaves out is taken off in the PFL; "
               "0: off) [1/s]", _nonneg),
-    ParamSpec("sim.dt", "double", 0.001, "plant RK4 step [s]", _positive),
+    ParamSpec("sim.integrator", "string", "dopri5",
+              "the plant's integrator: dopri5 (Dormand-Prince 5(4), error-controlled to "
+              "sim.tolerance, cut at command changes and fault onsets) or rk4 (fixed step "
+              "sim.dt)", _one_of(("rk4", "dopri5"))),
+    ParamSpec("sim.dt", "double", 0.001, "plant RK4 step (sim.integrator rk4) [s]", _positive),
+    ParamSpec("sim.tolerance", "double", 1e-9,
+              "sim.integrator dopri5: relative and absolute error per step on (q, qdot)",
+              _positive),
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),
     ParamSpec("sim.wait_for_supervisor", "bool", True,
@@ -334,7 +341,7 @@ def check_consistency(p: dict[str, Any]) -> None:
             raise ParameterError(name, f"must be in [0, {n}] ({p['robot.urdf']} has {n} "
                                  f"joints), got {p[name]}")
     ratio = p["control.period"] / p["sim.dt"]
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+    if p["sim.integrator"] == "rk4" and (abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1):
         raise ParameterError("sim.dt", "control.period must be a whole multiple of sim.dt")
     if p["fault.second_joint"] and p["fault.second_joint"] == p["fault.joint"]:
         raise ParameterError("fault.second_joint", "must differ from fault.joint")

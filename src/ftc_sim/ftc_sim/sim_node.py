@@ -130,13 +130,15 @@ class SimNode(FtcNode):
     # -------------------------------------------------------------- helpers
     def _publish_state(self) -> None:
         m = self.arm.measure()        # a re-offer publishes the same reading again
+        # the state first: the controller and the supervisor wait for it (lockstep's critical
+        # path); /clock and the ground truth are for observers and ROS time
+        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
+                                                  braked=self.braked_step,
+                                                  command_step=self.applied_step))
         self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
         if self.pub_truth is not None:
             self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort,
                                                       names=self.names))
-        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
-                                                  braked=self.braked_step,
-                                                  command_step=self.applied_step))
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
