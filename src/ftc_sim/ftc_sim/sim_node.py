@@ -130,15 +130,17 @@ class SimNode(FtcNode):
     # -------------------------------------------------------------- helpers
     def _publish_state(self) -> None:
         m = self.arm.measure()        # a re-offer publishes the same reading again
-        # the state first: the controller and the supervisor wait for it (lockstep's critical
-        # path); /clock and the ground truth are for observers and ROS time
-        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
-                                                  braked=self.braked_step,
-                                                  command_step=self.applied_step))
-        self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
+        # the ground truth before the state: an observer that stops at the last state (a
+        # report judged on the true state at t_f) has the truth of it too
         if self.pub_truth is not None:
             self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort,
                                                       names=self.names))
+        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
+                                                  braked=self.braked_step,
+                                                  command_step=self.applied_step))
+        # /clock after it: the controller and the supervisor wait for the state (lockstep's
+        # critical path), /clock is ROS time for the nodes and observers
+        self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
