@@ -230,6 +230,8 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
     ap.add_argument("--only-record", action="store_true", help="only the ftc_record cost")
+    ap.add_argument("--pairs", type=int, default=5,
+                    help="--only-record / --only-viz: alternating pairs (the median is printed)")
     ap.add_argument("--only-hops", type=int, default=0, metavar="N",
                     help="only the lockstep protocol (three hops vs two) against the "
                     "three-process ring, N alternating rounds")
@@ -290,15 +292,15 @@ def main() -> None:
         os.environ["FTC_QOS_EVENTS"] = "0"
         if args.only_record:
             what, cpu = "ftc_record", REC_CPU
-            costs = paired_costs(5, lambda: lockstep(tmp, args.steps, False, node_kind),
+            costs = paired_costs(args.pairs, lambda: lockstep(tmp, args.steps, False, node_kind),
                                  lambda: lockstep(tmp, args.steps, True, node_kind),
                                  node_kind, "ftc_record")
         else:
             what, cpu = "ftc_viz", VIZ_CPU
-            costs = paired_costs(5, lambda: lockstep(tmp, args.steps, False, node_kind),
+            costs = paired_costs(args.pairs, lambda: lockstep(tmp, args.steps, False, node_kind),
                                  lambda: lockstep_with_viz(tmp, args.steps, node_kind),
                                  node_kind, "ftc_viz + a Foxglove client")
-        print(f"{what} cost, median of 5 pairs: {np.median(costs):.1f}% (goal <= 5%); "
+        print(f"{what} cost, median of {args.pairs} pairs: {np.median(costs):.1f}% (goal <= 5%); "
               f"{what} itself used {np.median(cpu) * 100:.1f}% of one core (median)")
         return
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
