@@ -268,3 +268,29 @@ def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path, 
     assert np.max(np.abs(v - off.traj.v)) <= 1e-9
     assert [(d.joint, d.time) for d in g.mon.faults] == [
         (d.joint, d.time) for d in [off.detection]]
+
+
+def test_a_replan_call_that_overtakes_the_failure_is_told_to_retry():
+    """The supervisor calls /ftc_controller/replan right after publishing /ftc/fault; the
+    call can reach the controller first (CI: the re-plan reported failed, "no actuator
+    failure has been reported").  It is answered "pending" -- the supervisor's retry rule --
+    and succeeds once the failure is known."""
+    import rclpy
+    from std_srvs.srv import Trigger
+    from ftc_controller import controller_node
+    from ftc_core.detector import Detection
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_controller", "--ros-args", "--params-file", CONFIG],
+               domain_id=fresh_domain_id())
+    try:
+        node = controller_node.ControllerNode()
+        res = node._on_replan(Trigger.Request(), Trigger.Response())
+        assert not res.success and res.message.startswith("pending")
+        q = np.array(load(CONFIG)["scenario.q0"])
+        node.states[251] = (2.51, q, np.zeros(6))
+        node._learn_fault(Detection(4, 2.51, mode="free_swinging"))
+        res = node._on_replan(Trigger.Request(), Trigger.Response())
+        assert res.success, res.message
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

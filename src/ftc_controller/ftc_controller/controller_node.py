@@ -141,8 +141,12 @@ class ControllerNode(FtcNode):
 
     def _on_replan(self, request, response):
         if self.fault is None:
+            # the supervisor calls right after publishing /ftc/fault, but the call can
+            # overtake the sample (a resent datagram): "pending" makes it retry (seen once in
+            # a CI run: the re-plan reported failed with the failure on its way)
             response.success = False
-            response.message = "no actuator failure has been reported"
+            response.message = ("pending: no actuator failure has been reported to this "
+                                "controller yet (/ftc/fault, the verdict); retry")
             return response
         if not self._handle_faults():
             response.success = False
