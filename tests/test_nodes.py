@@ -246,11 +246,20 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
 
 @pytest.mark.parametrize("over", [
     {"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5, "sim.noise_seed": 7},
-    {"sim.quantization": 2 * np.pi / 2**18}], ids=["noise", "quantized"])
+    {"sim.quantization": 2 * np.pi / 2**18},
+    # the campaign's hardest plant and model at once: friction on the free joint (its
+    # threshold above the Coulomb torque, as the campaign sets it), masses off by up to
+    # 20 %, COMs off by up to 1 cm, encoder-class noise
+    {"sim.noise_position": 1e-5, "sim.noise_velocity": 1e-4, "sim.noise_seed": 11,
+     "robot.viscous": [0, 0, 0, 0, 5e-5, 0], "robot.coulomb": [0, 0, 0, 0, 0.01, 0],
+     "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.03, 1e-3],
+     "model.mass_scale": [1.2, 0.85, 1.1, 0.9, 1.15, 0.8], "model.com_error": 0.01,
+     "model.com_error_seed": 3}], ids=["noise", "quantized", "friction+model error"])
 def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path, over):
-    """One simulated arm for both runners: the sim node reads sim.noise_* and
-    sim.quantization as ftc_scenario does, so the noisy (or quantized and differenced)
-    measurements, the true state and the detection agree to 1e-9."""
+    """One simulated arm for both runners: the sim node reads sim.noise_*, sim.quantization,
+    the plant's friction and the model's errors as ftc_scenario does, so the noisy (or
+    quantized and differenced) measurements, the true state and the detection agree to
+    1e-9."""
     over = {"scenario.t_final": 6.0, **over}
     g, codes = _run(tmp_path, over)
     assert codes == {"ftc_sim": 0, "ftc_supervisor": 0, "ftc_controller": 0}
