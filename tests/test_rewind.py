@@ -80,3 +80,7 @@ def test_undo_replays_every_call_since_the_checkpoint_but_the_last():
     assert float(rew.call("add", np.array([10.0]))[0]) == 16.0
     with pytest.raises(ValueError):
         Rewindable(Counter(), checkpoint_every=0)
+    plain = Rewindable(Counter(), checkpoint_every=None)    # records nothing: no undo
+    assert plain.call("add", 2) == 2 and plain.last_call is None
+    with pytest.raises(RuntimeError):
+        plain.undo()

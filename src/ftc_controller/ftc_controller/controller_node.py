@@ -53,8 +53,11 @@ class ControllerNode(FtcNode):
     def __init__(self) -> None:
         super().__init__("ftc_controller")
         p = self.p
-        # lockstep: an answer may be taken back (a verdict reporting a new failure)
-        self.rew = Rewindable(build.controller(p, build.model_robot(p)))
+        # two-hop lockstep: an answer may be taken back (a verdict reporting a new failure);
+        # otherwise nothing is recorded (no checkpoint copies on the realtime step)
+        two_hop = self.lockstep and not p["control.wait_for_verdict"]
+        self.rew = Rewindable(build.controller(p, build.model_robot(p)),
+                              checkpoint_every=50 if two_hop else None)
         self.states: StepBuffer[tuple[float, np.ndarray, np.ndarray]] = StepBuffer()
         self.verdicts: StepBuffer[list[Detection]] = StepBuffer()   # step -> known faults
         self.answers: StepBuffer[JointState] = StepBuffer()

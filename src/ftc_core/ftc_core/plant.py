@@ -127,7 +127,6 @@ class Plant:
                                       self.q, self.v, h)
             self.t += h
 
-
     def _prepare(self, tau_cmd: np.ndarray) -> tuple[np.ndarray, list[int]]:
         tau = self.actuator_output(tau_cmd, self.t)
         locked = self.locked_joints(self.t)
@@ -145,7 +144,7 @@ class Plant:
         f = lambda y: np.concatenate((y[n:], self._accel(y[:n], y[n:], tau, locked)))  # noqa: E731
         y = np.concatenate((self.q, self.v))
         span = t_stop - self.t
-        h = span if self._h is None else min(self._h, span)
+        h = self._h or span
         k1 = f(y)
         done = 0.0
         tol = self.tolerance

@@ -10,7 +10,8 @@ Replaying the same inputs through deterministic code gives the same state, bit f
 A deep copy of a controller costs 0.2-0.8 ms (paper scenario), four control steps of work,
 so a checkpoint is taken every ``checkpoint_every`` calls, not every step: the bookkeeping
 costs ~2 % of a step, and taking a step back replays at most that many calls (once per
-failure).
+failure).  ``checkpoint_every=None`` records nothing (a realtime controller, which never
+takes a step back, pays no copy).
 """
 
 from __future__ import annotations
@@ -34,12 +35,12 @@ class Rewindable(Generic[T]):
     last one back.  ``obj`` must be deterministic and deep-copyable (a Robot is shared by
     the copies: it is the model, its data buffer is scratch)."""
 
-    def __init__(self, obj: T, checkpoint_every: int = 50) -> None:
-        if checkpoint_every < 1:
-            raise ValueError("checkpoint_every must be >= 1")
+    def __init__(self, obj: T, checkpoint_every: int | None = 50) -> None:
+        if checkpoint_every is not None and checkpoint_every < 1:
+            raise ValueError("checkpoint_every must be >= 1 (or None: no undo)")
         self.every = checkpoint_every
         self._obj = obj
-        self._checkpoint = copy.deepcopy(obj)
+        self._checkpoint = copy.deepcopy(obj) if checkpoint_every is not None else None
         self._calls: list[tuple[str, tuple]] = []
 
     @property
@@ -47,6 +48,8 @@ class Rewindable(Generic[T]):
         return self._obj
 
     def call(self, method: str, *args: Any) -> Any:
+        if self.every is None:
+            return getattr(self._obj, method)(*args)
         if len(self._calls) >= self.every:
             self._checkpoint = copy.deepcopy(self._obj)
             self._calls.clear()
