@@ -84,7 +84,8 @@ def controller_config(p: Params) -> ControllerConfig:
         settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]
                    if p["phase2.settle_time"] > 0 else None),
         deadline=p["scenario.t_final"] if p["phase2.settle_time"] > 0 else None,
-        identify=p["phase2.identify"], velocity_std=sensor_model(p).noise_std()[1],
+        identify=p["phase2.identify"], hold_replan=p["phase2.hold_replan"],
+        velocity_std=sensor_model(p).noise_std()[1],
         disturbance_gain=p["control.disturbance_gain"])
 
 

@@ -18,10 +18,11 @@ from .detector import MomentumObserver
 from .estimator import EstimatorConfig, JointStateEstimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
+from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
-                     plan_final_configuration)
-from .robot import Robot
+                     plan_final_configuration, plan_held_configuration)
+from .robot import Robot, wrap_angle
 
 
 class Phase(enum.Enum):
@@ -71,6 +72,7 @@ class ControllerConfig:
     settle_at: float | None = None    # predictive law: from then on only brake (None: never)
     deadline: float | None = None     # the task's end t_f: no excursion that ends after it
     identify: bool = True             # predictive law: identify the coupling on line
+    hold_replan: bool = True          # predictive law: re-plan around a link friction holds
     disturbance_gain: float = 0.0     # the disturbance observer's gain [1/s] (0: off)
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
 
@@ -114,6 +116,7 @@ class ControllerSummary:
     phase2_start_speed: float | None = None   # |qdot_B| at phase 2's first decision [rad/s]
     identified: Coupling | None = None        # the coupling identified on line, once it is
     identified_beta: float | None = None      # ... and the free joint's viscous decay [1/s]
+    held_replans: int = 0            # q^d re-planned around a link friction holds (phase2.held)
 
     @property
     def active(self) -> np.ndarray:
@@ -215,6 +218,12 @@ class FaultTolerantController:
                     if cfg.disturbance_gain > 0 else None)
         self._disturbance: np.ndarray | None = None
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
+        # a free link that friction holds (phase2/held.py): watched while the driver moves;
+        # once found held, q^d is re-planned around it and the arm transfers there
+        self.watch: HoldWatch | None = None
+        self.held_replans = 0
+        self.held_note = ""
+        self._transfer: QuinticProfile | None = None
 
     # ------------------------------------------------------------- the state
     @property
@@ -244,10 +253,12 @@ class FaultTolerantController:
             q_desired=None if self.q_desired is None else self.q_desired.copy(),
             t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
             landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events),
-            note=self.law.note if self.law is not None else "",
+            note="; ".join(x for x in (self.law.note if self.law is not None else "",
+                                       self.held_note) if x),
             phase2_start_speed=self.phase2_start_speed,
             identified=idf.coupling() if idf is not None and idf.identified else None,
-            identified_beta=idf.beta if idf is not None and idf.identified else None)
+            identified_beta=idf.beta if idf is not None and idf.identified else None,
+            held_replans=self.held_replans)
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
@@ -298,6 +309,8 @@ class FaultTolerantController:
             if self.cfg.identify:
                 self.identifier = CouplingIdentifier(coupling, self.cfg.period,
                                                      self.cfg.velocity_std)
+            if self.cfg.hold_replan:
+                self.watch = HoldWatch(self.cfg.velocity_std)
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
         self._enter(t, Phase.PHASE1)
@@ -353,6 +366,8 @@ class FaultTolerantController:
 
     def _phase2_step(self, t, q, v):
         B = self.failed
+        if self._transfer is not None and t < self._transfer.t1 - 1e-9:
+            return self._transfer_step(t, q, v)
         at_rest = self._driving_ref(t) == (0.0, 0.0)
         qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
         self._history.append((t, qB, wB, at_rest))
@@ -365,25 +380,51 @@ class FaultTolerantController:
                 self.identifier.tuning.rigid_velocity
             self.identifier.add(float(v[self.nz]), self._driving_ref(t)[1], float(qm[B]),
                                 float(vm[B]), rigid)
+        if self.watch is not None and not at_rest:
+            a = np.zeros(self.n)
+            a[self.nz] = (self._driving_ref(t + self.cfg.period)[1]
+                          - self._driving_ref(t)[1]) / self.cfg.period
+            self.watch.driven_sample(float(v[B]), lambda: torque_demand(self.robot, q, v, a, B))
         if len(self._history) > 200:
             del self._history[:100]
         if not self.segments or t >= self.segments[-1].t1 - 1e-9:
             last = self.segments[-1] if self.segments else None
-            if last is not None and last.v_max > 0 and self.cfg.observe > 0:
+            self._transfer = None
+            if last is not None and (last.v_max > 0 or last.kind == "transfer") \
+                    and self.cfg.observe > 0:
                 # the driver just stopped: watch the free link a moment before deciding
                 self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
+                return self._hold_driving(t, q, v)
+            if self.held_replans:
+                if self._held_decide(t, q, v):
+                    return self._transfer_step(t, q, v)
                 return self._hold_driving(t, q, v)
             qB, wB = self._estimate_free_state(t, qB, wB)
             if self.phase2_start_speed is None:
                 self.phase2_start_speed = abs(wB)
+            # held: judged on the sample itself (a fit over a coast that stopped within
+            # milliseconds still slopes: -0.057 rad/s for a link at rest)
+            if self.watch is not None and self.watch.held_after(float(v[B])) and \
+                    self._start_held(t, q, qB):
+                return self._transfer_step(t, q, v)
             idf = self.identifier
             if idf is not None and idf.identified:
                 c = idf.coupling()
                 self.law.predict.use_identified(c, idf.beta)
                 self.law.set_coupling(c)
             self.segments = self.law.decide(t, qB, wB)
+            drive = [s for s in self.segments if s.v_max > 0]
+            if not drive and self._probe_wanted(t, q, v, qB):
+                # at rest far from the target and the law would leave it there: a link that
+                # friction holds shows itself in one cycle (seen: a campaign draw that sat
+                # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
+                self.segments = drive = [Phase2Segment(
+                    t, self.cfg.phase2.T, HELD.probe_fraction * self.cfg.phase2.v_max, "probe")]
+            if drive and self.watch is not None:
+                self.watch.cycle_started(self.law.predict(
+                    qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
             kinds = {s.kind for s in self.segments}
-            if kinds & {"landing", "cycle", "braking"}:
+            if kinds & {"landing", "cycle", "braking", "probe"}:
                 self.cycles += 1
             if self.law.landed:
                 if self.landed_at is None:
@@ -393,6 +434,90 @@ class FaultTolerantController:
                 kinds = "/".join(s.kind for s in self.segments)
                 self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
         return self._hold_driving(t, q, v)
+
+    # ---------------------------------------------------------- a held link
+    def _start_held(self, t: float, q: np.ndarray, qB: float) -> bool:
+        """The free link is held by friction at qB: re-plan q^d around it (q_B^d = qB,
+        g_B(q^d) = 0) and start a transfer slow enough for it to stay held.  False (with
+        the reason in the note) when there is no such plan or no time for it."""
+        B, tn = self.failed, HELD
+        names = self.robot.joint_names
+        q_now = np.array(q, dtype=float)
+        q_now[B] = qB
+        where = (f"{names[B]} held by friction at {qB:.4f} rad (withstood "
+                 f"{self.watch.withstood:.3g} N m)")
+        try:
+            plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now)
+        except PlanningError as exc:
+            self.held_note = f"{where}: no re-plan around it ({exc})"
+            return False
+        allowed = tn.demand_fraction * self.watch.withstood
+        tr = transfer_duration(self.robot, q_now, plan.q_desired, B, allowed)
+        if tr is None:
+            self.held_note = (f"{where}: the straight transfer to its re-plan puts "
+                              f"more gravity torque on it than {allowed:.3g} N m")
+            return False
+        if self.cfg.deadline is not None and t + tr.duration + tn.end_margin > self.cfg.deadline:
+            self.held_note = (f"{where}: its re-plan's transfer ({tr.duration:.1f} s) would "
+                              f"not end before t_f")
+            return False
+        act = self.active
+        self.q_desired = plan.q_desired.copy()
+        self.law.qB_d = float(qB)
+        self.law.landed = False
+        self._transfer = QuinticProfile(q_now[act].copy(), np.zeros(len(act)), np.zeros(len(act)),
+                                        plan.q_desired[act].copy(), t, t + tr.duration)
+        self.segments = [Phase2Segment(t, tr.duration, 0.0, "transfer")]
+        self.held_replans += 1
+        self.held_note = (f"{where}: q^d re-planned around it (g_B = 0 in place of h = 0), "
+                          f"{tr.duration:.1f} s transfer at <= {allowed:.2g} N m on it "
+                          f"(re-plan {self.held_replans})")
+        self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (transfer)")
+        return True
+
+    def _held_decide(self, t: float, q: np.ndarray, v: np.ndarray) -> bool:
+        """A decision once re-planned around a held link: landed where it is held, or a
+        new re-plan if it crept away (True: a transfer started), or hold."""
+        B, cfg = self.failed, self.cfg.phase2
+        tn = self.law.tuning
+        err = abs(float(wrap_angle(q[B] - self.q_desired[B])))
+        band = tn.release_tol_q if self.phase is Phase.LANDED else 1.0
+        rest = self.watch.rest
+        if err < band * cfg.tol_q and abs(v[B]) < rest:
+            self.segments = [Phase2Segment(t, cfg.T, 0.0, "hold")]
+            self.law.landed = True
+            if self.landed_at is None:
+                self.landed_at = t
+            self._enter(t, Phase.LANDED)
+            return False
+        self.law.landed = False
+        if abs(v[B]) < rest and self.held_replans < HELD.max_replans and \
+                self._start_held(t, q, float(q[B])):
+            return True
+        self.segments = [Phase2Segment(t, cfg.T, 0.0, "hold")]
+        self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (hold)")
+        return False
+
+    def _probe_wanted(self, t: float, q: np.ndarray, v: np.ndarray, qB: float) -> bool:
+        if self.watch is None or self.law.landed or abs(v[self.failed]) >= self.watch.rest:
+            return False
+        tn, law = self.law.tuning, self.law
+        # a probe of a free link is an excursion: none where the law starts none -- near
+        # the target, or too late to come back round before the settle time (a free link at
+        # rest there must stay at rest)
+        if abs(float(wrap_angle(qB - law.qB_d))) < tn.no_excursion_tol_q * law.cfg.tol_q:
+            return False
+        if self.cfg.settle_at is not None and (law.w_app <= 0 or
+                                               t + 2 * np.pi / law.w_app > self.cfg.settle_at):
+            return False
+        end = t + self.cfg.phase2.T + HELD.min_duration + HELD.end_margin
+        return self.cfg.deadline is None or end <= self.cfg.deadline
+
+    def _transfer_step(self, t, q, v):
+        tr, h = self._transfer, self.cfg.period
+        q_r, v_r, _ = tr.sample(t)
+        return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r,
+                               tr.mean_accel(t, h), self._disturbance)
 
     def _momentum_state(self, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
         """(q_B, qdot_B) the free link will have once the actuated joints have settled at

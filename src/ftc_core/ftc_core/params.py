@@ -164,6 +164,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "joint's viscous decay from the measured motion by least squares on the "
               "passive row, instead of trusting the model's (false: the model's, with a "
               "learnt gain)"),
+    ParamSpec("phase2.hold_replan", "bool", True,
+              "predictive law: a free link that friction holds (at rest after a cycle predicted "
+              "to leave it moving) is not walked: q^d is re-planned with q_B where it is and "
+              "no gravity torque on it, and the arm moves there slowly enough for the link to "
+              "stay held"),
     ParamSpec("phase2.settle_time", "double", 6.0,
               "predictive law: this long before scenario.t_final a run not landed stops trying"
               " and only brakes the free link, so it never ends spinning (0: never) [s]",

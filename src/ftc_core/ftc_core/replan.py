@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 
 from .robot import Robot
 
@@ -104,24 +105,47 @@ class Plan:
     candidates: int                # distinct solutions found inside the limits
 
 
-def _residual(robot: Robot, q: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...]):
-    axes = robot.joint_axes(q)
-    r_h = np.concatenate([axes[j, :2] for j in joints]) if joints else np.zeros(0)
-    J_h = (np.vstack([_axis_jacobian(axes, j)[:2] for j in joints])
-           if joints else np.zeros((0, robot.nv)))
+def _vertical(robot: Robot, joints: tuple[int, ...]):
+    """h(q) = 0 (eq. 11) for each of ``joints``: the constraint of :func:`_solve_from`."""
+    def cons(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not joints:
+            return np.zeros(0), np.zeros((0, robot.nv))
+        axes = robot.joint_axes(q)
+        return (np.concatenate([axes[j, :2] for j in joints]),
+                np.vstack([_axis_jacobian(axes, j)[:2] for j in joints]))
+    return cons
+
+
+def _balanced(robot: Robot, joint: int, scale: float):
+    """g_joint(q) = 0: no gravity torque on the joint (divided by ``scale``, its size)."""
+    def cons(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = robot.gravity(q)[joint]
+        dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q)[joint]
+        return np.array([g / scale]), dg[None, :] / scale
+    return cons
+
+
+def _residual(robot: Robot, q: np.ndarray, p_d: np.ndarray, cons, pinned: tuple[int, ...] = ()):
+    """The constraint, p - p^d and their Jacobians; a pinned joint's columns are zero (it
+    keeps its value)."""
+    r_h, J_h = cons(q)
     r_p = robot.fk(q) - p_d
     J_p = robot.tcp_jacobian(q)
+    if pinned:
+        J_h = J_h.copy()
+        J_h[:, list(pinned)] = 0.0
+        J_p[:, list(pinned)] = 0.0
     return r_h, J_h, r_p, J_p
 
 
-def _lm(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...],
-        iters: int = 80, w_h: float = 3.0) -> np.ndarray:
+def _lm(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, iters: int = 80,
+        w_h: float = 3.0, pinned: tuple[int, ...] = ()) -> np.ndarray:
     """Levenberg-Marquardt on [w_h h; p - p^d]: a global-ish first pass from a seed."""
     q = q0.copy()
     lam = 1e-2
 
     def cost(qq):
-        r_h, J_h, r_p, J_p = _residual(robot, qq, p_d, joints)
+        r_h, J_h, r_p, J_p = _residual(robot, qq, p_d, cons, pinned)
         r = np.concatenate([w_h * r_h, r_p])
         return r, np.vstack([w_h * J_h, J_p])
 
@@ -145,17 +169,20 @@ def _lm(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...],
     return q
 
 
-def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int, ...],
-                q_ref: np.ndarray, iters: int = 60):
-    """Constrained least squares: h(q) = 0 hard, ||p - p^d|| minimal, then nearest q_ref.
+def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, q_ref: np.ndarray,
+                iters: int = 60, pinned: tuple[int, ...] = ()):
+    """Constrained least squares: the constraint (h(q) = 0) hard, ||p - p^d|| minimal, then
+    nearest q_ref; pinned joints keep their values.
 
     Each step is a Gauss-Newton step on h, least squares on p in the null space of J_h,
     and a pull toward q_ref in the common null space (which only moves along the family).
     """
-    q = _lm(robot, q0, p_d, joints)
+    q = _lm(robot, q0, p_d, cons, pinned=pinned)
     n = robot.nv
+    free = np.ones(n)
+    free[list(pinned)] = 0.0
     for k in range(iters):
-        r_h, J_h, r_p, J_p = _residual(robot, q, p_d, joints)
+        r_h, J_h, r_p, J_p = _residual(robot, q, p_d, cons, pinned)
         if J_h.shape[0]:
             Jh_pinv = np.linalg.pinv(J_h, rcond=1e-10)
             dq = -Jh_pinv @ r_h
@@ -168,14 +195,14 @@ def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, joints: tuple[int
         dq = dq + N_h @ (A_pinv @ (-(r_p + J_p @ dq)))
         if np.linalg.norm(np.concatenate([r_h, r_p])) < 1e-6:
             N = N_h @ (np.eye(n) - A_pinv @ A)
-            dq = dq + 0.5 * N @ (q_ref - q)
+            dq = dq + 0.5 * N @ ((q_ref - q) * free)
         step = np.linalg.norm(dq)
         if step > 0.5:
             dq *= 0.5 / step
         q = q + dq
         if step < 1e-14:
             break
-    r_h, _, r_p, _ = _residual(robot, q, p_d, joints)
+    r_h, _, r_p, _ = _residual(robot, q, p_d, cons, pinned)
     return q, float(np.linalg.norm(r_h)), float(np.linalg.norm(r_p))
 
 
@@ -210,7 +237,7 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
     best_miss = np.inf
     q_ref = np.asarray(q_current, dtype=float)
     for s in seeds:
-        q, rh, rp = _solve_from(robot, s, p_d, joints, q_ref)
+        q, rh, rp = _solve_from(robot, s, p_d, _vertical(robot, joints), q_ref)
         if rh > 1e-9:
             continue
         best_miss = min(best_miss, rp)
@@ -222,10 +249,14 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
             raise UnreachableTarget(
                 f"p^d = {p_d.tolist()} is reachable with {name}'s axis vertical only outside "
                 "the joint limits", 0.0)
+        # the unconstrained reach says whether the axis constraint is what is missing
+        lb = min(float(np.linalg.norm(robot.fk(_lm(robot, s, p_d, _vertical(robot, ())))
+                                       - p_d))
+                 for s in seeds[:12])
+        reach = (f"without that constraint the arm reaches it to {lb * 1e3:.2g} mm"
+                 if lb * 1e3 < 0.05 else
+                 f"the arm cannot get closer than {lb * 1e3:.1f} mm even without it")
         if not np.isfinite(best_miss):
-            # no seed met h = 0 near the target: bound the shortfall by the unconstrained reach
-            lb = min(float(np.linalg.norm(robot.fk(_lm(robot, s, p_d, ())) - p_d))
-                     for s in seeds[:12])
             if lb * 1e3 >= 0.05:
                 raise UnreachableTarget(
                     f"p^d = {p_d.tolist()} is out of reach by at least {lb * 1e3:.1f} mm (the "
@@ -235,12 +266,64 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
             raise UnreachableTarget(
                 f"p^d = {p_d.tolist()} was not reached with {name}'s axis vertical: none of "
                 f"{len(seeds)} starts found a configuration with the axis vertical near it "
-                f"(without that constraint the arm reaches it to {lb * 1e3:.2g} mm)", lb * 1e3)
+                f"({reach})", lb * 1e3)
+        # (whether a start ends on h = 0 far from the target hangs on the last bits of its
+        # Newton steps: the message says the same either way)
         raise UnreachableTarget(
             f"p^d = {p_d.tolist()} is out of reach by {best_miss * 1e3:.1f} mm with {name}'s "
-            "axis vertical (tool_offset and joint limits as configured)", best_miss * 1e3)
+            f"axis vertical ({reach}; tool_offset and joint limits as configured)",
+            best_miss * 1e3)
     q_best = min(sols, key=lambda q: float(np.linalg.norm(q - q_ref)))
     # polish: Newton on the full residual (residual <= 1e-10 and axis vertical to 1e-9)
-    q_best, rh, rp = _solve_from(robot, q_best, p_d, joints, q_ref, iters=20)
+    q_best, rh, rp = _solve_from(robot, q_best, p_d, _vertical(robot, joints), q_ref, iters=20)
     return Plan(q_desired=q_best, failed_joint=failed_joint, constrained=joints,
                 residual=float(np.hypot(rh, rp)), candidates=len(sols))
+
+
+def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: int,
+                            q_current: np.ndarray, n_seeds: int = 24, seed: int = 7) -> Plan:
+    """q^d for a free link that friction holds where it is: q_B^d = q_B now, p^d = f(q^d)
+    (eq. 5), and no gravity torque on the free joint, g_B(q^d) = 0, in place of h(q) = 0.
+
+    The vertical axis of eq. 11 is there so that the free link, once it is placed, feels no
+    gravity whatever its angle; a held link has its angle already, and with q_B fixed the
+    arm (PUMA: q_1..q_4; q_6 does not move the task point) cannot in general meet p^d and
+    h = 0 together (5 equations, 4 unknowns), but it can meet p^d and the single equation
+    g_B = 0.  Raises UnreachableTarget when no start finds such a configuration inside the
+    limits."""
+    p_d = np.asarray(p_desired, dtype=float)
+    q_now = np.asarray(q_current, dtype=float)
+    B = failed_joint
+    dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q_now)[B]
+    scale = max(float(np.linalg.norm(dg)), 1e-9)     # the free link's gravity torque [N m]
+    cons = _balanced(robot, B, scale)
+    rng = np.random.default_rng(seed)
+    span = np.minimum(robot.upper - robot.lower, 2 * np.pi)
+    seeds = [q_now.copy()]
+    seeds += [np.clip(q_now + rng.normal(0.0, 0.1, robot.nv) * span, robot.lower, robot.upper)
+              for _ in range(n_seeds)]
+    # and across the whole range: the nearest balanced configuration can be a branch away
+    # (a campaign draw with joint 5 held at 1.866 rad had none within the local starts)
+    seeds += [rng.uniform(robot.lower, robot.upper) for _ in range(n_seeds)]
+    sols: list[np.ndarray] = []
+    best_miss = np.inf
+    for s in seeds:
+        s[B] = q_now[B]
+        q, rg, rp = _solve_from(robot, s, p_d, cons, q_now, pinned=(B,))
+        best_miss = min(best_miss, rp if rg <= 1e-9 else np.inf)
+        # the free joint is where it is: only the others must be inside their limits
+        inside = all(robot.lower[j] - 1e-9 <= q[j] <= robot.upper[j] + 1e-9
+                     for j in range(robot.nv) if j != B)
+        if rg <= 1e-9 and rp <= RESIDUAL_TOL and inside:
+            sols.append(q)
+    name = robot.joint_names[B]
+    if not sols:
+        raise UnreachableTarget(
+            f"p^d = {p_d.tolist()} is out of reach with {name} held at {q_now[B]:.4f} rad and "
+            f"no gravity torque on it (best miss "
+            f"{best_miss * 1e3 if np.isfinite(best_miss) else float('nan'):.3g} mm)",
+            best_miss * 1e3 if np.isfinite(best_miss) else 0.0)
+    q_best = min(sols, key=lambda q: float(np.linalg.norm(q - q_now)))
+    q_best, rg, rp = _solve_from(robot, q_best, p_d, cons, q_now, iters=20, pinned=(B,))
+    return Plan(q_desired=q_best, failed_joint=B, constrained=(), residual=float(np.hypot(rg, rp)),
+                candidates=len(sols))

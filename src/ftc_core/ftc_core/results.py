@@ -68,6 +68,8 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
                                      if ctrl.driving_joint is not None else None),
                    "landed_at": ctrl.landed_at, "cycles": ctrl.cycles, "note": ctrl.note,
                    "qdot_B_at_start": ctrl.phase2_start_speed,
+                   # q^d re-planned around a link friction holds (phase2.hold_replan)
+                   "held_replans": ctrl.held_replans,
                    # the coupling identified on line (phase2.identify), null until it is
                    "identified": None if ctrl.identified is None else {
                        "a2bar": ctrl.identified.a2bar, "a3bar": ctrl.identified.a3bar,

@@ -69,8 +69,10 @@ def classify(p, result: dict) -> tuple[str, str, str]:
                                           ("qB_dot", e.get("qB_dot"), GOAL_QB_DOT),
                                           ("p", (e.get("p_mm") or 0) * 1e-3, GOAL_P))
               if val is None or val > goal]
-    note = (result.get("phase2") or {}).get("note") or ""
-    return ("failed to converge", "missed " + ", ".join(missed) + ("; settled" if note else ""),
+    p2 = result.get("phase2") or {}
+    note = p2.get("note") or ""
+    tag = "; held by friction" if p2.get("held_replans") else "; settled" if note else ""
+    return ("failed to converge", "missed " + ", ".join(missed) + tag,
             f"|qB - qB^d| = {e.get('qB', float('nan')):.2e} rad, |qdot_B| = "
             f"{e.get('qB_dot', float('nan')):.2e} rad/s, ||p - p^d|| = "
             f"{e.get('p_mm', float('nan')):.3f} mm at t_f" + (f"; {note}" if note else ""))
@@ -100,7 +102,8 @@ def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
                replan=(result.get("replan") or {}).get("reason"),
                phase2={"driving_joint": p2["driving_joint"], "landed_at": p2["landed_at"],
                        "cycles": p2["cycles"], "note": p2.get("note", ""),
-                       "qdot_B_at_start": p2.get("qdot_B_at_start")},
+                       "qdot_B_at_start": p2.get("qdot_B_at_start"),
+                       "held_replans": p2.get("held_replans", 0)},
                t_final=result["t_final"])
     return rec
 

@@ -1,0 +1,142 @@
+"""A free link that friction holds: re-plan around it instead of walking it.
+
+Phase 2 assumes a free joint that coasts between cycles (eqs. 17-25).  With Coulomb friction
+of a geared joint (0.005-0.02 N m on the PUMA's joint 5, whose link has M_BB = 6.4e-4 kg m^2:
+a deceleration of 8-30 rad/s^2) the link stops within milliseconds of every cycle, and a
+cycle at full speed puts at most ~0.026 N m on it: the robustness campaign's Coulomb runs
+all ended at rest, median 1.4 rad short, after one cycle.  Such a link is as good as locked
+while the torque the arm's motion demands of it stays under what it has withstood, so:
+
+1. :class:`HoldWatch` records, while the driver moves, the largest torque demand on the free
+   joint (the rigid-body row B of M qdd + C qdot + g, with qdd_B = 0) that the link withstood
+   without slipping; a driven cycle predicted to leave it moving that leaves it at rest says
+   the link is held (:meth:`HoldWatch.held_after`).
+2. :func:`~ftc_core.replan.plan_held_configuration` re-plans q^d with q_B where it is,
+   p^d = f(q^d) and no gravity torque on the free joint (g_B = 0 in place of h = 0).
+3. :func:`transfer_duration` times a quintic transfer so that its torque demand on the free
+   joint stays under a fraction of what the link withstood.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..robot import Robot
+
+
+@dataclasses.dataclass(frozen=True)
+class HeldTuning:
+    """The held-link strategy's constants, each with its reason."""
+
+    # the transfer demands at most this fraction of the torque the link withstood (gravity
+    # along the path and inertia together).  What it withstood is a lower bound (held
+    # samples carry up to tanh(slip speed / knee) = 0.76 of the plant's smooth Coulomb
+    # torque, and a weak cycle shows less), and a held link creeps under load at
+    # 1e-3 atanh(demand / Coulomb) rad/s: at most 2.3e-4 rad/s here, which a re-plan from
+    # where it crept to takes up.  At 0.1 the straight path's gravity alone was over it in
+    # 1 of 20 campaign draws
+    demand_fraction: float = 0.3
+    # at rest: slower than this [rad/s], or this many sensor velocity std (the fit of a
+    # coast averages the noise down, but not to zero)
+    rest_velocity: float = 1e-4
+    rest_velocity_std: float = 5.0
+    # ... and "should have moved": the cycle was predicted to leave it this many times faster
+    moved_ratio: float = 20.0
+    # slipping while driven: faster than this many rest velocities
+    slip_ratio: float = 10.0
+    # no transfer shorter than this [s] (the arm's own dynamics) ...
+    min_duration: float = 1.0
+    # ... and one must end this long before t_f, to be checked and, if it crept, redone
+    end_margin: float = 2.0
+    # re-plans around the held link at most this many times (each after a creep)
+    max_replans: int = 4
+    # a link at rest far from q_B^d that the law would leave alone (it coasts) is probed
+    # with a cycle at this fraction of v_max: held or not, the watch then knows
+    probe_fraction: float = 1.0
+    # samples of the straight-line transfer checked for its torque demand
+    samples: int = 41
+
+
+HELD = HeldTuning()
+
+
+def quintic_shape(tau: float) -> tuple[float, float, float]:
+    """s, ds/dtau, d2s/dtau2 of the rest-to-rest quintic on tau in [0, 1]."""
+    t2, t3 = tau * tau, tau * tau * tau
+    return (10 * t3 - 15 * t3 * tau + 6 * t3 * t2,
+            30 * t2 - 60 * t3 + 30 * t2 * t2,
+            60 * tau - 180 * t2 + 120 * t3)
+
+
+def torque_demand(robot: Robot, q: np.ndarray, v: np.ndarray, a: np.ndarray, joint: int,
+                  ) -> float:
+    """Torque the free joint must carry for qdd_joint = a[joint] (row ``joint`` of
+    M qdd + C qdot + g, eq. 1): what friction must supply to hold a link with a = v = 0."""
+    M = robot.mass_matrix(q)
+    return float(M[joint] @ a + robot.nle(q, v)[joint])
+
+
+@dataclasses.dataclass(frozen=True)
+class Transfer:
+    duration: float        # [s]
+    peak_gravity: float    # largest |g_B| along the path [N m]
+    peak_inertial: float   # largest inertial demand on B of the path at a 1 s duration [N m]
+
+
+def transfer_duration(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint: int,
+                      allowed: float, tuning: HeldTuning = HELD) -> Transfer | None:
+    """The shortest quintic q_from -> q_to (rest to rest, the free joint fixed) whose torque
+    demand on ``joint`` stays within ``allowed`` [N m]: the gravity part along the path does
+    not depend on the duration D, the inertial part (M qdd and C qdot, both ~ 1 / D^2) does.
+    None when the gravity alone along the straight path exceeds ``allowed``."""
+    dq = np.asarray(q_to, float) - np.asarray(q_from, float)
+    dq[joint] = 0.0
+    g_peak = i_peak = 0.0
+    for tau in np.linspace(0.0, 1.0, tuning.samples):
+        s, ds, dds = quintic_shape(float(tau))
+        q = q_from + s * dq
+        q[joint] = q_from[joint]
+        g = robot.gravity(q)[joint]
+        g_peak = max(g_peak, abs(float(g)))
+        # at D = 1 s: qdot = ds dq, qdd = dds dq (qdd_B = 0, qdot_B = 0: the link held)
+        i_peak = max(i_peak, abs(torque_demand(robot, q, ds * dq, dds * dq, joint) - g))
+    room = allowed - g_peak
+    if room <= 0:
+        return None
+    return Transfer(max(math.sqrt(i_peak / room), tuning.min_duration), g_peak, i_peak)
+
+
+class HoldWatch:
+    """Watches the free joint while the driver moves: the largest torque demand it withstood
+    without slipping, and whether the last driven cycle left it held."""
+
+    def __init__(self, velocity_std: float = 0.0, tuning: HeldTuning = HELD) -> None:
+        self.tuning = tuning
+        self.rest = max(tuning.rest_velocity, tuning.rest_velocity_std * velocity_std)
+        self.withstood = 0.0          # [N m]
+        self._last_velocity = math.inf
+        self._predicted: float | None = None   # |qdot_B| the last driven cycle should leave
+
+    def cycle_started(self, predicted_velocity: float) -> None:
+        self._predicted = abs(predicted_velocity)
+        self._last_velocity = math.inf
+
+    def driven_sample(self, velocity: float, demand: Callable[[], float]) -> None:
+        """One sample while the driver moves: the free joint's velocity, and its torque
+        demand (called only when the link is held: two samples in a row slower than the
+        slip speed; a free link turning round passes zero in one)."""
+        slip = self.tuning.slip_ratio * self.rest
+        if abs(velocity) < slip and abs(self._last_velocity) < slip:
+            self.withstood = max(self.withstood, abs(demand()))
+        self._last_velocity = velocity
+
+    def held_after(self, velocity: float) -> bool:
+        """At a decision after a driven cycle: at rest, where it was predicted to move, and
+        seen held under some demand."""
+        pred, self._predicted = self._predicted, None
+        return (pred is not None and abs(velocity) < self.rest
+                and pred > self.tuning.moved_ratio * self.rest and self.withstood > 0)

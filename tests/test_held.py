@@ -1,0 +1,118 @@
+"""A free link that friction holds (issue 10, Coulomb friction): the re-plan around it, the
+transfer's timing, the watch that finds it held, and a Coulomb run that lands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core import build
+from ftc_core.phase2.held import HELD, HoldWatch, quintic_shape, torque_demand, transfer_duration
+from ftc_core.replan import UnreachableTarget, plan_final_configuration, plan_held_configuration
+from ftc_core.robot import Robot
+from ftc_core.scenario import run_offline
+
+P_D = np.array([0.594, 0.288, -0.393])
+Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])
+B = 4
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot()
+
+
+@pytest.fixture(scope="module")
+def stuck(robot):
+    """The paper's q^d with the free link held 1.2 rad away from q_B^d (and past its limit,
+    where a swinging link can end): the paper's q^d then misses p^d."""
+    q = plan_final_configuration(robot, P_D, B, Q_FAIL).q_desired.copy()
+    q[B] += 1.2
+    return q
+
+
+def test_a_held_link_gets_a_plan_that_reaches_the_target_with_no_gravity_on_it(robot, stuck):
+    assert np.linalg.norm(robot.fk(stuck) - P_D) > 0.05           # the old q^d misses now
+    plan = plan_held_configuration(robot, P_D, B, stuck)
+    q = plan.q_desired
+    assert q[B] == stuck[B]                                       # the link stays where it is
+    assert np.linalg.norm(robot.fk(q) - P_D) <= 1e-10
+    assert abs(robot.gravity(q)[B]) <= 1e-9 * 0.03                # 0.03 N m: its full weight
+    others = [j for j in range(6) if j != B]
+    assert np.all(q[others] >= robot.lower[others]) and np.all(q[others] <= robot.upper[others])
+    # the nearest: no other start found one closer
+    assert plan.candidates >= 1
+
+
+def test_a_held_plan_refuses_a_target_out_of_reach(robot, stuck):
+    with pytest.raises(UnreachableTarget, match="held at"):
+        plan_held_configuration(robot, np.array([1.5, 0.0, 0.0]), B, stuck)
+
+
+def _peak_demand(robot, q0, q1, D, n=201):
+    dq = q1 - q0
+    peak = 0.0
+    for tau in np.linspace(0, 1, n):
+        s, ds, dds = quintic_shape(float(tau))
+        peak = max(peak, abs(torque_demand(robot, q0 + s * dq, ds / D * dq, dds / D**2 * dq, B)))
+    return peak
+
+
+def test_the_transfer_keeps_the_demand_on_the_held_link_within_what_is_allowed(robot, stuck):
+    q1 = plan_held_configuration(robot, P_D, B, stuck).q_desired
+    allowed = 2e-4
+    tr = transfer_duration(robot, stuck, q1, B, allowed)
+    assert tr is not None and tr.duration >= HELD.min_duration
+    # checked on a 5x denser grid than the one it was timed on
+    assert _peak_demand(robot, stuck, q1, tr.duration) <= allowed
+    # and it is not needlessly slow: at half the duration the demand is over
+    assert _peak_demand(robot, stuck, q1, tr.duration / 2) > allowed
+    # a demand below the gravity the straight path puts on the link has no duration
+    if tr.peak_gravity > 0:
+        assert transfer_duration(robot, stuck, q1, B, 0.5 * tr.peak_gravity) is None
+
+
+def test_the_watch_counts_what_the_link_withstood_while_held():
+    w = HoldWatch(velocity_std=0.0)
+    assert not w.held_after(0.0)                   # no cycle driven yet
+    w.cycle_started(0.4)
+    # held, held, slipping, slipping, held (stopped again), held; then a free link turning
+    # round: one sample near zero between fast ones is not held
+    for demand, vel in [(1e-3, 0.0), (3e-3, 1e-6), (5e-3, 0.5), (6e-3, 0.2), (2e-3, 0.0),
+                        (4e-3, 0.0), (9e-3, 0.3), (9e-3, 1e-5), (9e-3, -0.3)]:
+        w.driven_sample(vel, lambda d=demand: d)
+    assert w.withstood == 4e-3
+    assert w.held_after(1e-6)                      # at rest where 0.4 rad/s was predicted
+    w.cycle_started(0.4)
+    assert not w.held_after(0.3)                   # it moves: not held
+    w.cycle_started(1e-3)
+    assert not w.held_after(0.0)                   # predicted to stay slow: says nothing
+    # sensor noise raises the rest band: 1e-4 rad/s of it puts rest at 5e-4
+    assert HoldWatch(velocity_std=1e-4).rest == pytest.approx(5e-4)
+
+
+COULOMB = {"fault.time": 2.17, "robot.viscous": [0, 0, 0, 0, 3.4e-05, 0],
+           "robot.coulomb": [0, 0, 0, 0, 0.0188, 0],
+           "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.03, 0.001],
+           "scenario.p_desired": [0.603572, 0.131888, -0.404263],
+           # 15 s instead of 35 (the stiff friction knee costs ~1 s of CPU per second), no
+           # settle time (6 s before so short an end would stop it before it began)
+           "scenario.t_final": 15.0, "phase2.settle_time": 0.0}
+
+
+def test_a_link_held_by_coulomb_friction_is_recovered_by_a_replan_around_it(paper_params):
+    """A robustness-campaign draw (Coulomb 0.0188 N m on joint 5): phase 2's cycles cannot
+    walk a link that stops within milliseconds of each; re-planned around it, it lands."""
+    p = paper_params.updated(COULOMB)
+    out = run_offline(p)
+    r = out.result
+    assert r["converged"], (r["errors"], r["phase2"]["note"])
+    assert out.controller.held_replans >= 1
+    assert "held by friction" in r["phase2"]["note"]
+    qd = np.array(r["q_desired"])
+    model = build.model_robot(p)
+    assert abs(model.gravity(qd)[B]) < 1e-9                # the plan's own promise
+    assert r["errors"]["p_mm"] <= 0.5 and r["errors"]["qA"] <= 1e-4
+    # landed, the link stays held at q_B^d
+    k = np.searchsorted(out.traj.t, out.controller.landed_at)
+    assert np.max(np.abs(out.traj.q[k:, B] - qd[B])) <= 2e-3
