@@ -116,7 +116,7 @@ class ControllerSummary:
     phase2_start_speed: float | None = None   # |qdot_B| at phase 2's first decision [rad/s]
     identified: Coupling | None = None        # the coupling identified on line, once it is
     identified_beta: float | None = None      # ... and the free joint's viscous decay [1/s]
-    held_replans: int = 0            # q^d re-planned around a link friction holds (phase2.held)
+    held_replans: int = 0            # q^d re-planned around a held link (phase2.hold_replan)
 
     @property
     def active(self) -> np.ndarray:
@@ -224,6 +224,7 @@ class FaultTolerantController:
         self.held_replans = 0
         self.held_note = ""
         self._transfer: QuinticProfile | None = None
+        self._no_held_plan_at: list[float] = []   # q_B where no re-plan around it was found
 
     # ------------------------------------------------------------- the state
     @property
@@ -446,9 +447,14 @@ class FaultTolerantController:
         q_now[B] = qB
         where = (f"{names[B]} held by friction at {qB:.4f} rad (withstood "
                  f"{self.watch.withstood:.3g} N m)")
+        # a plan costs 0.2-0.4 s: not again where one was not found (a draw held past its
+        # joint limit had 20 cycles after the first failed one, none of which moved it)
+        if any(abs(float(wrap_angle(qB - x))) < 1e-3 for x in self._no_held_plan_at):
+            return False
         try:
             plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now)
         except PlanningError as exc:
+            self._no_held_plan_at.append(float(qB))
             self.held_note = f"{where}: no re-plan around it ({exc})"
             return False
         allowed = tn.demand_fraction * self.watch.withstood
@@ -499,6 +505,7 @@ class FaultTolerantController:
         return False
 
     def _probe_wanted(self, t: float, q: np.ndarray, v: np.ndarray, qB: float) -> bool:
+        """A cycle to find out whether a link at rest far from q_B^d is held."""
         if self.watch is None or self.law.landed or abs(v[self.failed]) >= self.watch.rest:
             return False
         tn, law = self.law.tuning, self.law
