@@ -45,7 +45,7 @@ def test_a_held_link_gets_a_plan_that_reaches_the_target_with_no_gravity_on_it(r
 
 
 def test_a_held_plan_refuses_a_target_out_of_reach(robot, stuck):
-    with pytest.raises(UnreachableTarget, match="held at"):
+    with pytest.raises(UnreachableTarget, match="not reached with joint_5 held at"):
         plan_held_configuration(robot, np.array([1.5, 0.0, 0.0]), B, stuck)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 import numpy as np
 
@@ -224,7 +225,7 @@ class FaultTolerantController:
         self.held_replans = 0
         self.held_note = ""
         self._transfer: QuinticProfile | None = None
-        self._no_held_plan_at: list[float] = []   # q_B where no re-plan around it was found
+        self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
 
     # ------------------------------------------------------------- the state
     @property
@@ -406,7 +407,7 @@ class FaultTolerantController:
             # held: judged on the sample itself (a fit over a coast that stopped within
             # milliseconds still slopes: -0.057 rad/s for a link at rest)
             if self.watch is not None and self.watch.held_after(float(v[B])) and \
-                    self._start_held(t, q, qB):
+                    self._start_held(t, q):
                 return self._transfer_step(t, q, v)
             idf = self.identifier
             if idf is not None and idf.identified:
@@ -415,12 +416,12 @@ class FaultTolerantController:
                 self.law.set_coupling(c)
             self.segments = self.law.decide(t, qB, wB)
             drive = [s for s in self.segments if s.v_max > 0]
-            if not drive and self._probe_wanted(t, q, v, qB):
+            probe = self._probe(t, q, v, qB, wB) if not drive else None
+            if probe is not None:
                 # at rest far from the target and the law would leave it there: a link that
                 # friction holds shows itself in one cycle (seen: a campaign draw that sat
                 # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
-                self.segments = drive = [Phase2Segment(
-                    t, self.cfg.phase2.T, HELD.probe_fraction * self.cfg.phase2.v_max, "probe")]
+                self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe, "probe")]
             if drive and self.watch is not None:
                 self.watch.cycle_started(self.law.predict(
                     qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
@@ -437,24 +438,27 @@ class FaultTolerantController:
         return self._hold_driving(t, q, v)
 
     # ---------------------------------------------------------- a held link
-    def _start_held(self, t: float, q: np.ndarray, qB: float) -> bool:
-        """The free link is held by friction at qB: re-plan q^d around it (q_B^d = qB,
-        g_B(q^d) = 0) and start a transfer slow enough for it to stay held.  False (with
-        the reason in the note) when there is no such plan or no time for it."""
+    def _start_held(self, t: float, q: np.ndarray) -> bool:
+        """The free link is held by friction where it is: re-plan q^d around it
+        (q_B^d = q_B, g_B(q^d) = 0) and start a transfer slow enough for it to stay held.
+        False (with the reason in the note) when there is no such plan or no time for it.
+        (q_B as measured, not the momentum state: that is where a *free* link would go.)"""
         B, tn = self.failed, HELD
         names = self.robot.joint_names
         q_now = np.array(q, dtype=float)
-        q_now[B] = qB
+        qB = float(q_now[B])
         where = (f"{names[B]} held by friction at {qB:.4f} rad (withstood "
                  f"{self.watch.withstood:.3g} N m)")
-        # a plan costs 0.2-0.4 s: not again where one was not found (a draw held past its
-        # joint limit had 20 cycles after the first failed one, none of which moved it)
-        if any(abs(float(wrap_angle(qB - x))) < 1e-3 for x in self._no_held_plan_at):
+        # a plan costs 0.2-0.4 s and gives the same answer for a link that has not moved:
+        # not again then (a draw held past its joint limit was re-planned after each of 20
+        # cycles that did not move it; one that slips a little may find a plan, and did)
+        last = self._no_held_plan_at
+        if last is not None and abs(float(wrap_angle(qB - last))) < HELD.same_place:
             return False
         try:
             plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now)
         except PlanningError as exc:
-            self._no_held_plan_at.append(float(qB))
+            self._no_held_plan_at = qB
             self.held_note = f"{where}: no re-plan around it ({exc})"
             return False
         allowed = tn.demand_fraction * self.watch.withstood
@@ -498,27 +502,43 @@ class FaultTolerantController:
             return False
         self.law.landed = False
         if abs(v[B]) < rest and self.held_replans < HELD.max_replans and \
-                self._start_held(t, q, float(q[B])):
+                self._start_held(t, q):
             return True
         self.segments = [Phase2Segment(t, cfg.T, 0.0, "hold")]
         self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (hold)")
         return False
 
-    def _probe_wanted(self, t: float, q: np.ndarray, v: np.ndarray, qB: float) -> bool:
-        """A cycle to find out whether a link at rest far from q_B^d is held."""
-        if self.watch is None or self.law.landed or abs(v[self.failed]) >= self.watch.rest:
-            return False
-        tn, law = self.law.tuning, self.law
-        # a probe of a free link is an excursion: none where the law starts none -- near
-        # the target, or too late to come back round before the settle time (a free link at
-        # rest there must stay at rest)
-        if abs(float(wrap_angle(qB - law.qB_d))) < tn.no_excursion_tol_q * law.cfg.tol_q:
-            return False
-        if self.cfg.settle_at is not None and (law.w_app <= 0 or
-                                               t + 2 * np.pi / law.w_app > self.cfg.settle_at):
-            return False
-        end = t + self.cfg.phase2.T + HELD.min_duration + HELD.end_margin
-        return self.cfg.deadline is None or end <= self.cfg.deadline
+    def _probe(self, t: float, q: np.ndarray, v: np.ndarray, qB: float, wB: float
+               ) -> float | None:
+        """The peak driver velocity of a cycle that finds out whether a link at rest far
+        from q_B^d is held, or None.  It is aimed at leaving a free link at only
+        HELD.probe_ratio rest speeds (seen if it moves, and braked in one cycle), so it is
+        no excursion: a law that starts none late (a slow approach speed
+        can make phase 2's start already late) does not stop it."""
+        law = self.law
+        if self.watch is None or law.landed or abs(v[self.failed]) >= self.watch.rest:
+            return None
+        nudge = self._no_held_plan_at is not None
+        if abs(float(wrap_angle(qB - law.qB_d))) < law.tuning.no_excursion_tol_q * law.cfg.tol_q:
+            return None
+        T = self.cfg.phase2.T
+        # never in the settle time (a link at rest there stays at rest), and with time left
+        # after it for a transfer and its check
+        if self.cfg.settle_at is not None and t + T > self.cfg.settle_at:
+            return None
+        if self.cfg.deadline is not None and \
+                t + T + HELD.min_duration + HELD.end_margin > self.cfg.deadline:
+            return None
+        if nudge:
+            # held where no configuration around it is inside the limits: a cycle at full
+            # speed may make it slip to where one is (3 campaign draws held at 1.73-1.88
+            # rad, past joint 5's 1.745 rad limit; under a full-speed first cycle one of them
+            # had slipped to 1.51 rad and was re-planned there)
+            return self.cfg.phase2.v_max
+        k = law.c.authority(qB, T)
+        if k == 0:
+            return None
+        return law.solve_velocity(qB, wB, math.copysign(HELD.probe_ratio * self.watch.rest, k))
 
     def _transfer_step(self, t, q, v):
         tr, h = self._transfer, self.cfg.period

@@ -318,11 +318,15 @@ def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: i
             sols.append(q)
     name = robot.joint_names[B]
     if not sols:
+        found = ("it is reached with no gravity torque on the link only outside the other "
+                 "joints' limits" if best_miss <= RESIDUAL_TOL else
+                 f"the nearest of {len(seeds)} starts with no gravity torque on it misses "
+                 f"by {best_miss * 1e3:.3g} mm" if np.isfinite(best_miss) else
+                 f"none of {len(seeds)} starts found a configuration with no gravity torque on "
+                 "it inside the other joints' limits")
         raise UnreachableTarget(
-            f"p^d = {p_d.tolist()} is out of reach with {name} held at {q_now[B]:.4f} rad and "
-            f"no gravity torque on it (best miss "
-            f"{best_miss * 1e3 if np.isfinite(best_miss) else float('nan'):.3g} mm)",
-            best_miss * 1e3 if np.isfinite(best_miss) else 0.0)
+            f"p^d = {p_d.tolist()} was not reached with {name} held at {q_now[B]:.4f} rad: "
+            f"{found}", best_miss * 1e3 if np.isfinite(best_miss) else 0.0)
     q_best = min(sols, key=lambda q: float(np.linalg.norm(q - q_now)))
     q_best, rg, rp = _solve_from(robot, q_best, p_d, cons, q_now, iters=20, pinned=(B,))
     return Plan(q_desired=q_best, failed_joint=B, constrained=(), residual=float(np.hypot(rg, rp)),

@@ -27,6 +27,7 @@ from functools import partial
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
@@ -45,6 +46,13 @@ from ftc_ros.runtime import run
 # lockstep start: the expected readers must stay matched this long before step 0 goes out,
 # so that their own side of the matching (which the sim cannot query) has completed
 START_SETTLE_S = 0.2
+# ... and step 0's state must have been acknowledged by every matched reader before step 1:
+# a reader whose own side matched late (a hand-started recorder on a loaded machine) would
+# otherwise miss the first steps once they leave the writer's 200-sample history (a 35 s
+# hand-started recording lacked its first 0.53 s or 2.25 s in 3 of 7 runs on 2026-12-17,
+# although the sim had matched it before step 0); a reader that never acks holds the start
+# no longer than this
+START_ACK_TIMEOUT_S = 5.0
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 START_REPORT_S = 5.0   # lockstep: while step 0 waits, say for what this often
 # lockstep: a step that has waited this long is offered again (a lost sample, a restart)
@@ -63,6 +71,7 @@ class SimNode(FtcNode):
         self.started = False
         self.ready_since: float | None = None
         self.t_wall0: float | None = None
+        self.start_acked = False
         self.t_wall_end: float | None = None
         self.braked_step = False
         self.applied_step: int | None = None
@@ -208,10 +217,24 @@ class SimNode(FtcNode):
         # a stray publisher on an input: no step until it has gone (its samples are dropped,
         # and one that slipped in before the graph showed it must not be applied now)
         while (self.started and not self.finished and self._answered(self.k)
-               and not self.guard.intruded()):
+               and not self.guard.intruded() and self._start_acked()):
             tau, _ = self.cmds.pop(self.k)
             self.verdicts.pop(self.k, None)
             self._advance(tau, self.k)
+
+    def _start_acked(self) -> bool:
+        """Step 0's state acknowledged by every matched /joint_states reader (or given up
+        on after START_ACK_TIMEOUT_S): then no reader can have matched too late to see it."""
+        if self.start_acked:
+            return True
+        if self.pub_state.wait_for_all_acked(Duration(seconds=0)):
+            self.start_acked = True
+        elif time.monotonic() - self.t_wall0 > START_ACK_TIMEOUT_S:
+            self.start_acked = True
+            self.get_logger().warning(
+                f"lockstep: step 0 not acknowledged by every {qos.TOPIC_STATE} reader within "
+                f"{START_ACK_TIMEOUT_S:.0f} s; going on (a reader may miss the first steps)")
+        return self.start_acked
 
     def _answered(self, k: int) -> bool:
         """Step k may go: a command for it and (wait_for_supervisor) the verdict on it, the
@@ -258,6 +281,10 @@ class SimNode(FtcNode):
             elif now - self.ready_since >= START_SETTLE_S:
                 self.started = True
                 self.last_progress = self.t_wall0 = now
+                self.get_logger().info(
+                    f"lockstep: step 0 with {self.pub_state.get_subscription_count()} "
+                    f"{qos.TOPIC_STATE} readers matched "
+                    f"({len(self.get_subscriptions_info_by_topic(qos.TOPIC_STATE))} in the graph)")
                 self._publish_state()
                 self._report("started")
             return
@@ -274,7 +301,9 @@ class SimNode(FtcNode):
                                        ("a controller answer that knows the verdict's "
                                         f"{self.verdicts.get(self.k)} failure(s)",
                                         self._answered(self.k) or self.k not in self.cmds
-                                        or self.k not in self.verdicts)) if not ok]
+                                        or self.k not in self.verdicts),
+                                       (f"every {qos.TOPIC_STATE} reader to acknowledge step 0",
+                                        self.start_acked)) if not ok]
             self.diag.warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
                        "re-publishing the state")
             self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)

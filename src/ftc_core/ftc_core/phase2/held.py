@@ -55,8 +55,13 @@ class HeldTuning:
     # re-plans around the held link at most this many times (each after a creep)
     max_replans: int = 4
     # a link at rest far from q_B^d that the law would leave alone (it coasts) is probed
-    # with a cycle at this fraction of v_max: held or not, the watch then knows
-    probe_fraction: float = 1.0
+    # with a cycle that would leave a free link at this many rest speeds (5e-3 rad/s without
+    # sensor noise): "held" is unmistakable (over moved_ratio), and a free link is braked
+    # again in one cycle
+    probe_ratio: float = 50.0
+    # a held link that has moved less than this [rad] since a re-plan around it failed is
+    # not re-planned again (the same answer)
+    same_place: float = 1e-6
     # samples of the straight-line transfer checked for its torque demand
     samples: int = 41
 
