@@ -247,3 +247,52 @@ def test_supervisor_never_judges_a_step_with_a_guessed_command(tmp_path, monkeyp
     assert found == [(4, "free_swinging", 2.51)], found
     assert lost_count == 2           # states 101 and 102, each restarting the residual
     assert judged >= 200             # a verdict for every step (the last 200 are kept)
+
+
+def test_a_command_lost_with_a_killed_controller_does_not_deadlock_the_lockstep():
+    """CI: the controller was killed after the sim had its answer to step 1199 but before the
+    supervisor had it; the sim waited for the verdict on 1200, the supervisor for command
+    1199, the restarted controller for the verdict -- forever.  The supervisor waits for a
+    re-send at the sim's first re-offer of the state (a live controller re-sends), and
+    restarts its residual at the second instead of waiting for a writer that is gone."""
+    import rclpy
+    from ftc_ros.mapping import effort_command_to_msg, joint_state_to_msg
+    from ftc_supervisor import supervisor_node
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_supervisor", "--ros-args", "--params-file", CONFIG,
+                     "-p", "supervisor.state_file:=''"], domain_id=fresh_domain_id())
+    try:
+        node = supervisor_node.SupervisorNode()
+        h = node.h
+        q0 = np.array(load(CONFIG)["scenario.q0"])
+        g = node.observer.robot.gravity(q0)      # the arm held at rest: no residual
+
+        def state(k):
+            node._on_state(joint_state_to_msg(k * h, q0, np.zeros(6), np.zeros(6)))
+
+        def command(k):
+            node._on_command(effort_command_to_msg(k * h, g, faults_known=0))
+
+        for k in range(3):
+            state(k)
+            command(k)
+        state(3)                                  # command 2 was delivered: judged
+        assert 3 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
+        state(4)                                  # command 3 never comes
+        state(4)                                  # first re-offer: a live writer re-sends
+        assert 4 not in node.verdicts and node.next_k == 4
+        command(3)                                # ... and is used, the residual kept
+        assert 4 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
+        command(4)
+        state(5)
+        state(5)
+        assert 5 in node.verdicts                 # command 4 had come: no re-offer needed
+        state(6)                                  # command 5 is lost with its writer
+        state(6)
+        assert 6 not in node.verdicts
+        state(6)                                  # the second re-offer: given up, judged
+        assert 6 in node.verdicts and node.next_k == 7
+        assert node.diag.counts["lost_command"] == 1
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

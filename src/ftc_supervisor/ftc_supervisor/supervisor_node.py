@@ -36,6 +36,9 @@ from ftc_ros.runtime import run
 REPLAN_RETRY_S = 0.05
 REPLAN_MAX_ATTEMPTS = 100
 STATUS_EVERY = 100      # steps between status reports and state-file writes
+# lockstep: command k-1 is given up as lost once the sim has re-offered state k this often
+# (the first re-offer makes a live controller re-send it)
+REOFFERS_LOST = 2
 
 
 class SupervisorNode(FtcNode):
@@ -55,6 +58,8 @@ class SupervisorNode(FtcNode):
         self.replan_outcome: str | None = None
         self.state_path = persist.default_state_path(p["supervisor.state_file"])
         self.restore_checked = False
+        # lockstep: how often the sim has re-offered the state it waits on (step -> count)
+        self.reoffers: dict[int, int] = {}
         self.pub_fault = self.create_publisher(DiagnosticStatus, qos.TOPIC_FAULT, qos.FAULT)
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
         self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
@@ -141,6 +146,8 @@ class SupervisorNode(FtcNode):
         # lockstep (or a replay): states wait for their commands, as deep as the history
         if not self.stamp_ok(k, self.next_k, HISTORY if self.lockstep else INF, "state"):
             return
+        if self.lockstep and k == self.next_k and k in self.states:
+            self.reoffers[k] = self.reoffers.get(k, 0) + 1
         if not self.lockstep and k > self.next_k and self.next_k not in self.states:
             self.diag.warn("samples_missing", f"{k - self.next_k} samples missing before "
                            f"{t:.3f} s: going on from there")
@@ -206,7 +213,13 @@ class SupervisorNode(FtcNode):
                 # command k-1 is lost only once a later one is here; until then the command
                 # stream is just behind the states (a replay, a busy reader) -- wait
                 behind = self.newest_cmd is None or self.newest_cmd < k - 1
-                if behind and len(self.states) < HISTORY:
+                # ... except when the sim re-offers state k a second time: it applied a
+                # command k-1 this supervisor never got, and a live controller re-sends it
+                # at the first re-offer -- so its writer is gone (a controller killed before
+                # delivering it: CI, the restart test deadlocked, the new controller waiting
+                # for this verdict)
+                lost = self.reoffers.get(k, 0) >= REOFFERS_LOST
+                if behind and len(self.states) < HISTORY and not lost:
                     return None
                 # never judge a step with a guessed torque (a held or a zero one made false
                 # failures): restart the observer at this state instead
@@ -249,6 +262,7 @@ class SupervisorNode(FtcNode):
             self.cmds.prune(k)
             self.cmd_known.prune(k)
             self.next_k = k + 1
+            self.reoffers.pop(k, None)
             if k % STATUS_EVERY == 0:
                 self._publish_status(stamp=time_to_msg(t), residual=r)
                 self._save(t)
