@@ -7,7 +7,7 @@ PKGS := src/ftc_core src/ftc_ros src/ftc_sim src/ftc_controller src/ftc_supervis
 TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
 	pin numpy mcap mcap-ros2-support matplotlib pyyaml pytest dask distributed tqdm \
 	example-robot-data foxglove-sdk websockets protobuf \
-	colcon-core colcon-ros colcon-python-setup-py
+	colcon-core colcon-ros colcon-python-setup-py pytest-xdist
 # every rclpy process stays on loopback; tests pick their own ROS_DOMAIN_ID
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
@@ -31,7 +31,7 @@ offline: setup
 	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
 
 test: setup
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 --dist loadfile tests
 
 bench: setup
 	$(PY) bench/offline.py

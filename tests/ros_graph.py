@@ -16,7 +16,11 @@ _ids = itertools.count(random.randint(0, 40))
 def fresh_domain_id() -> int:
     """A domain id per test: this run's base (from .ci/run or conftest) plus a counter."""
     base = int(os.environ.get("ROS_DOMAIN_ID", "120"))
-    return 101 + (base + next(_ids)) % 100
+    # pytest-xdist (make test runs 2 workers): each worker its own slice of 101..230 (Fast
+    # DDS takes ids up to 232), so two tests running at once never share a domain
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    size = 130 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    return 101 + int(worker[2:]) * size + (base + next(_ids)) % size
 
 
 def assert_states_equal(mon, traj, tol: float = 1e-9) -> None:
