@@ -79,12 +79,13 @@ def controller_config(p: Params) -> ControllerConfig:
                             v_max=p["phase2.max_velocity"],
                             approach_velocity=p["phase2.approach_velocity"]),
         law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
-        pole=p["control.pole"], integral_time=p["control.integral_time"],
+        pole=p["control.pole"], hold_pole=p["control.hold_pole"], integral_time=p["control.integral_time"],
         estimator=estimator_config(p),
         settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]
                    if p["phase2.settle_time"] > 0 else None),
         deadline=p["scenario.t_final"] if p["phase2.settle_time"] > 0 else None,
         identify=p["phase2.identify"], hold_replan=p["phase2.hold_replan"],
+        gravity_hold=p["phase2.gravity_hold"],
         velocity_std=sensor_model(p).noise_std()[1],
         disturbance_gain=p["control.disturbance_gain"])
 

@@ -78,14 +78,24 @@ class SampledPFL:
             raise ValueError("control.period must be > 0")
         self.robot = robot
         self.period = period
+        self.pole = pole
         self.k1, self.k2 = discrete_gains(period, pole)
         self.predict_substeps = predict_substeps
         self.corrections = corrections
         # slow integral action: a model that is off (masses +-10 %) leaves a steady error on
         # the held joints, which tilts the free joint's axis and lets gravity act on it
+        self.integral_time = integral_time
         self.ki = self.k1 / integral_time if integral_time > 0 else 0.0
         self._integral: np.ndarray | None = None
         self._active_key: tuple[int, ...] | None = None
+
+    def set_pole(self, pole: float) -> None:
+        """New feedback gains; the integral's torque carries over unchanged (no step)."""
+        k1, k2 = discrete_gains(self.period, pole)
+        ki = k1 / self.integral_time if self.integral_time > 0 else 0.0
+        if self._integral is not None and ki:
+            self._integral = self._integral * (self.ki / ki)
+        self.pole, self.k1, self.k2, self.ki = pole, k1, k2, ki
 
     def torque(self, q: np.ndarray, v: np.ndarray, active: np.ndarray, passive: np.ndarray,
                q_ref: np.ndarray, v_ref: np.ndarray, a_ref_mean: np.ndarray,

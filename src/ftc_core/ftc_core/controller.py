@@ -19,6 +19,7 @@ from .detector import MomentumObserver
 from .estimator import EstimatorConfig, JointStateEstimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
+from .phase2.gravity_hold import GravityHold
 from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
@@ -67,6 +68,7 @@ class ControllerConfig:
     law: str = "predictive"
     driving_joint: int | None = None  # 0-based; None = automatic
     pole: float = 0.5
+    hold_pole: float = 0.9            # the joint feedback's pole during the gravity hold
     observe: float = 0.1              # rest after each cycle before the next decision [s]
     integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
     estimator: EstimatorConfig = EstimatorConfig()   # off unless sensor noise is configured
@@ -74,6 +76,7 @@ class ControllerConfig:
     deadline: float | None = None     # the task's end t_f: no excursion that ends after it
     identify: bool = True             # predictive law: identify the coupling on line
     hold_replan: bool = True          # predictive law: re-plan around a link friction holds
+    gravity_hold: bool = True         # predictive law: hold the landed link by a tilt
     disturbance_gain: float = 0.0     # the disturbance observer's gain [1/s] (0: off)
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
 
@@ -226,6 +229,8 @@ class FaultTolerantController:
         self.held_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
+        # once landed, or settling at rest near q_B^d: gravity holds it (phase2/gravity_hold)
+        self.gravity_hold: GravityHold | None = None
 
     # ------------------------------------------------------------- the state
     @property
@@ -256,7 +261,7 @@ class FaultTolerantController:
             t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
             landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events),
             note="; ".join(x for x in (self.law.note if self.law is not None else "",
-                                       self.held_note) if x),
+                                       self.held_note, self._gravity_note()) if x),
             phase2_start_speed=self.phase2_start_speed,
             identified=idf.coupling() if idf is not None and idf.identified else None,
             identified_beta=idf.beta if idf is not None and idf.identified else None,
@@ -313,6 +318,10 @@ class FaultTolerantController:
                                                      self.cfg.velocity_std)
             if self.cfg.hold_replan:
                 self.watch = HoldWatch(self.cfg.velocity_std)
+            if self.cfg.gravity_hold:
+                gh = GravityHold(self.robot, plan.q_desired, joint, self.active,
+                                 self.cfg.period, noisy=self.estimator.enabled)
+                self.gravity_hold = gh if gh.available else None
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
         self._enter(t, Phase.PHASE1)
@@ -370,6 +379,12 @@ class FaultTolerantController:
         B = self.failed
         if self._transfer is not None and t < self._transfer.t1 - 1e-9:
             return self._transfer_step(t, q, v)
+        gh = self.gravity_hold
+        if gh is not None and gh.engaged_at is not None:
+            if gh.captures(float(q[B]), float(v[B])):
+                return self._gravity_step(t, q, v)
+            # knocked out of its reach: the law decides again (from the next decision)
+            self._release_gravity(t)
         at_rest = self._driving_ref(t) == (0.0, 0.0)
         qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
         self._history.append((t, qB, wB, at_rest))
@@ -432,6 +447,10 @@ class FaultTolerantController:
                 if self.landed_at is None:
                     self.landed_at = t
                 self._enter(t, Phase.LANDED)
+                if self._engage_gravity(t, q, v, landed=True):
+                    return self._gravity_step(t, q, v)
+            elif self._engage_gravity(t, q, v, landed=False):
+                return self._gravity_step(t, q, v)
             else:
                 kinds = "/".join(s.kind for s in self.segments)
                 self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
@@ -586,10 +605,60 @@ class FaultTolerantController:
         self.law.observe_coast(w0, dw, n)
         return q0, w0
 
-    def _hold_driving(self, t, q, v):
+    # ------------------------------------------------------- the gravity hold
+    def _engage_gravity(self, t: float, q: np.ndarray, v: np.ndarray, landed: bool) -> bool:
+        """At a decision: hand the free link to the gravity hold once the law has landed it,
+        or past the settle time (only braking left: the hold brakes too) with the link within
+        its reach.  Never around a link that friction holds (its axis is not vertical there,
+        and friction, not gravity, keeps it)."""
+        gh = self.gravity_hold
+        if gh is None or self.held_replans:
+            return False
+        settling = self.cfg.settle_at is not None and t >= self.cfg.settle_at - 1e-9
+        qB, wB = float(q[self.failed]), float(v[self.failed])
+        if not ((landed or settling) and gh.captures(qB, wB)) and \
+                not gh.captures_early(qB, wB):
+            return False
+        gh.engage(t)
+        self.segments = []
+        return True
+
+    def _release_gravity(self, t: float) -> None:
+        gh = self.gravity_hold
+        gh.release()
+        self.pfl.set_pole(self.cfg.pole)
+        self.law.landed = False
+        self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
+
+    def _gravity_note(self) -> str:
+        return self.gravity_hold.note() if self.gravity_hold is not None else ""
+
+    def _gravity_step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        B, cfg = self.failed, self.cfg.phase2
+        qB, wB = float(q[B]), float(v[B])
+        if self.phase is not Phase.LANDED and \
+                abs(float(wrap_angle(qB - self.q_desired[B]))) < cfg.tol_q and abs(wB) < cfg.tol_w:
+            self.law.landed = True
+            if self.landed_at is None:
+                self.landed_at = t
+            self._enter(t, Phase.LANDED)
+        gh = self.gravity_hold
+        off = gh.offset(t, qB, wB, v[self.active])
+        if gh.holding and self.estimator.enabled and self.pfl.pole != self.cfg.hold_pole:
+            # softer joint feedback once gravity holds the link (the measurement ran with
+            # the stiff one): the stiff pole amplified the sensors' noise into held-joint
+            # jitter that the coupling passes to the free link
+            self.pfl.set_pole(self.cfg.hold_pole)
+        if gh.failed:                  # no authority after all: the law decides again
+            self._release_gravity(t)
+        return self._hold_driving(t, q, v, off)
+
+    def _hold_driving(self, t, q, v, offset: np.ndarray | None = None):
         h = self.cfg.period
         qd = self.q_desired
         q_r = qd[self.active].copy()
+        if offset is not None:
+            q_r += offset
         v_r = np.zeros(len(self.active))
         x0, v0 = self._driving_ref(t)
         x1, v1 = self._driving_ref(t + h)

@@ -115,6 +115,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("control.hold_pole", "double", 0.9,
+              "the joint feedback's pole while gravity holds the free link (phase2.gravity_hold)"
+              " with noisy sensors: softer, so the noise jitters the held joints less (on 20 "
+              "encoder-noise "
+              "draws 0.8 and 0.9 landed about as many, 0.95 destabilized the hold)",
+              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
     ParamSpec("control.integral_time", "double", 0.3,
               "integral time of the joint feedback, against model error (0: off) [s]", _nonneg),
     ParamSpec("control.disturbance_gain", "double", 50.0,
@@ -169,6 +175,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "to leave it moving) is not walked: q^d is re-planned with q_B where it is and "
               "no gravity torque on it, and the arm moves there slowly enough for the link to "
               "stay held"),
+    ParamSpec("phase2.gravity_hold", "bool", True,
+              "predictive law: once landed (or, past the settle time, at rest near q_B^d) the "
+              "free link is held by gravity: its axis is tilted by micro-radians in the task's "
+              "null space, a PID on q_B - q_B^d (false: the held joints stay at q_A^d and the "
+              "landed link is only neutrally at rest)"),
     ParamSpec("phase2.settle_time", "double", 6.0,
               "predictive law: this long before scenario.t_final a run not landed stops trying"
               " and only brakes the free link, so it never ends spinning (0: never) [s]",

@@ -1,0 +1,212 @@
+"""Holding the landed free link with gravity: a tilt of its axis in the task's null space.
+
+With the failed axis vertical (h(q) = 0, eq. 11) gravity puts no torque on the free link
+whatever q_B is, so a landed link is at rest only *neutrally*: whatever tilts the axis walks
+it.  A quantized encoder (2 pi / 2^18) leaves the held joints up to half a step (1.2e-5 rad)
+off where they read, a constant tilt; the PUMA's joint 5 link (M_BB = 6.4e-4 kg m^2) then
+speeds up by ~1e-3 rad/s every second -- the robustness campaign's quantized runs all ended
+5.9e-2 rad (median) off.  Sensor noise and COM error do the same more slowly.
+
+Tilting the axis on purpose turns that around: ``delta q_A = d u`` with d in the null space of
+the task Jacobian (p stays at p^d to first order) and ``dg_B/dq_A d = 1`` puts a gravity
+torque u on the free joint.  A PID through it, ``u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e)``
+with e = q_B - q_B^d (a triple pole at -w: M_BB q_ddot_B = -g_B), makes q_B^d an
+asymptotically stable rest point; its integral takes up a constant tilt the sensors cannot
+see.  The tilts are small: 1e-3 rad of error asks ~1e-5 rad of the held joints.
+
+The model's gravity authority is not trusted: with COMs off by up to 1 cm the true response
+of the PUMA's wrist to the model's tilt was 0.45 to 4.2 times the model's, and of the opposite
+sign in 3 of 20 campaign draws (a hold that pushes the link away).  So the hold first
+*measures* it: a doublet of +u_p then -u_p, one second each, aimed at changing q_dot_B by
+5e-4 rad/s; the difference of the two fitted accelerations is the response with any
+constant torque (a tilt the sensors cannot see) cancelled.  The PID's output is divided by
+the measured response.
+
+Not from the paper: its h(q) = 0 is what makes gravity vanish; this leaves it by micro-
+radians once the link is landed or phase 2 has only braking left.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from ..robot import Robot, wrap_angle
+
+
+@dataclasses.dataclass(frozen=True)
+class GravityHoldTuning:
+    """Constants of the gravity hold, each with its reason."""
+
+    # the triple pole [rad/s] with exact sensors: 4e-2 rad of error is down to 1e-4 in ~5 s
+    # (at 1 rad/s a masses-20 % draw engaged 9 s before t_f still moved at 6e-5 rad/s)
+    bandwidth: float = 2.0
+    # ... and with noisy ones (the sensors' noise configured: the estimator runs), where the
+    # held joints' loop is softened (control.hold_pole).  On the 20 encoder-noise campaign
+    # draws (1e-5 rad, 1e-4 rad/s): 0.5 rad/s left 6 landed, 1.0 ten, 2.0 none (the soft
+    # joint loop lags it)
+    bandwidth_noisy: float = 1.0
+    # at most this much tilt of the held joints [rad] (the final hold needs ~1e-5 rad)
+    max_tilt: float = 0.02
+    # the hold takes over only inside this error [rad] and speed [rad/s] ...
+    capture_q: float = 0.2
+    capture_w: float = 0.05
+    # before the settle time it takes over from the law only this close [rad] and slow
+    # [rad/s] (the law lands an exactly modelled link faster; under model error its cycles
+    # kept missing by 1e-3..1e-2 rad, and a hold engaged at the settle time had 6 s)
+    # (COM-error draws: 9 of 20 landed with 0.02 rad and 2e-3 rad/s, 11 with these)
+    early_q: float = 0.05
+    early_w: float = 1e-2
+    # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
+    # lies on its axis has none)
+    min_authority: float = 1e-3
+    # the doublet that measures the authority: each half this long [s], aimed at this change
+    # of q_dot_B per half under the model [rad/s] (fitted slopes of 1 s of estimates are
+    # good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor noise), its first samples skipped (the
+    # held joints and the filter settle) [s]
+    probe_half: float = 1.0
+    probe_dw: float = 5e-4
+    probe_skip: float = 0.1
+    # ... and started once every held joint is slower than this [rad/s], or after waiting
+    # this long [s]: a COM-error draw engaged right after a braking cycle measured 5x the
+    # true response, its wrist joint_4 still settling at 1e-3 rad/s (a tilt 10x the doublet's)
+    quiet_velocity: float = 1e-4
+    quiet_wait: float = 1.0
+    # the measured response over the model's is kept within this range of magnitudes; below
+    # the smallest the hold gives up (no authority worth the name)
+    response_range: tuple[float, float] = (0.1, 10.0)
+
+
+GRAVITY_HOLD = GravityHoldTuning()
+
+
+def tilt_direction(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
+                   ) -> tuple[np.ndarray, float]:
+    """(d, authority): delta q_A = d u puts the gravity torque u on ``joint`` to first order
+    and leaves p where it is; authority = |dg_B/dq_A projected on the task's null space|
+    [N m/rad] (d = N G / |N G|^2)."""
+    dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data,
+                                                  np.asarray(q_d, float))[joint, active]
+    J = robot.tcp_jacobian(np.asarray(q_d, float))[:, active]
+    N = np.eye(len(active)) - np.linalg.pinv(J, rcond=1e-10) @ J
+    g_n = N @ dg
+    authority = float(np.linalg.norm(g_n))
+    if authority == 0.0:
+        return np.zeros(len(active)), 0.0
+    return g_n / authority ** 2, authority
+
+
+def _slope(samples: list[tuple[float, float]]) -> float:
+    t = np.array([s[0] for s in samples])
+    w = np.array([s[1] for s in samples])
+    t = t - t.mean()
+    return float(t @ (w - w.mean()) / (t @ t))
+
+
+class GravityHold:
+    """``offset(t, qB, wB) -> delta q_A``, once per control sample, for the held joints'
+    reference: first the doublet that measures the response (started again until the held
+    joints are quiet), then the PID."""
+
+    def __init__(self, robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
+                 period: float, noisy: bool = False,
+                 tuning: GravityHoldTuning = GRAVITY_HOLD) -> None:
+        self.tuning, self.h = tuning, period
+        self.bandwidth = tuning.bandwidth_noisy if noisy else tuning.bandwidth
+        self.qB_d = float(q_d[joint])
+        self.d, self.authority = tilt_direction(robot, q_d, joint, active)
+        self.m_bb = float(robot.mass_matrix(np.asarray(q_d, float))[joint, joint])
+        self.u_max = tuning.max_tilt / max(float(np.linalg.norm(self.d)), 1e-300)
+        self.u_probe = tuning.probe_dw * self.m_bb / tuning.probe_half
+        self.engaged_at: float | None = None
+        self.response: float | None = None     # measured / model's; None until measured
+        self.failed = ""                        # why the hold gave up, once it has
+        self._probe: tuple[list, list] = ([], [])
+        self._doublet_t0: float | None = None
+        self.integral = 0.0
+        self.u = 0.0
+
+    @property
+    def holding(self) -> bool:
+        """The PID runs (the response is measured)."""
+        return self.engaged_at is not None and self.response is not None
+
+    @property
+    def available(self) -> bool:
+        return self.authority >= self.tuning.min_authority and not self.failed
+
+    def captures(self, qB: float, wB: float) -> bool:
+        tn = self.tuning
+        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.capture_q
+                and abs(wB) < tn.capture_w)
+
+    def captures_early(self, qB: float, wB: float) -> bool:
+        tn = self.tuning
+        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.early_q
+                and abs(wB) < tn.early_w)
+
+    def engage(self, t: float) -> None:
+        if self.engaged_at is None:
+            self.engaged_at = t
+            self._doublet_t0 = None
+            self._probe = ([], [])
+            self.integral = 0.0
+
+    def release(self) -> None:
+        self.engaged_at, self.integral = None, 0.0
+
+    def offset(self, t: float, qB: float, wB: float, v_held: np.ndarray) -> np.ndarray:
+        """The held joints' reference offset for this sample (v_held: their velocities)."""
+        if self.response is None:
+            tn = self.tuning
+            if self._doublet_t0 is None:
+                quiet = float(np.max(np.abs(v_held), initial=0.0)) < tn.quiet_velocity
+                if not quiet and t - self.engaged_at < tn.quiet_wait - 1e-9:
+                    self.u = 0.0
+                    return self.d * 0.0
+                self._doublet_t0 = t
+            u = self._doublet(t, wB)
+        else:
+            u = self._pid(qB, wB) / self.response
+        self.u = float(np.clip(u, -self.u_max, self.u_max))
+        return self.d * self.u
+
+    def _doublet(self, t: float, wB: float) -> float:
+        tn = self.tuning
+        dt = t - self._doublet_t0
+        half = 0 if dt < tn.probe_half - 1e-9 else 1
+        if dt < 2 * tn.probe_half - 1e-9:
+            if dt - half * tn.probe_half >= tn.probe_skip - 1e-9:
+                self._probe[half].append((t, wB))
+            return self.u_probe if half == 0 else -self.u_probe
+        # M_BB q_ddot_B = -k u + b: the model's k is 1
+        a1, a2 = _slope(self._probe[0]), _slope(self._probe[1])
+        k = (a2 - a1) * self.m_bb / (2 * self.u_probe)
+        lo, hi = tn.response_range
+        if abs(k) < lo:
+            self.failed = (f"the measured gravity authority is {k:.2g} of the model's: "
+                           "no gravity hold")
+            return 0.0
+        self.response = float(np.clip(k, -hi, hi))
+        return 0.0
+
+    def _pid(self, qB: float, wB: float) -> float:
+        """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), with anti-windup."""
+        w = self.bandwidth
+        e = float(wrap_angle(qB - self.qB_d))
+        u = self.m_bb * (3 * w * wB + 3 * w * w * e + w ** 3 * self.integral)
+        if abs(u / (self.response or 1.0)) < self.u_max:
+            self.integral += e * self.h
+        return u
+
+    def note(self) -> str:
+        if self.failed:
+            return self.failed
+        if self.engaged_at is None:
+            return ""
+        measured = (f", measured {self.response:.2g} x the model's"
+                    if self.response is not None else "")
+        return (f"gravity hold from {self.engaged_at:.2f} s (free axis tilted in the task's "
+                f"null space, {self.authority:.3g} N m/rad{measured})")

@@ -1,0 +1,96 @@
+"""The gravity hold (issue 10): a landed free link held by tilting its axis in the task's null
+space, with the response measured first (COM error flips its sign), and COM-error and
+encoder-noise runs that land with it and not without."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from ftc_core.params import load
+from ftc_core.phase2.gravity_hold import GRAVITY_HOLD, GravityHold, tilt_direction
+from ftc_core.replan import plan_final_configuration
+from ftc_core.robot import Robot
+from ftc_core.scenario import run_offline
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+P_D = np.array([0.594, 0.288, -0.393])
+Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])
+B = 4
+ACTIVE = np.array([0, 1, 2, 3, 5])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot()
+
+
+@pytest.fixture(scope="module")
+def q_d(robot):
+    return plan_final_configuration(robot, P_D, B, Q_FAIL).q_desired
+
+
+def test_the_tilt_puts_the_asked_gravity_torque_on_the_free_joint_and_keeps_p(robot, q_d):
+    assert abs(robot.gravity(q_d)[B]) < 1e-12               # axis vertical: no torque
+    d, authority = tilt_direction(robot, q_d, B, ACTIVE)
+    assert authority > GRAVITY_HOLD.min_authority
+    for u in (1e-6, 1e-4):
+        q = q_d.copy()
+        q[ACTIVE] += d * u
+        assert abs(robot.gravity(q)[B] - u) <= 1e-3 * u     # first order
+        assert np.linalg.norm(robot.fk(q) - robot.fk(q_d)) <= 1e-8 * (u / 1e-6) ** 2 + 1e-12
+
+
+@pytest.mark.parametrize("response", [-1.8, 0.45, 4.2])
+def test_the_doublet_measures_the_response_and_the_pid_lands_the_link(robot, q_d, response):
+    """A free link whose true response to the tilt is ``response`` times the model's (the
+    range COM error of 1 cm gave) and a constant unseen torque: the doublet measures the
+    response, the PID then brings 1e-2 rad of error to rest at q_B^d."""
+    h = 0.01
+    gh = GravityHold(robot, q_d, B, ACTIVE, h)
+    m_bb = gh.m_bb
+    bias = 2e-7                                               # N m: a tilt nobody sees
+    qB, wB = float(q_d[B]) + 1e-2, 0.0
+    gh.engage(0.0)
+    t = 0.0
+    for _ in range(int(14.0 / h)):
+        off = gh.offset(t, qB, wB, np.zeros(len(ACTIVE)))
+        u = float(off @ gh.d) / float(gh.d @ gh.d)            # the torque the tilt asks
+        acc = (-response * u + bias) / m_bb
+        wB += acc * h
+        qB += wB * h
+        t += h
+    assert gh.response == pytest.approx(response, rel=0.05)
+    assert abs(qB - q_d[B]) < 1e-5 and abs(wB) < 1e-5
+    assert "measured" in gh.note()
+
+
+def test_no_authority_gives_up_with_the_reason(robot, q_d):
+    h = 0.01
+    gh = GravityHold(robot, q_d, B, ACTIVE, h)
+    gh.engage(0.0)
+    t = 0.0
+    while gh.response is None and not gh.failed:
+        gh.offset(t, float(q_d[B]), 0.0, np.zeros(len(ACTIVE)))   # the link never answers
+        t += h
+    assert gh.failed and "no gravity hold" in gh.note() and not gh.available
+
+
+# a COM-error campaign draw (robustness.yaml, seed 11, index 9): the law's cycles miss it;
+# without the hold it settles 1.3e-3 rad off, still at 1.1e-4 rad/s
+COM_DRAW = {"fault.time": 3.12, "model.com_error": 0.01, "model.com_error_seed": 894680,
+            "scenario.p_desired": [0.532811, 0.390672, -0.396782]}
+
+
+@pytest.mark.parametrize("hold", [True, False])
+def test_a_com_error_draw_lands_with_the_gravity_hold_and_not_without(hold):
+    res = run_offline(load(CONFIG).updated({**COM_DRAW, "phase2.gravity_hold": hold})).result
+    e = res["errors"]
+    if hold:
+        assert res["converged"], res["phase2"]["note"]
+        assert e["qB"] <= 1e-6 and e["qB_dot"] <= 1e-6 and e["p_mm"] <= 1e-3 and e["qA"] <= 1e-6
+        assert "gravity hold from" in res["phase2"]["note"]
+    else:
+        assert not res["converged"] and e["qB"] > 1e-3
