@@ -182,7 +182,8 @@ def test_the_disturbance_observer_holds_the_wrist_against_com_error(paper_params
     is wrong in the model; the integral action alone lets joint_4 give (tilting the free
     axis, so gravity speeds the link up and slows it down on every coast)."""
     def held_error(gain):
-        out = run_offline(paper_params.updated({**COM_CASE,
+        # without the gravity hold, which tilts the wrist on purpose once the link is close
+        out = run_offline(paper_params.updated({**COM_CASE, "phase2.gravity_hold": False,
                                                 "control.disturbance_gain": gain}))
         tr, qd = out.traj, np.array(out.result["q_desired"])
         rest = (tr.t > 6.0) & (np.abs(tr.v[:, 0]) < 1e-3)      # phase 2, driver at rest

@@ -381,7 +381,7 @@ class FaultTolerantController:
             return self._transfer_step(t, q, v)
         gh = self.gravity_hold
         if gh is not None and gh.engaged_at is not None:
-            if gh.captures(float(q[B]), float(v[B])):
+            if gh.keeps(float(q[B]), float(v[B])):
                 return self._gravity_step(t, q, v)
             # knocked out of its reach: the law decides again (from the next decision)
             self._release_gravity(t)
@@ -447,9 +447,9 @@ class FaultTolerantController:
                 if self.landed_at is None:
                     self.landed_at = t
                 self._enter(t, Phase.LANDED)
-                if self._engage_gravity(t, q, v, landed=True):
+                if self._engage_gravity(t, q, v):
                     return self._gravity_step(t, q, v)
-            elif self._engage_gravity(t, q, v, landed=False):
+            elif self._engage_gravity(t, q, v):
                 return self._gravity_step(t, q, v)
             else:
                 kinds = "/".join(s.kind for s in self.segments)
@@ -606,18 +606,14 @@ class FaultTolerantController:
         return q0, w0
 
     # ------------------------------------------------------- the gravity hold
-    def _engage_gravity(self, t: float, q: np.ndarray, v: np.ndarray, landed: bool) -> bool:
-        """At a decision: hand the free link to the gravity hold once the law has landed it,
-        or past the settle time (only braking left: the hold brakes too) with the link within
-        its reach.  Never around a link that friction holds (its axis is not vertical there,
-        and friction, not gravity, keeps it)."""
+    def _engage_gravity(self, t: float, q: np.ndarray, v: np.ndarray) -> bool:
+        """At a decision: hand the free link to the gravity hold once it is within its reach
+        (landed by the law, or close and slow).  Never around a link that friction holds (its
+        axis is not vertical there, and friction, not gravity, keeps it)."""
         gh = self.gravity_hold
         if gh is None or self.held_replans:
             return False
-        settling = self.cfg.settle_at is not None and t >= self.cfg.settle_at - 1e-9
-        qB, wB = float(q[self.failed]), float(v[self.failed])
-        if not ((landed or settling) and gh.captures(qB, wB)) and \
-                not gh.captures_early(qB, wB):
+        if not gh.captures(float(q[self.failed]), float(v[self.failed])):
             return False
         gh.engage(t)
         self.segments = []

@@ -50,15 +50,16 @@ class GravityHoldTuning:
     bandwidth_noisy: float = 1.0
     # at most this much tilt of the held joints [rad] (the final hold needs ~1e-5 rad)
     max_tilt: float = 0.02
-    # the hold takes over only inside this error [rad] and speed [rad/s] ...
-    capture_q: float = 0.2
-    capture_w: float = 0.05
-    # before the settle time it takes over from the law only this close [rad] and slow
-    # [rad/s] (the law lands an exactly modelled link faster; under model error its cycles
-    # kept missing by 1e-3..1e-2 rad, and a hold engaged at the settle time had 6 s)
-    # (COM-error draws: 9 of 20 landed with 0.02 rad and 2e-3 rad/s, 11 with these)
-    early_q: float = 0.05
-    early_w: float = 1e-2
+    # the hold takes over from the law at a decision this close [rad] and slow [rad/s]
+    # (landed, or not: under model error the law's cycles kept missing by 1e-3..1e-2 rad,
+    # and a hold engaged only at the settle time had 6 s; COM-error draws: 9 of 20 landed
+    # with 0.02 rad and 2e-3 rad/s, 15 with these).  Farther, its PID saturates the tilt
+    # (0.139 rad off: 0.64 rad/s^2 on the link) and throws the link out of its reach ...
+    capture_q: float = 0.05
+    capture_w: float = 1e-2
+    # ... which is this far [rad] or fast [rad/s]: the law decides again
+    release_q: float = 0.1
+    release_w: float = 0.05
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
@@ -138,14 +139,16 @@ class GravityHold:
         return self.authority >= self.tuning.min_authority and not self.failed
 
     def captures(self, qB: float, wB: float) -> bool:
+        """Close and slow enough to take over."""
         tn = self.tuning
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.capture_q
                 and abs(wB) < tn.capture_w)
 
-    def captures_early(self, qB: float, wB: float) -> bool:
+    def keeps(self, qB: float, wB: float) -> bool:
+        """Still within reach once engaged."""
         tn = self.tuning
-        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.early_q
-                and abs(wB) < tn.early_w)
+        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.release_q
+                and abs(wB) < tn.release_w)
 
     def engage(self, t: float) -> None:
         if self.engaged_at is None:
