@@ -229,7 +229,7 @@ class FaultTolerantController:
         self.held_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
-        # once landed, or settling at rest near q_B^d: gravity holds it (phase2/gravity_hold)
+        # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
         self.gravity_hold: GravityHold | None = None
 
     # ------------------------------------------------------------- the state
@@ -617,6 +617,8 @@ class FaultTolerantController:
             return False
         gh.engage(t)
         self.segments = []
+        if self.phase is not Phase.LANDED:
+            self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (gravity hold)")
         return True
 
     def _release_gravity(self, t: float) -> None:
