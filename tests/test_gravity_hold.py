@@ -65,6 +65,8 @@ def test_the_doublet_measures_the_response_and_the_pid_lands_the_link(robot, q_d
     assert gh.response == pytest.approx(response, rel=0.05)
     assert abs(qB - q_d[B]) < 1e-5 and abs(wB) < 1e-5
     assert "measured" in gh.note()
+    gh.release(14.0)                                          # knocked out of its reach
+    assert "let go at 14.00 s" in gh.note() and gh.engaged_at is None
 
 
 def test_no_authority_gives_up_with_the_reason(robot, q_d):

@@ -623,7 +623,7 @@ class FaultTolerantController:
 
     def _release_gravity(self, t: float) -> None:
         gh = self.gravity_hold
-        gh.release()
+        gh.release(t)
         self.pfl.set_pole(self.cfg.pole)
         self.law.landed = False
         self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]

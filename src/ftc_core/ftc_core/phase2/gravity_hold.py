@@ -126,6 +126,7 @@ class GravityHold:
         self.failed = ""                        # why the hold gave up, once it has
         self._probe: tuple[list, list] = ([], [])
         self._doublet_t0: float | None = None
+        self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
         self.u = 0.0
 
@@ -157,7 +158,9 @@ class GravityHold:
             self._probe = ([], [])
             self.integral = 0.0
 
-    def release(self) -> None:
+    def release(self, t: float) -> None:
+        if self.engaged_at is not None:
+            self.let_go.append((self.engaged_at, t))
         self.engaged_at, self.integral = None, 0.0
 
     def offset(self, t: float, qB: float, wB: float, v_held: np.ndarray) -> np.ndarray:
@@ -205,11 +208,13 @@ class GravityHold:
         return u
 
     def note(self) -> str:
+        past = "".join(f"gravity hold from {a:.2f} s let go at {b:.2f} s (out of its reach); "
+                       for a, b in self.let_go)
         if self.failed:
-            return self.failed
+            return past + self.failed
         if self.engaged_at is None:
-            return ""
+            return past.rstrip("; ")
         measured = (f", measured {self.response:.2g} x the model's"
                     if self.response is not None else "")
-        return (f"gravity hold from {self.engaged_at:.2f} s (free axis tilted in the task's "
-                f"null space, {self.authority:.3g} N m/rad{measured})")
+        return past + (f"gravity hold from {self.engaged_at:.2f} s (free axis tilted in the task's "
+                       f"null space, {self.authority:.3g} N m/rad{measured})")
