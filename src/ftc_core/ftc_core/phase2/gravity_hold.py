@@ -108,8 +108,8 @@ def _slope(samples: list[tuple[float, float]]) -> float:
 
 class GravityHold:
     """``offset(t, qB, wB) -> delta q_A``, once per control sample, for the held joints'
-    reference: first the doublet that measures the response (started again until the held
-    joints are quiet), then the PID."""
+    reference: first the doublet that measures the response (started once the held joints
+    are quiet, or ``quiet_wait`` after engaging), then the PID."""
 
     def __init__(self, robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
                  period: float, noisy: bool = False,
