@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot import Robot, wrap_angle
+from .predictor import fit_coast
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,13 +98,6 @@ def tilt_direction(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
     if authority == 0.0:
         return np.zeros(len(active)), 0.0
     return g_n / authority ** 2, authority
-
-
-def _slope(samples: list[tuple[float, float]]) -> float:
-    t = np.array([s[0] for s in samples])
-    w = np.array([s[1] for s in samples])
-    t = t - t.mean()
-    return float(t @ (w - w.mean()) / (t @ t))
 
 
 class GravityHold:
@@ -173,22 +167,22 @@ class GravityHold:
                     self.u = 0.0
                     return self.d * 0.0
                 self._doublet_t0 = t
-            u = self._doublet(t, wB)
+            u = self._doublet(t, qB, wB)
         else:
             u = self._pid(qB, wB) / self.response
         self.u = float(np.clip(u, -self.u_max, self.u_max))
         return self.d * self.u
 
-    def _doublet(self, t: float, wB: float) -> float:
+    def _doublet(self, t: float, qB: float, wB: float) -> float:
         tn = self.tuning
         dt = t - self._doublet_t0
         half = 0 if dt < tn.probe_half - 1e-9 else 1
         if dt < 2 * tn.probe_half - 1e-9:
             if dt - half * tn.probe_half >= tn.probe_skip - 1e-9:
-                self._probe[half].append((t, wB))
+                self._probe[half].append((t, qB, wB))
             return self.u_probe if half == 0 else -self.u_probe
         # M_BB q_ddot_B = -k u + b: the model's k is 1
-        a1, a2 = _slope(self._probe[0]), _slope(self._probe[1])
+        a1, a2 = (fit_coast(p, p[-1][0], max_samples=len(p))[2] for p in self._probe)
         k = (a2 - a1) * self.m_bb / (2 * self.u_probe)
         lo, hi = tn.response_range
         if abs(k) < lo:
