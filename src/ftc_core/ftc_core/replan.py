@@ -107,10 +107,9 @@ class Plan:
 
 def _vertical(robot: Robot, joints: tuple[int, ...]):
     """h(q) = 0 (eq. 11) for each of ``joints``: the constraint of :func:`_solve_from`."""
-    def cons(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def cons(q: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not joints:
             return np.zeros(0), np.zeros((0, robot.nv))
-        axes = robot.joint_axes(q)
         return (np.concatenate([axes[j, :2] for j in joints]),
                 np.vstack([_axis_jacobian(axes, j)[:2] for j in joints]))
     return cons
@@ -118,7 +117,7 @@ def _vertical(robot: Robot, joints: tuple[int, ...]):
 
 def _balanced(robot: Robot, joint: int, scale: float):
     """g_joint(q) = 0: no gravity torque on the joint (divided by ``scale``, its size)."""
-    def cons(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def cons(q: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         g = robot.gravity(q)[joint]
         dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q)[joint]
         return np.array([g / scale]), dg[None, :] / scale
@@ -128,9 +127,9 @@ def _balanced(robot: Robot, joint: int, scale: float):
 def _residual(robot: Robot, q: np.ndarray, p_d: np.ndarray, cons, pinned: tuple[int, ...] = ()):
     """The constraint, p - p^d and their Jacobians; a pinned joint's columns are zero (it
     keeps its value)."""
-    r_h, J_h = cons(q)
-    r_p = robot.fk(q) - p_d
-    J_p = robot.tcp_jacobian(q)
+    axes, p, J_p = robot.task_kinematics(q)
+    r_h, J_h = cons(q, axes)
+    r_p = p - p_d
     if pinned:
         J_h = J_h.copy()
         J_h[:, list(pinned)] = 0.0
@@ -183,19 +182,20 @@ def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, q_ref: np.n
     free[list(pinned)] = 0.0
     for k in range(iters):
         r_h, J_h, r_p, J_p = _residual(robot, q, p_d, cons, pinned)
-        if J_h.shape[0]:
-            Jh_pinv = np.linalg.pinv(J_h, rcond=1e-10)
-            dq = -Jh_pinv @ r_h
-            N_h = np.eye(n) - Jh_pinv @ J_h
+        r = np.concatenate([r_h, r_p])
+        on_family = np.linalg.norm(r) < 1e-6
+        dq = _stacked_step(np.vstack([J_h, J_p]), r)
+        if dq is not None:
+            dq, Z = dq
+            pull = Z.T @ (Z @ ((q_ref - q) * free)) if on_family else None
         else:
-            dq = np.zeros(n)
-            N_h = np.eye(n)
-        A = J_p @ N_h
-        A_pinv = np.linalg.pinv(A, rcond=1e-10)
-        dq = dq + N_h @ (A_pinv @ (-(r_p + J_p @ dq)))
-        if np.linalg.norm(np.concatenate([r_h, r_p])) < 1e-6:
-            N = N_h @ (np.eye(n) - A_pinv @ A)
-            dq = dq + 0.5 * N @ ((q_ref - q) * free)
+            dq, N = _prioritized_step(J_h, r_h, J_p, r_p, n)
+            pull = N @ ((q_ref - q) * free) if on_family else None
+        if pull is not None:
+            # a full step along the family's tangent, capped so that the Gauss-Newton part
+            # brings it back in a step or two (half steps took ~50 iterations to converge)
+            size = np.linalg.norm(pull)
+            dq = dq + (pull if size <= PULL_CAP else pull * (PULL_CAP / size))
         step = np.linalg.norm(dq)
         if step > 0.5:
             dq *= 0.5 / step
@@ -204,6 +204,39 @@ def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, q_ref: np.n
             break
     r_h, _, r_p, _ = _residual(robot, q, p_d, cons, pinned)
     return q, float(np.linalg.norm(r_h)), float(np.linalg.norm(r_p))
+
+
+PULL_CAP = 0.2   # [rad] largest step along the solution family per iteration
+
+
+def _stacked_step(J: np.ndarray, r: np.ndarray):
+    """Where the stacked Jacobian [J_h; J_p] has full, well-conditioned row rank, the
+    prioritized step of :func:`_prioritized_step` is its minimum-norm solution, and its
+    null space is the family's tangent: one SVD instead of two pseudo-inverses.  None where
+    it does not (the priority of h over p then matters)."""
+    m, n = J.shape
+    if m >= n:
+        return None
+    U, s, Vt = np.linalg.svd(J)
+    if s[-1] <= 1e-8 * s[0]:
+        return None
+    return -Vt[:m].T @ ((U.T @ r) / s), Vt[m:]
+
+
+def _prioritized_step(J_h, r_h, J_p, r_p, n: int):
+    """Gauss-Newton on h, least squares on p in the null space of J_h; and the projector
+    onto the null space of both."""
+    if J_h.shape[0]:
+        Jh_pinv = np.linalg.pinv(J_h, rcond=1e-10)
+        dq = -Jh_pinv @ r_h
+        N_h = np.eye(n) - Jh_pinv @ J_h
+    else:
+        dq = np.zeros(n)
+        N_h = np.eye(n)
+    A = J_p @ N_h
+    A_pinv = np.linalg.pinv(A, rcond=1e-10)
+    dq = dq + N_h @ (A_pinv @ (-(r_p + J_p @ dq)))
+    return dq, N_h @ (np.eye(n) - A_pinv @ A)
 
 
 def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: int,
