@@ -152,7 +152,8 @@ class Plant:
             h = min(h, span - done)
             y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
             scale = tol + tol * np.maximum(np.abs(y), np.abs(y_new))
-            err = float(np.sqrt(np.mean((err_vec / scale) ** 2)))
+            x = err_vec / scale
+            err = float(np.sqrt(x @ x / x.shape[0]))
             if err <= 1.0:
                 done += h
                 y, k1 = y_new, k7                   # first same as last
@@ -175,17 +176,24 @@ _A = ((1 / 5,),
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
 
+# the tableau as arrays: a stage's combination is one small matrix product instead of a
+# Python sum of scaled vectors (that sum was most of the plant's time)
+_AM = np.zeros((6, 6))
+for _i, _row in enumerate(_A):
+    _AM[_i, :len(_row)] = _row
+_EV = np.array(_E)
+
+
 def _dopri5_step(f, y: np.ndarray, k1: np.ndarray, h: float
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One Dormand-Prince step: (5th-order y_new, f(y_new), local error estimate)."""
-    ks = [k1]
-    for row in _A[:5]:
-        ks.append(f(y + h * sum(a * k for a, k in zip(row, ks) if a)))
-    y_new = y + h * sum(a * k for a, k in zip(_A[5], ks) if a)
-    k7 = f(y_new)
-    ks.append(k7)
-    err = h * sum(e * k for e, k in zip(_E, ks) if e)
-    return y_new, k7, err
+    K = np.empty((7, y.shape[0]))
+    K[0] = k1
+    for i in range(5):
+        K[i + 1] = f(y + h * (_AM[i, :i + 1] @ K[:i + 1]))
+    y_new = y + h * (_AM[5] @ K[:6])
+    k7 = K[6] = f(y_new)
+    return y_new, k7, h * (_EV @ K)
 
 
 def rk4_step(accel, q: np.ndarray, v: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
