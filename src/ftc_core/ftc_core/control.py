@@ -20,7 +20,8 @@ _IX: dict[tuple, tuple] = {}
 
 def _blocks(active: np.ndarray, passive: np.ndarray) -> tuple:
     """np.ix_ index grids of the AA, AB, BA, BB blocks, cached (np.ix_ costs ~20 us)."""
-    key = (tuple(int(j) for j in active), tuple(int(j) for j in passive))
+    key = (np.asarray(active, dtype=np.intp).tobytes(),
+           np.asarray(passive, dtype=np.intp).tobytes())
     out = _IX.get(key)
     if out is None:
         out = _IX[key] = (np.ix_(active, active), np.ix_(active, passive),
@@ -87,7 +88,7 @@ class SampledPFL:
         self.integral_time = integral_time
         self.ki = self.k1 / integral_time if integral_time > 0 else 0.0
         self._integral: np.ndarray | None = None
-        self._active_key: tuple[int, ...] | None = None
+        self._active_key: bytes | None = None
 
     def set_pole(self, pole: float) -> None:
         """New feedback gains; the integral's torque carries over unchanged (no step)."""
@@ -106,7 +107,7 @@ class SampledPFL:
         de = v[active] - v_ref
         a_A = a_ref_mean - self.k1 * e - self.k2 * de
         if self.ki:
-            key = tuple(int(j) for j in active)
+            key = active.tobytes()
             if key != self._active_key:
                 self._active_key, self._integral = key, np.zeros(len(active))
             # integrate only where the reference rests (a held joint), never while tracking

@@ -64,6 +64,8 @@ class MomentumObserver:
         self.r = np.zeros(self.robot.nv)
         # std of the residual that sensor noise alone makes (0 with exact sensors) [N m]
         self.noise_std = np.zeros(self.robot.nv)
+        self._h = None            # the sample interval the two coefficients below are for
+        self._c_old = self._c_new = None
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -77,7 +79,8 @@ class MomentumObserver:
         p = M @ v
         beta = self._beta(q, v, g)
         lim = self.robot.effort_limit
-        tau_held = np.clip(np.asarray(tau_held, dtype=float), -lim, lim)
+        # (np.clip's wrapper costs twice its arithmetic: the same bits, written out)
+        tau_held = np.minimum(np.maximum(np.asarray(tau_held, dtype=float), -lim), lim)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
             self.tau_prev = None
@@ -102,7 +105,9 @@ class MomentumObserver:
                    - 0.5 * h * (self.beta_prev + beta))
         self.tau_prev = tau_held
         K = self.K
-        r_new = (self.r * (1 - 0.5 * K * h) + K * rhs) / (1 + 0.5 * K * h)
+        if h != self._h:
+            self._h, self._c_old, self._c_new = h, 1 - 0.5 * K * h, 1 + 0.5 * K * h
+        r_new = (self.r * self._c_old + K * rhs) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         if self.sq or self.sv:
             self.noise_std = self._noise_std(M, g, h)

@@ -123,7 +123,7 @@ class Robot:
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
-        self._lower_tri = np.tril_indices(self.nv, -1)
+        self._lower_mask = np.tri(self.nv, k=-1, dtype=bool)
         # joint axes: a column of the joint frame's rotation where the URDF axis is +x/y/z
         # (exact, as before), the rotated local axis otherwise
         self._axis_col: list[int | None] = []
@@ -189,9 +189,10 @@ class Robot:
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """D(q) of eq. 1, symmetric (crba fills the upper triangle only)."""
-        M = pin.crba(self.model, self.data, q).copy()
-        il = self._lower_tri                 # (np.triu twice cost 4x the crba call itself)
-        M[il] = M.T[il]
+        U = pin.crba(self.model, self.data, q)
+        M = U.copy()
+        # (a masked copy: half the time of fancy-indexing the triangle, 1/7 of np.triu twice)
+        np.copyto(M, U.T, where=self._lower_mask)
         return M
 
     def nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
