@@ -69,6 +69,25 @@ def test_the_doublet_measures_the_response_and_the_pid_lands_the_link(robot, q_d
     assert "let go at 14.00 s" in gh.note() and gh.engaged_at is None
 
 
+@pytest.mark.parametrize("noisy", [False, True])
+def test_the_doublet_is_shorter_with_exact_sensors(robot, q_d, noisy):
+    """Exact sensors: 2 x 0.5 s of doublet (a hold engaged at the settle time has ~5 s
+    left); noisy ones: 2 x 1 s, the slope fits need it.  Both measure the response to 5 %."""
+    h = 0.01
+    gh = GravityHold(robot, q_d, B, ACTIVE, h, noisy=noisy)
+    qB, wB, t = float(q_d[B]), 0.0, 0.0
+    gh.engage(0.0)
+    while gh.response is None:
+        off = gh.offset(t, qB, wB, np.zeros(len(ACTIVE)))
+        wB += -0.7 * float(off @ gh.d) / float(gh.d @ gh.d) / gh.m_bb * h
+        qB += wB * h
+        t += h
+    half = GRAVITY_HOLD.probe_half_noisy if noisy else GRAVITY_HOLD.probe_half
+    assert half == (1.0 if noisy else 0.5)
+    assert t == pytest.approx(2 * half + h, abs=1.5 * h)
+    assert gh.response == pytest.approx(0.7, rel=0.05)
+
+
 def test_no_authority_gives_up_with_the_reason(robot, q_d):
     h = 0.01
     gh = GravityHold(robot, q_d, B, ACTIVE, h)

@@ -64,11 +64,15 @@ class GravityHoldTuning:
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
-    # the doublet that measures the authority: each half this long [s], aimed at this change
-    # of q_dot_B per half under the model [rad/s] (fitted slopes of 1 s of estimates are
-    # good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor noise), its first samples skipped (the
-    # held joints and the filter settle) [s]
-    probe_half: float = 1.0
+    # the doublet that measures the authority: each half this long [s] with noisy sensors
+    # (fitted slopes of 1 s of estimates are good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor
+    # noise), and with exact ones, where the time matters more (a hold engaged at the
+    # settle time has ~5 s: COM-error draws, 15 of 20 landed with 1 s halves, 16 with 0.5 s;
+    # 0.5 s with the bandwidth at 3 rad/s landed 19, but the joint-6 draws fell from 15 to
+    # 11, their wrist ringing); aimed at this change of q_dot_B per half under the model
+    # [rad/s]; its first samples skipped (the held joints and the filter settle) [s]
+    probe_half: float = 0.5
+    probe_half_noisy: float = 1.0
     probe_dw: float = 5e-4
     probe_skip: float = 0.1
     # ... and started once every held joint is slower than this [rad/s], or after waiting
@@ -114,7 +118,8 @@ class GravityHold:
         self.d, self.authority = tilt_direction(robot, q_d, joint, active)
         self.m_bb = float(robot.mass_matrix(np.asarray(q_d, float))[joint, joint])
         self.u_max = tuning.max_tilt / max(float(np.linalg.norm(self.d)), 1e-300)
-        self.u_probe = tuning.probe_dw * self.m_bb / tuning.probe_half
+        self.probe_half = tuning.probe_half_noisy if noisy else tuning.probe_half
+        self.u_probe = tuning.probe_dw * self.m_bb / self.probe_half
         self.engaged_at: float | None = None
         self.response: float | None = None     # measured / model's; None until measured
         self.failed = ""                        # why the hold gave up, once it has
@@ -176,9 +181,10 @@ class GravityHold:
     def _doublet(self, t: float, qB: float, wB: float) -> float:
         tn = self.tuning
         dt = t - self._doublet_t0
-        half = 0 if dt < tn.probe_half - 1e-9 else 1
-        if dt < 2 * tn.probe_half - 1e-9:
-            if dt - half * tn.probe_half >= tn.probe_skip - 1e-9:
+        ph = self.probe_half
+        half = 0 if dt < ph - 1e-9 else 1
+        if dt < 2 * ph - 1e-9:
+            if dt - half * ph >= tn.probe_skip - 1e-9:
                 self._probe[half].append((t, qB, wB))
             return self.u_probe if half == 0 else -self.u_probe
         # M_BB q_ddot_B = -k u + b: the model's k is 1
