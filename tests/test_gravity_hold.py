@@ -72,16 +72,26 @@ def test_the_doublet_measures_the_response_and_the_pid_lands_the_link(robot, q_d
 @pytest.mark.parametrize("noisy", [False, True])
 def test_the_doublet_is_shorter_with_exact_sensors(robot, q_d, noisy):
     """Exact sensors: 2 x 0.5 s of doublet (a hold engaged at the settle time has ~5 s
-    left); noisy ones: 2 x 1 s, the slope fits need it.  Both measure the response to 5 %."""
+    left); noisy ones: 2 x 1 s, the slope fits need it.  Both measure the response to 5 %,
+    and move the held joints' reference without a step."""
     h = 0.01
+    t_measured = None
     gh = GravityHold(robot, q_d, B, ACTIVE, h, noisy=noisy)
     qB, wB, t = float(q_d[B]), 0.0, 0.0
     gh.engage(0.0)
-    while gh.response is None:
+    us = [0.0]
+    while gh.response is None or t < 4.0:
         off = gh.offset(t, qB, wB, np.zeros(len(ACTIVE)))
         wB += -0.7 * float(off @ gh.d) / float(gh.d @ gh.d) / gh.m_bb * h
         qB += wB * h
         t += h
+        us.append(gh.u)
+        if gh.response is not None and t_measured is None:
+            t_measured = t
+    # no step of the held joints' reference: +-u_p and into the PID along raised cosines
+    # (a step rang the joint-6 draws' wrist); a step would be 2 u_p at the doublet's middle
+    assert np.max(np.abs(np.diff(us))) <= 0.2 * 2 * gh.u_probe
+    t = t_measured
     half = GRAVITY_HOLD.probe_half_noisy if noisy else GRAVITY_HOLD.probe_half
     assert half == (1.0 if noisy else 0.5)
     assert t == pytest.approx(2 * half + h, abs=1.5 * h)

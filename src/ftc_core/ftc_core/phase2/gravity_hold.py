@@ -29,6 +29,7 @@ radians once the link is landed or phase 2 has only braking left.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -128,6 +129,7 @@ class GravityHold:
         self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
         self.u = 0.0
+        self._ramp = (0.0, 0.0)    # (since when, from which u) the PID's output is blended in
 
     @property
     def holding(self) -> bool:
@@ -156,6 +158,7 @@ class GravityHold:
             self._doublet_t0 = None
             self._probe = ([], [])
             self.integral = 0.0
+            self._ramp = (t, 0.0)
 
     def release(self, t: float) -> None:
         if self.engaged_at is not None:
@@ -174,7 +177,8 @@ class GravityHold:
                 self._doublet_t0 = t
             u = self._doublet(t, qB, wB)
         else:
-            u = self._pid(qB, wB) / self.response
+            t0, u0 = self._ramp
+            u = self._blend(t - t0, u0, self._pid(qB, wB) / self.response)
         self.u = float(np.clip(u, -self.u_max, self.u_max))
         return self.d * self.u
 
@@ -186,7 +190,8 @@ class GravityHold:
         if dt < 2 * ph - 1e-9:
             if dt - half * ph >= tn.probe_skip - 1e-9:
                 self._probe[half].append((t, qB, wB))
-            return self.u_probe if half == 0 else -self.u_probe
+            up = self.u_probe
+            return self._blend(dt, 0.0, up) if half == 0 else self._blend(dt - ph, up, -up)
         # M_BB q_ddot_B = -k u + b: the model's k is 1
         a1, a2 = (fit_coast(p, p[-1][0], max_samples=len(p))[2] for p in self._probe)
         k = (a2 - a1) * self.m_bb / (2 * self.u_probe)
@@ -196,7 +201,17 @@ class GravityHold:
                            "no gravity hold")
             return 0.0
         self.response = float(np.clip(k, -hi, hi))
-        return 0.0
+        self._ramp = (t, -self.u_probe)
+        return -self.u_probe
+
+    def _blend(self, dt: float, u_from: float, u_to: float) -> float:
+        """u_from to u_to along a raised cosine over the first probe_skip [s]: a step of the
+        held joints' reference rang the wrist of the joint-6 campaign draws at ~8 Hz (the
+        free link thrown out of reach); the doublet's fits skip that time anyway."""
+        skip = self.tuning.probe_skip
+        if dt >= skip - 1e-9:
+            return u_to
+        return u_from + (u_to - u_from) * 0.5 * (1.0 - math.cos(math.pi * dt / skip))
 
     def _pid(self, qB: float, wB: float) -> float:
         """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), with anti-windup."""
