@@ -17,8 +17,9 @@ see.  The tilts are small: 1e-3 rad of error asks ~1e-5 rad of the held joints.
 The model's gravity authority is not trusted: with COMs off by up to 1 cm the true response
 of the PUMA's wrist to the model's tilt was 0.45 to 4.2 times the model's, and of the opposite
 sign in 3 of 20 campaign draws (a hold that pushes the link away).  So the hold first
-*measures* it: a doublet of +u_p then -u_p, one second each, aimed at changing q_dot_B by
-5e-4 rad/s; the difference of the two fitted accelerations is the response with any
+*measures* it: a doublet of +u_p then -u_p (0.5 s each with exact sensors, 1 s with noisy
+ones; the levels blended in along raised cosines), aimed at changing q_dot_B by 5e-4 rad/s
+per half; the difference of the two fitted accelerations is the response with any
 constant torque (a tilt the sensors cannot see) cancelled.  The PID's output is divided by
 the measured response.
 
