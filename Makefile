@@ -31,7 +31,8 @@ offline: setup
 	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
 
 test: setup
-	$(PY) -m pytest -q -n 2 --dist loadfile tests
+	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not realtime' tests
+	$(PY) -m pytest -q -m realtime tests
 
 bench: setup
 	$(PY) bench/offline.py

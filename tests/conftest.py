@@ -12,6 +12,13 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def pytest_configure(config):
+    # `make test` runs these alone after the parallel pass: a realtime run judges wall-clock
+    # timing, and beside the other worker's DDS test it saw false failures (commands late
+    # and clamped, 1 run in 3 with the CPU busy)
+    config.addinivalue_line("markers", "realtime: a 100 Hz wall-clock run; needs an idle machine")
+
+
 @pytest.fixture(scope="session")
 def paper_params():
     from ftc_core.params import load

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 
 from ftc_core.params import load
@@ -166,6 +167,7 @@ def test_runtime_fault_parameters_are_checked(tmp_path):
     assert "Traceback" not in g.logs()
 
 
+@pytest.mark.realtime
 def test_realtime_sim_clamps_efforts_and_brakes_on_a_silent_controller(tmp_path):
     """The test is the controller: commands 3x the limit on joint 2 are clamped and said so;
     when it falls silent the brakes engage and the sim says why; commands release them."""

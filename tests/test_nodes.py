@@ -131,6 +131,7 @@ def test_replan_reports_unreachable_target(tmp_path):
     assert codes["ftc_controller"] == 0
 
 
+@pytest.mark.realtime
 def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
     g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.joint": 0})
     try:
@@ -152,6 +153,7 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
     assert sim["mode"] == "realtime" and "stale_steps" in sim
 
 
+@pytest.mark.realtime
 def test_a_failure_is_detected_in_realtime_mode(tmp_path):
     """The README's realtime mode is not lockstep-only: joint_5 fails at 1.0 s and the
     supervisor isolates it first, free-swinging.  (A false second failure during the recovery

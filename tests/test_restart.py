@@ -5,6 +5,7 @@ from __future__ import annotations
 
 
 import numpy as np
+import pytest
 
 from ftc_core.detector import Detection
 from ftc_core.params import load
@@ -153,6 +154,7 @@ def test_second_failure_stops_safely_over_dds(tmp_path):
     assert np.abs(v[-100:]).max() == 0.0                     # the arm is at rest
 
 
+@pytest.mark.realtime
 def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
     from sensor_msgs.msg import JointState
     from ftc_ros import qos
@@ -194,6 +196,7 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
     assert codes["ftc_controller"] == 0 and "Traceback" not in g.logs()
 
 
+@pytest.mark.realtime
 def test_braked_arm_without_controller_is_not_a_failure(tmp_path):
     """Realtime sim and supervisor, no controller: the sim holds the arm on its brakes, whose
     torque the momentum residual would read as a failure (it reported joint_2 at 0.09 s)."""

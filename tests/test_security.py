@@ -7,6 +7,7 @@ import time
 import types
 
 import numpy as np
+import pytest
 
 from ftc_core.params import Params, load
 from ftc_core.scenario import run_offline
@@ -174,6 +175,7 @@ def _expected(name, iface):
     return pubs, set(iface["subscribe"]), set(iface["reply"]), set(iface["request"])
 
 
+@pytest.mark.realtime
 def test_a_realtime_sim_brakes_while_a_stray_publishes_commands(tmp_path):
     """Realtime: the test is the controller (an allowed name); a stray joins the command
     topic: the sim brakes and says why; when the stray leaves, the commands move it again."""
