@@ -74,3 +74,38 @@ def test_a_target_reachable_only_without_the_constraint_is_not_out_of_reach_by_0
     # whether one of the starts ends on h = 0 far from the target hangs on the last bits of
     # its Newton steps (it does on some CPUs): either way the message says what is missing
     assert "at least 0.0 mm" not in msg and "without that constraint the arm reaches it" in msg
+
+
+def test_the_stacked_step_is_the_prioritized_one_where_the_stack_has_full_rank():
+    """The re-plan's one-SVD step (replan._stacked_step) and the two-pseudo-inverse one
+    agree, step and family tangent, on random full-rank constraint/task Jacobians."""
+    from ftc_core.replan import _prioritized_step, _stacked_step
+    rng = np.random.default_rng(3)
+    for m_h, n in ((2, 6), (1, 6), (2, 7), (3, 7)):
+        J_h, J_p = rng.normal(size=(m_h, n)), rng.normal(size=(3, n))
+        r_h, r_p = rng.normal(size=m_h), rng.normal(size=3)
+        dq, Z = _stacked_step(np.vstack([J_h, J_p]), np.concatenate([r_h, r_p]))
+        dq_ref, N = _prioritized_step(J_h, r_h, J_p, r_p, n)
+        assert np.allclose(dq, dq_ref, atol=1e-12)
+        assert np.allclose(Z.T @ Z, N, atol=1e-12)
+    # a stack as tall as the arm is wide, or rank-deficient: the prioritized step decides
+    assert _stacked_step(rng.normal(size=(6, 6)), rng.normal(size=6)) is None
+    J = rng.normal(size=(5, 6))
+    J[1] = J[0]
+    assert _stacked_step(J, rng.normal(size=5)) is None
+
+
+@pytest.mark.parametrize("urdf", [None, "ur5", "panda"])
+def test_joint_axes_from_the_jacobian_equal_the_frames_axes(urdf):
+    """Robot.joint_axes reads the axes off the joint Jacobian; they are the joint frames'
+    rotated axes, to the bit, and task_kinematics matches fk and tcp_jacobian."""
+    import pinocchio as pin
+    robot = Robot(RobotConfig(urdf=urdf)) if urdf else Robot()
+    assert robot._revolute
+    q = np.random.default_rng(5).uniform(robot.lower, robot.upper)
+    pin.forwardKinematics(robot.model, robot.data, q)
+    frames = np.array([robot.data.oMi[j + 1].rotation @ robot._local_axes[j]
+                       for j in range(robot.nv)])
+    assert np.allclose(robot.joint_axes(q), frames, atol=1e-15)
+    axes, p, J = robot.task_kinematics(q)
+    assert np.array_equal(p, robot.fk(q)) and np.allclose(J, robot.tcp_jacobian(q), atol=1e-15)

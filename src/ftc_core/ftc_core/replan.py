@@ -211,9 +211,11 @@ PULL_CAP = 0.2   # [rad] largest step along the solution family per iteration
 
 def _stacked_step(J: np.ndarray, r: np.ndarray):
     """Where the stacked Jacobian [J_h; J_p] has full, well-conditioned row rank, the
-    prioritized step of :func:`_prioritized_step` is its minimum-norm solution, and its
-    null space is the family's tangent: one SVD instead of two pseudo-inverses.  None where
-    it does not (the priority of h over p then matters)."""
+    prioritized step of :func:`_prioritized_step` is its minimum-norm solution (both meet
+    every row exactly, and both lie in the row space of the stack: J_h^+ r_h in J_h's, the
+    second part in that of J_p N_h), and its null space is the family's tangent: one SVD
+    instead of two pseudo-inverses.  None where it does not (the priority of h over p then
+    matters)."""
     m, n = J.shape
     if m >= n:
         return None
