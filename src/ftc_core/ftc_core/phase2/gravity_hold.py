@@ -70,7 +70,7 @@ class GravityHoldTuning:
     # (fitted slopes of 1 s of estimates are good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor
     # noise), and with exact ones, where the time matters more (a hold engaged at the
     # settle time has ~5 s: COM-error draws, 15 of 20 landed with 1 s halves, 16 with 0.5 s;
-    # 0.5 s with the bandwidth at 3 rad/s landed 19, but the joint-6 draws fell from 15 to
+    # 0.5 s with the bandwidth at 3 rad/s landed 18, but the joint-6 draws fell from 15 to
     # 11, their wrist ringing); aimed at this change of q_dot_B per half under the model
     # [rad/s]; its first samples skipped (the held joints and the filter settle) [s]
     probe_half: float = 0.5
