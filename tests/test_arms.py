@@ -8,6 +8,7 @@ use refused with what was found.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -111,11 +112,17 @@ def test_each_arm_has_the_urdf_joints_limits_and_efforts():
     assert puma.joint_names == tuple(f"joint_{i}" for i in range(1, 7)) and puma.name == "puma600"
 
 
+@functools.lru_cache(maxsize=None)
+def assessed(arm: str) -> tuple:
+    """ftc_feasibility's rows for a shipped config, computed once for this file's tests."""
+    return tuple(assess(load(CFG[arm])))
+
+
 @pytest.mark.parametrize("arm,never", [("puma600", (2, 3)), ("ur5", (2, 3, 4)),
                                        ("ur10", (2, 3, 4)), ("panda", (2,))])
 def test_a_joint_whose_axis_is_never_vertical_is_refused_with_its_reason(arm, never):
     p = load(CFG[arm])
-    rows = {r.joint: r for r in assess(p)}
+    rows = {r.joint: r for r in assessed(arm)}
     robot = build.model_robot(p)
     for j in range(robot.nv):
         row = rows[robot.joint_names[j]]
@@ -134,14 +141,15 @@ def test_a_joint_whose_axis_is_never_vertical_is_refused_with_its_reason(arm, ne
 
 def test_feasibility_of_the_shipped_scenarios():
     """Which joint each config can recover, and why the others cannot (README table)."""
-    ok = {arm: [r.joint for r in assess(load(CFG[arm])) if r.recoverable] for arm in ARMS}
+    found = {arm: {r.joint: r for r in assessed(arm)} for arm in ARMS}
+    ok = {arm: [j for j, r in found[arm].items() if r.recoverable] for arm in ARMS}
     assert ok["puma600"] == ["joint_5"]
     assert ok["ur5"] == ["wrist_2_joint"] and ok["ur10"] == ["wrist_2_joint"]
     assert "panda_joint6" in ok["panda"]
-    ur5 = {r.joint: r for r in assess(load(CFG["ur5"]))}
-    assert "no coupling authority" in ur5["wrist_3_joint"].reason   # tool on its own axis
-    panda = {r.joint: r for r in assess(load(CFG["panda"]))}
-    assert "same line" in panda["panda_joint3"].reason     # vertical only over joint 1's axis
+    # tool on its own axis
+    assert "no coupling authority" in found["ur5"]["wrist_3_joint"].reason
+    # vertical only over joint 1's axis
+    assert "same line" in found["panda"]["panda_joint3"].reason
 
 
 @pytest.fixture(scope="module")
