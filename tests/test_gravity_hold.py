@@ -91,10 +91,9 @@ def test_the_doublet_is_shorter_with_exact_sensors(robot, q_d, noisy):
     # no step of the held joints' reference: +-u_p and into the PID along raised cosines
     # (a step rang the joint-6 draws' wrist); a step would be 2 u_p at the doublet's middle
     assert np.max(np.abs(np.diff(us))) <= 0.2 * 2 * gh.u_probe
-    t = t_measured
     half = GRAVITY_HOLD.probe_half_noisy if noisy else GRAVITY_HOLD.probe_half
     assert half == (1.0 if noisy else 0.5)
-    assert t == pytest.approx(2 * half + h, abs=1.5 * h)
+    assert t_measured == pytest.approx(2 * half + h, abs=1.5 * h)
     assert gh.response == pytest.approx(0.7, rel=0.05)
 
 

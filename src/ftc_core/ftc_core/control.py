@@ -18,10 +18,14 @@ from .robot import Robot
 _IX: dict[tuple, tuple] = {}
 
 
+def _index_key(idx: np.ndarray) -> bytes:
+    """A joint index set as a dict key (a tuple of ints cost ~5 us per call)."""
+    return np.asarray(idx, dtype=np.intp).tobytes()
+
+
 def _blocks(active: np.ndarray, passive: np.ndarray) -> tuple:
     """np.ix_ index grids of the AA, AB, BA, BB blocks, cached (np.ix_ costs ~20 us)."""
-    key = (np.asarray(active, dtype=np.intp).tobytes(),
-           np.asarray(passive, dtype=np.intp).tobytes())
+    key = (_index_key(active), _index_key(passive))
     out = _IX.get(key)
     if out is None:
         out = _IX[key] = (np.ix_(active, active), np.ix_(active, passive),
@@ -107,7 +111,7 @@ class SampledPFL:
         de = v[active] - v_ref
         a_A = a_ref_mean - self.k1 * e - self.k2 * de
         if self.ki:
-            key = active.tobytes()
+            key = _index_key(active)
             if key != self._active_key:
                 self._active_key, self._integral = key, np.zeros(len(active))
             # integrate only where the reference rests (a held joint), never while tracking

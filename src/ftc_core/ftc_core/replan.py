@@ -184,9 +184,9 @@ def _solve_from(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, q_ref: np.n
         r_h, J_h, r_p, J_p = _residual(robot, q, p_d, cons, pinned)
         r = np.concatenate([r_h, r_p])
         on_family = np.linalg.norm(r) < 1e-6
-        dq = _stacked_step(np.vstack([J_h, J_p]), r)
-        if dq is not None:
-            dq, Z = dq
+        stacked = _stacked_step(np.vstack([J_h, J_p]), r)
+        if stacked is not None:
+            dq, Z = stacked
             pull = Z.T @ (Z @ ((q_ref - q) * free)) if on_family else None
         else:
             dq, N = _prioritized_step(J_h, r_h, J_p, r_p, n)
