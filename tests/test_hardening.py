@@ -171,7 +171,8 @@ def test_runtime_fault_parameters_are_checked(tmp_path):
 def test_realtime_sim_clamps_efforts_and_brakes_on_a_silent_controller(tmp_path):
     """The test is the controller: commands 3x the limit on joint 2 are clamped and said so;
     when it falls silent the brakes engage and the sim says why; commands release them."""
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0},
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0,
+                         "sim.wait_for_supervisor": False},
               which=(("ftc_sim_node", "ftc_sim"),))
     from ftc_core.robot import Robot
     limit = Robot().effort_limit
@@ -184,14 +185,17 @@ def test_realtime_sim_clamps_efforts_and_brakes_on_a_silent_controller(tmp_path)
         tau[1] = 3 * limit[1]
 
         def command_for(seconds):
+            """Command for this long of sim time (the clock starts once state 0 is answered)."""
             import time
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
+            t0, end = max(g.mon.last_time(), 0.0), time.monotonic() + 30.0
+            while g.mon.last_time() < t0 + seconds and time.monotonic() < end:
                 pub.publish(effort_command_to_msg(max(g.mon.last_time(), 0.0), tau))
                 g.mon.spin_until(lambda: False, 0.01)
 
         command_for(1.0)
-        applied = g.mon.states[g.mon.last_time()][3]
+        # what the actuator gave on joint 2, over every state (on a loaded machine the last
+        # one can be braked: the test, the controller here, fell behind its own 10 ms loop)
+        applied = [g.mon.states[t][3][1] for t in sorted(g.mon.states)]
         assert g.mon.spin_until(lambda: int(g.mon.diag.get("ftc_sim", {}).get(
             "clamped_commands", 0)) > 0, 5), g.mon.diag
         # silence: brakes, and the reason on /diagnostics
@@ -205,7 +209,7 @@ def test_realtime_sim_clamps_efforts_and_brakes_on_a_silent_controller(tmp_path)
     finally:
         codes = g.close()
     assert codes["ftc_sim"] == 0 and "Traceback" not in g.logs()
-    assert applied[1] == limit[1]                  # what the actuator really gave
+    assert max(applied) == limit[1] and min(applied) >= 0.0   # what the actuator gave
     assert "clamped" in g.logs()
     assert any("controller missing" in m for m in g.mon.messages["ftc_sim"])
     assert np.abs(v_braked).max() == 0.0           # held where it was

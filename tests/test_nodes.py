@@ -165,6 +165,8 @@ def test_a_failure_is_detected_in_realtime_mode(tmp_path):
     finally:
         codes = g.close()
     assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    # the clock started when state 0 had been answered and judged, not on the timeout
+    assert "realtime: state 0 answered after" in g.logs(), g.logs()
     d = g.mon.faults[0]
     assert (d.joint, d.mode) == (4, "free_swinging"), g.mon.faults
     # realtime: the supervisor does not judge while the commands are stale, so the delay
@@ -214,7 +216,8 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
     import rclpy
     from ftc_sim import sim_node
     from ros_graph import fresh_domain_id
-    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime"],
+    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
+                     "-p", "sim.start_timeout:=0.0"],
                domain_id=fresh_domain_id())
     try:
         node = sim_node.SimNode()
@@ -224,7 +227,8 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         orig = node._report
 
         def report(message, level=None):
-            reports.append((message, node._achieved_hz(), node.late_steps))
+            if node.k > 0:                     # (no rate before the first step)
+                reports.append((message, node._achieved_hz(), node.late_steps))
             orig(message, level)
         monkeypatch.setattr(node, "_report", report)
         node._realtime_tick()                                  # start: step 0 out
@@ -241,6 +245,43 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         for message, hz, late in reports:
             assert 90.0 <= hz <= 110.0 or late > 0, (message, hz, late)
         assert node.late_steps == 33 and node.stale_steps == 33
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
+def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
+    """Realtime: the clock does not start while nothing has answered state 0 (CI: a clock
+    started at once ran a whole 3 s run on the brakes while discovery was still matching the
+    command path); state 0 is offered again meanwhile, and after sim.start_timeout the clock
+    starts anyway, brakes on, saying what it went without."""
+    import rclpy
+    from ftc_sim import sim_node
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
+                     "-p", "sim.start_timeout:=0.5"], domain_id=fresh_domain_id())
+    try:
+        node = sim_node.SimNode()
+        wall = [1000.0]
+        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        offers = []
+        orig = node._publish_state
+        monkeypatch.setattr(node, "_publish_state", lambda: (offers.append(node.k), orig()))
+        warnings = []
+        monkeypatch.setattr(node.get_logger(), "warning", lambda m, **kw: warnings.append(m))
+        for i in range(45):                                   # 0.45 s: nobody answers
+            wall[0] = 1000.0 + 0.01 * i
+            node._realtime_tick()
+        waiting = (node.started, node.k, len(offers))
+        for i in range(45, 80):                               # past the timeout
+            wall[0] = 1000.0 + 0.01 * i
+            node._realtime_tick()
+        monkeypatch.undo()
+        assert waiting[:2] == (False, 0) and waiting[2] >= 4, waiting   # offered again
+        assert node.started and node.k >= 20 and node.arm.brakes_engaged
+        assert any(m.startswith("realtime: the clock starts without")
+               and "the controller's answer to state 0" in m
+               and "the supervisor's verdict on state 0" in m for m in warnings), warnings
         node.destroy_node()
     finally:
         rclpy.shutdown()

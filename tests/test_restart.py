@@ -200,7 +200,8 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
 def test_braked_arm_without_controller_is_not_a_failure(tmp_path):
     """Realtime sim and supervisor, no controller: the sim holds the arm on its brakes, whose
     torque the momentum residual would read as a failure (it reported joint_2 at 0.09 s)."""
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0},
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0,
+                         "sim.start_timeout": 0.0},      # no controller to wait for
               which=(("ftc_sim_node", "ftc_sim"), ("ftc_supervisor_node", "ftc_supervisor")))
     try:
         _spin_to(g, 2.0)
@@ -250,6 +251,42 @@ def test_supervisor_never_judges_a_step_with_a_guessed_command(tmp_path, monkeyp
     assert found == [(4, "free_swinging", 2.51)], found
     assert lost_count == 2           # states 101 and 102, each restarting the residual
     assert judged >= 200             # a verdict for every step (the last 200 are kept)
+
+
+def test_realtime_supervisor_waits_for_the_held_command_that_a_state_overtook(tmp_path,
+                                                                             monkeypatch):
+    """Realtime on a loaded machine: state k (the sim says it held command k-1) reaches the
+    supervisor before its copy of command k-1.  Judging it with the last command received
+    made false failures (joint_5 "torque_loss", a failure at 0.36 s before the fault); the
+    supervisor waits for the command the sim names and finds joint_5 free-swinging at 2.51 s,
+    never restarting its residual."""
+    import rclpy
+    from ftc_ros.mapping import effort_command_to_msg, joint_state_to_msg
+    from ftc_supervisor import supervisor_node
+    from ros_graph import fresh_domain_id
+    p = load(CONFIG, ["scenario.t_final=3.5"])
+    tr = run_offline(p).traj
+    monkeypatch.setenv("ROS_HOME", str(tmp_path))
+    rclpy.init(args=["ftc_supervisor", "--ros-args", "--params-file", CONFIG,
+                     "-p", "sim.mode:=realtime"], domain_id=fresh_domain_id())
+    try:
+        node = supervisor_node.SupervisorNode()
+        assert not node.lockstep
+        for k in range(len(tr.t)):
+            # state k first, then the command that answered k-1 (state 0: none held)
+            node._on_state(joint_state_to_msg(tr.t[k], tr.q[k], tr.v[k], tr.tau_applied[k],
+                                              command_step=k - 1 if k else None))
+            if k:
+                node._on_command(effort_command_to_msg(tr.t[k - 1], tr.tau_cmd[k - 1]))
+        found = [(d.joint, d.mode, round(d.time, 3)) for d in node.isolator.detections]
+        counts = dict(node.diag.counts)
+        judged = len(node.verdicts)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    assert found == [(4, "free_swinging", 2.51)], (found, counts, judged)
+    assert counts.get("lost_command", 0) == 0, counts
+    assert judged >= 200
 
 
 def test_a_command_lost_with_a_killed_controller_does_not_deadlock_the_lockstep():

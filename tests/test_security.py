@@ -181,7 +181,8 @@ def test_a_realtime_sim_brakes_while_a_stray_publishes_commands(tmp_path):
     topic: the sim brakes and says why; when the stray leaves, the commands move it again."""
     from sensor_msgs.msg import JointState
     from ftc_ros.mapping import effort_command_to_msg
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0},
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 60.0, "fault.joint": 0,
+                         "sim.wait_for_supervisor": False},
               which=(("ftc_sim_node", "ftc_sim"),))
     try:
         ctrl = _stray_node(g, "ftc_controller")

@@ -138,10 +138,16 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),
     ParamSpec("sim.wait_for_supervisor", "bool", True,
-              "lockstep: also wait for the supervisor's verdict before stepping"),
+              "lockstep: also wait for the supervisor's verdict before stepping (realtime: "
+              "before the clock starts)"),
     ParamSpec("sim.expected_subscribers", "int", 0,
               "lockstep: /joint_states readers to wait for before step 0 (0: the nodes only)",
               _int_range(0, 100)),
+    ParamSpec("sim.start_timeout", "double", 10.0,
+              "realtime: the wall clock starts when the controller has answered state 0 "
+              "(and, with sim.wait_for_supervisor, the supervisor has judged it), or this "
+              "long after the first offer of state 0 regardless (0: at once, a plant that "
+              "waits for no one) [s]", _nonneg),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
     ParamSpec("sim.noise_position", "double", 0.0, "sensor noise std on q [rad]", _nonneg),

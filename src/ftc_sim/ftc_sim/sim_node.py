@@ -9,7 +9,9 @@ on state k and the answer knows every failure that verdict reports.  The control
 supervisor answer state k in parallel (two hops a step); a verdict that reports a new
 failure makes the controller answer again, and that answer is the one applied.  The run is
 then deterministic and equals the offline ``ftc_scenario``.
-sim.mode = realtime: a wall timer at control.period; the last command is held; a command
+sim.mode = realtime: state 0 is offered until the controller has answered it (and, with
+sim.wait_for_supervisor, the supervisor has judged it) or sim.start_timeout has passed;
+then a wall timer at control.period; the last command is held; a command
 older than sim.command_timeout is lost and the brakes engage (the arm is held where it is,
 the industrial answer to a lost controller) until commands resume; late steps are counted.
 A missing controller (no publisher of /ftc/effort_command) is said so on /diagnostics in
@@ -57,6 +59,8 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 START_REPORT_S = 5.0   # lockstep: while step 0 waits, say for what this often
 # lockstep: a step that has waited this long is offered again (a lost sample, a restart)
 REOFFER_AFTER_S = 1.0
+# realtime: state 0 is offered this often until the clock starts (readers that match late)
+START_REOFFER_S = 0.1
 
 
 class SimNode(FtcNode):
@@ -71,6 +75,8 @@ class SimNode(FtcNode):
         self.started = False
         self.ready_since: float | None = None
         self.t_wall0: float | None = None
+        self.t_offered: float | None = None     # realtime: state 0 first offered (wall)
+        self.t_reoffered = 0.0
         self.start_acked = False
         self.t_wall_end: float | None = None
         self.braked_step = False
@@ -209,7 +215,7 @@ class SimNode(FtcNode):
         if got is None:
             return
         k, (_, faults) = got
-        if self.lockstep and k == self.k:
+        if (self.lockstep or not self.started) and k == self.k:
             self.verdicts[k] = len(faults)
             self._try_step()
 
@@ -222,14 +228,15 @@ class SimNode(FtcNode):
             self.verdicts.pop(self.k, None)
             self._advance(tau, self.k)
 
-    def _start_acked(self) -> bool:
+    def _start_acked(self, since: float | None = None) -> bool:
         """Step 0's state acknowledged by every matched /joint_states reader (or given up
-        on after START_ACK_TIMEOUT_S): then no reader can have matched too late to see it."""
+        on START_ACK_TIMEOUT_S after ``since``, default the start): then no reader can have
+        matched too late to see it."""
         if self.start_acked:
             return True
         if self.pub_state.wait_for_all_acked(Duration(seconds=0)):
             self.start_acked = True
-        elif time.monotonic() - self.t_wall0 > START_ACK_TIMEOUT_S:
+        elif time.monotonic() - (self.t_wall0 if since is None else since) > START_ACK_TIMEOUT_S:
             self.start_acked = True
             self.get_logger().warning(
                 f"lockstep: step 0 not acknowledged by every {qos.TOPIC_STATE} reader within "
@@ -319,12 +326,57 @@ class SimNode(FtcNode):
         return self.k / max(t1 - t0, 1e-9)
 
     # ------------------------------------------------------------ realtime
+    def _realtime_missing(self) -> list[str]:
+        """What the realtime clock still waits for: the lockstep start's participants, the
+        controller's answer to state 0 (its command path matched), the supervisor's verdict
+        on it (wait_for_supervisor), every reader's acknowledgement of it."""
+        missing = self._missing_participants()
+        if self.last_cmd_k < 0:
+            missing.append(f"the controller's answer to state 0 ({self._controller_missing()})"
+                           if self.count_publishers(qos.TOPIC_COMMAND) else
+                           "the controller's answer to state 0")
+        if self.wait_sup and 0 not in self.verdicts:
+            missing.append("the supervisor's verdict on state 0")
+        if not self._start_acked(since=self.t_offered):
+            missing.append(f"every {qos.TOPIC_STATE} reader to acknowledge state 0")
+        return missing
+
+    def _realtime_start(self, now: float) -> None:
+        """Realtime: offer state 0 (again every START_REOFFER_S) until everything the run
+        needs has answered it, then start the wall clock.  A clock started at once ran the
+        scenario on the brakes while discovery was still matching the command path (CI: no
+        command reached the sim in the whole 3 s run, and the failure at 1.0 s went unseen)."""
+        if self.t_offered is None:
+            self.t_offered = self.t_reoffered = now
+            self._publish_state()
+        timeout = self.p["sim.start_timeout"]
+        missing = self._realtime_missing() if timeout > 0 else []
+        if missing and now - self.t_offered < timeout:
+            if now - self.t_reoffered >= START_REOFFER_S:
+                self.t_reoffered = now
+                self._publish_state()
+            if now - self.last_progress > START_REPORT_S:
+                self.last_progress = now
+                self.get_logger().info("realtime: the clock waits for " + "; ".join(missing))
+            self.last_report = ("waiting for " + "; ".join(missing), None)
+            return
+        if missing:
+            self.get_logger().warning(
+                f"realtime: the clock starts without {'; '.join(missing)} (sim.start_timeout "
+                f"{timeout:g} s): the brakes hold the arm until commands come")
+        else:
+            self.get_logger().info(f"realtime: state 0 answered after {now - self.t_offered:.2f}"
+                                   " s; the clock starts")
+        self.started = True
+        self.t_wall0 = now
+        if self.last_cmd_k == 0:
+            self.last_cmd_wall = now      # the answer to state 0 holds while the arm is there
+        self._report("started")
+
     def _realtime_tick(self) -> None:
         now = time.monotonic()
-        if self.t_wall0 is None:
-            self.t_wall0 = now
-            self.started = True
-            self._publish_state()
+        if not self.started:
+            self._realtime_start(now)
             return
         if self.finished:
             return

@@ -164,22 +164,30 @@ class SupervisorNode(FtcNode):
 
     def _judge(self, k: int):
         """(t, residual, new detection) for state k, or None to wait for its command."""
-        if not self.lockstep and (self.newest_cmd is None
-                                  or k - 1 - self.newest_cmd > self.stale_steps):
-            # realtime without a fresh command: the sim holds the arm on its brakes
-            # (sim.command_timeout), whose torque the residual would read as a failure
+        braked, held = self.states[k][3:5]
+        if (not self.lockstep and not braked and held is None
+                and (self.newest_cmd is None or k - 1 - self.newest_cmd > self.stale_steps)):
+            # realtime, a sim that does not mark its steps (an older bag), no fresh command:
+            # it held the arm on its brakes (sim.command_timeout), whose torque the residual
+            # would read as a failure.  (Never on a marked step: the first commands reach
+            # this node after the states they answered, and the step-count guess then
+            # dropped every state, and every command as too old -- nothing was ever judged)
             t = self.states.pop(k)[0]
             self.observer.reset()
             return t, np.zeros(self.nv), None
-        if self.states[k][3]:
+        if braked:
             # reached with the brakes on (the sim marks it): the held arm says nothing of the
             # actuators -- restart the residual here (a realtime brake once read as a joint_1
             # failure of 82 N m when the controller came back after a re-plan)
             return self._restart_at(k)
-        held = self.states[k][4]
-        if not self.lockstep and held is not None and held != k - 1 and k > 0:
-            # realtime: the sim says which command it held over the step (it answered an
-            # older state when the controller lags); judge with that one, exactly
+        if not self.lockstep and k > 0:
+            if held is None:
+                held = k - 1          # a sim that does not say (an older bag) answers k-1
+            # realtime: the sim says which command it held over the step (an older one when
+            # the controller lags); judge with that one, exactly.  Its copy to this node can
+            # come after the state even when it answered k-1: on a loaded machine the state
+            # overtook it, and the guess made then (hold the last command) made false
+            # failures (joint_5 "torque_loss", a failure at 0.36 s before the fault at 1.0 s)
             if held not in self.cmds:
                 if ((self.newest_cmd is not None and self.newest_cmd >= held)
                         or len(self.states) > self.stale_steps):
@@ -203,32 +211,25 @@ class SupervisorNode(FtcNode):
                            f"residual restarted at {k * self.h:.3f} s")
             return self._restart_at(k)
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-            if not self.lockstep:
-                # realtime: the sim itself holds the last command it got
-                self.diag.warn("lost_command", f"no command for step {k - 1}; holding the last")
-                tau_prev = self.cmds.get(max((j for j in self.cmds if j < k), default=-1),
-                                         self.last_cmd)
-            else:
-                # lockstep (live, or a replay): one writer's samples arrive in order, so
-                # command k-1 is lost only once a later one is here; until then the command
-                # stream is just behind the states (a replay, a busy reader) -- wait
-                behind = self.newest_cmd is None or self.newest_cmd < k - 1
-                # ... except when the sim re-offers state k a second time: it applied a
-                # command k-1 this supervisor never got, and a live controller re-sends it
-                # at the first re-offer -- so its writer is gone (a controller killed before
-                # delivering it: CI, the restart test deadlocked, the new controller waiting
-                # for this verdict)
-                lost = self.reoffers.get(k, 0) >= REOFFERS_LOST
-                if behind and len(self.states) < HISTORY and not lost:
-                    return None
-                # never judge a step with a guessed torque (a held or a zero one made false
-                # failures): restart the observer at this state instead
-                self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
-                               f"restarted at {k * self.h:.3f} s, not judged with a guessed "
-                               "torque")
-                return self._restart_at(k)
-        else:
-            tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
+            # lockstep (live, or a replay; a realtime state was judged above): one writer's samples arrive in order, so
+            # command k-1 is lost only once a later one is here; until then the command
+            # stream is just behind the states (a replay, a busy reader) -- wait
+            behind = self.newest_cmd is None or self.newest_cmd < k - 1
+            # ... except when the sim re-offers state k a second time: it applied a
+            # command k-1 this supervisor never got, and a live controller re-sends it
+            # at the first re-offer -- so its writer is gone (a controller killed before
+            # delivering it: CI, the restart test deadlocked, the new controller waiting
+            # for this verdict)
+            lost = self.reoffers.get(k, 0) >= REOFFERS_LOST
+            if behind and len(self.states) < HISTORY and not lost:
+                return None
+            # never judge a step with a guessed torque (a held or a zero one made false
+            # failures): restart the observer at this state instead
+            self.diag.warn("lost_command", f"no command for step {k - 1}: residual "
+                           f"restarted at {k * self.h:.3f} s, not judged with a guessed "
+                           "torque")
+            return self._restart_at(k)
+        tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
         t, q, v, _, _ = self.states.pop(k)
         r = self.observer.update(t, q, v, tau_prev)
         return t, r, self.isolator.update(t, r, tau_prev, self.observer.noise_std)
