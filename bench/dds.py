@@ -184,7 +184,8 @@ def lockstep_with_viz(tmp, steps: int, kind: str) -> float:
 def realtime(tmp, period: float, seconds: float) -> dict:
     from ros_graph import Graph
     g = Graph(tmp, {"sim.mode": "realtime", "control.period": period, "sim.dt": min(0.001, period),
-                    "scenario.t_final": seconds + 5, "fault.joint": 0},
+                    "scenario.t_final": seconds + 5, "fault.joint": 0,
+                    "sim.wait_for_supervisor": False},      # (no supervisor in this graph)
               which=(("ftc_sim_node", "ftc_sim"), ("ftc_controller_node", "ftc_controller")))
     arrivals = []
     orig = g.mon.on_state
