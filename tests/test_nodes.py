@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -209,20 +211,30 @@ def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
     assert "fault.mode" in res.stderr and "Traceback" not in res.stderr
 
 
-def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
-    """A stall of the sim's timer (330 ms, seen once in CI) makes it catch up the missed
-    steps; a report sent in that tick (here the stale-command one) must already count them
-    as late -- CI caught achieved_hz 89 with late_steps 0."""
+@contextlib.contextmanager
+def _realtime_sim_node(monkeypatch, start_timeout: float):
+    """An in-process realtime ftc_sim on a domain of its own, its wall clock the test's
+    (``wall[0]``)."""
     import rclpy
     from ftc_sim import sim_node
     from ros_graph import fresh_domain_id
     rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
-                     "-p", "sim.start_timeout:=0.0"],
-               domain_id=fresh_domain_id())
+                     "-p", f"sim.start_timeout:={start_timeout}"], domain_id=fresh_domain_id())
     try:
         node = sim_node.SimNode()
         wall = [1000.0]
         monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        yield node, wall
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
+def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
+    """A stall of the sim's timer (330 ms, seen once in CI) makes it catch up the missed
+    steps; a report sent in that tick (here the stale-command one) must already count them
+    as late -- CI caught achieved_hz 89 with late_steps 0."""
+    with _realtime_sim_node(monkeypatch, 0.0) as (node, wall):
         reports = []
         orig = node._report
 
@@ -245,9 +257,6 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         for message, hz, late in reports:
             assert 90.0 <= hz <= 110.0 or late > 0, (message, hz, late)
         assert node.late_steps == 33 and node.stale_steps == 33
-        node.destroy_node()
-    finally:
-        rclpy.shutdown()
 
 
 def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
@@ -255,15 +264,7 @@ def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
     started at once ran a whole 3 s run on the brakes while discovery was still matching the
     command path); state 0 is offered again meanwhile, and after sim.start_timeout the clock
     starts anyway, brakes on, saying what it went without."""
-    import rclpy
-    from ftc_sim import sim_node
-    from ros_graph import fresh_domain_id
-    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
-                     "-p", "sim.start_timeout:=0.5"], domain_id=fresh_domain_id())
-    try:
-        node = sim_node.SimNode()
-        wall = [1000.0]
-        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+    with _realtime_sim_node(monkeypatch, 0.5) as (node, wall):
         offers = []
         orig = node._publish_state
         monkeypatch.setattr(node, "_publish_state", lambda: (offers.append(node.k), orig()))
@@ -280,11 +281,8 @@ def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
         assert waiting[:2] == (False, 0) and waiting[2] >= 4, waiting   # offered again
         assert node.started and node.k >= 20 and node.arm.brakes_engaged
         assert any(m.startswith("realtime: the clock starts without")
-               and "the controller's answer to state 0" in m
-               and "the supervisor's verdict on state 0" in m for m in warnings), warnings
-        node.destroy_node()
-    finally:
-        rclpy.shutdown()
+                   and "the controller's answer to state 0" in m
+                   and "the supervisor's verdict on state 0" in m for m in warnings), warnings
 
 
 @pytest.mark.parametrize("over", [
