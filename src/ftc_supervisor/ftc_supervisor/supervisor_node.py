@@ -52,7 +52,6 @@ class SupervisorNode(FtcNode):
         self.cmds: StepBuffer[np.ndarray] = StepBuffer()
         self.cmd_known: StepBuffer[int | None] = StepBuffer()   # failures each accounts for
         self.next_k: int | None = None
-        self.last_cmd = np.zeros(self.nv)
         self.newest_cmd: int | None = None
         self.stale_steps = int(math.ceil(p["sim.command_timeout"] / self.h))
         self.replan_outcome: str | None = None
@@ -127,7 +126,6 @@ class SupervisorNode(FtcNode):
             return
         self.cmds[j] = tau
         self.cmd_known[j] = known
-        self.last_cmd = tau
         self.newest_cmd = j if self.newest_cmd is None else max(self.newest_cmd, j)
         self._process()
 
@@ -211,9 +209,10 @@ class SupervisorNode(FtcNode):
                            f"residual restarted at {k * self.h:.3f} s")
             return self._restart_at(k)
         if k > 0 and (k - 1) not in self.cmds and self.observer.t is not None:
-            # lockstep (live, or a replay; a realtime state was judged above): one writer's samples arrive in order, so
-            # command k-1 is lost only once a later one is here; until then the command
-            # stream is just behind the states (a replay, a busy reader) -- wait
+            # lockstep (live, or a replay; a realtime state was judged above): one writer's
+            # samples arrive in order, so command k-1 is lost only once a later one is here;
+            # until then the command stream is just behind the states (a replay, a busy
+            # reader) -- wait
             behind = self.newest_cmd is None or self.newest_cmd < k - 1
             # ... except when the sim re-offers state k a second time: it applied a
             # command k-1 this supervisor never got, and a live controller re-sends it
