@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ftc_core import build
+from ftc_core.detector import judge
 from ftc_core.params import load
 from ftc_core.rewind import Rewindable
 
@@ -26,8 +27,7 @@ def closed_loop(p, t_end: float, tentative: bool, every: int = 50):
     taus, undone = [], 0
     for _ in range(int(round(t_end / p["control.period"]))):
         m = arm.measure()
-        r = observer.update(m.t, m.q, m.v, tau)
-        d = isolator.update(m.t, r, tau, observer.noise_std)
+        _, d = judge(observer, isolator, m.t, m.q, m.v, tau)
         if d is not None:
             if tentative:
                 rew.call("step", m.t, m.q, m.v)

@@ -222,6 +222,35 @@ def test_quantized_failure_is_isolated_without_a_false_second_failure(paper_para
     assert len(found[False]) > 1 or found[False][0][0] != 4
 
 
+@pytest.mark.parametrize("growth", [2.0, 4.0])
+def test_a_differenced_residual_is_classified_on_the_torque_it_refers_to(paper_params, growth):
+    """Joint 5 fails free-swinging at 0.5 s and, one sample before its residual trips, its
+    command grows (a controller answering the link's motion).  A differenced velocity's
+    residual is the error of the mean of the last two commands: -r / (that mean) ~ 1, free
+    swinging; judged on the newest command alone it read torque_loss (two campaign draws of
+    the quantized encoder, -r/tau 0.64 and 0.69)."""
+    from ftc_core.detector import judge
+    p = paper_params.updated({"sim.quantization": QUANT, "fault.time": 0.5})
+    found = {}
+    for way in ("judge", "newest"):
+        arm, model = build.simulated_arm(p), build.model_robot(p)
+        obs, iso = build.detector(p, model)
+        tau, d = np.zeros(6), None
+        while d is None and arm.t < 1.0:
+            m = arm.measure()
+            if way == "judge":
+                _, d = judge(obs, iso, m.t, m.q, m.v, tau)
+            else:
+                d = iso.update(m.t, obs.update(m.t, m.q, m.v, tau), tau, obs.noise_std)
+            tau = model.gravity(m.q)
+            if m.t > 0.5:
+                tau[4] *= growth
+            arm.step(tau)
+        found[way] = (d.joint, round(d.time, 2), d.mode)
+    assert found["judge"] == (4, 0.52, "free_swinging")
+    assert found["newest"] == (4, 0.52, "torque_loss")
+
+
 def test_the_filter_ignores_a_differenced_velocity(paper_params):
     p = paper_params.updated({"sim.quantization": QUANT})
     e = build.estimator_config(p)

@@ -66,6 +66,9 @@ class MomentumObserver:
         self.noise_std = np.zeros(self.robot.nv)
         self._h = None            # the sample interval the two coefficients below are for
         self._c_old = self._c_new = None
+        # the commanded torque the last residual is the error of (the held one; with a
+        # differenced velocity the mean of the last two)
+        self.tau_ref = np.zeros(self.robot.nv)
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -80,7 +83,8 @@ class MomentumObserver:
         beta = self._beta(q, v, g)
         lim = self.robot.effort_limit
         # (np.clip's wrapper costs twice its arithmetic: the same bits, written out)
-        tau_held = np.minimum(np.maximum(np.asarray(tau_held, dtype=float), -lim), lim)
+        self.tau_ref = tau_cmd = np.asarray(tau_held, dtype=float)
+        tau_held = np.minimum(np.maximum(tau_cmd, -lim), lim)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
             self.tau_prev = None
@@ -103,7 +107,10 @@ class MomentumObserver:
         else:
             rhs = (p - self.p_prev - 0.5 * h * (tau_held + self.tau_prev)
                    - 0.5 * h * (self.beta_prev + beta))
-        self.tau_prev = tau_held
+            # a mode judged on the newest command alone read a free-swinging joint whose
+            # command had just grown as torque_loss (-r/tau 0.64 against 1.02 on the mean)
+            self.tau_ref = 0.5 * (tau_cmd + self._tau_cmd_prev)
+        self.tau_prev, self._tau_cmd_prev = tau_held, tau_cmd
         K = self.K
         if h != self._h:
             self._h, self._c_old, self._c_new = h, 1 - 0.5 * K * h, 1 + 0.5 * K * h
@@ -125,6 +132,13 @@ class MomentumObserver:
         rhs = np.sqrt(2 * (np.diag(M) * self.sv) ** 2
                       + 2 * (0.5 * h * np.abs(g) * np.sqrt(n) * self.sq) ** 2)
         return b * rhs / np.sqrt(np.maximum(1 - a * a, 1e-12))
+
+
+def judge(observer: MomentumObserver, isolator: "FaultIsolator", t: float, q: np.ndarray,
+          v: np.ndarray, tau_held: np.ndarray) -> tuple[np.ndarray, "Detection | None"]:
+    """One sample: the residual, and the isolator on it with the torque it refers to."""
+    r = observer.update(t, q, v, tau_held)
+    return r, isolator.update(t, r, observer.tau_ref, observer.noise_std)
 
 
 def com_margin(robot: Robot, uncertainty: float) -> np.ndarray:

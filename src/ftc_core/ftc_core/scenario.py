@@ -14,7 +14,7 @@ import numpy as np
 
 from . import build
 from .controller import FaultTolerantController
-from .detector import Detection
+from .detector import Detection, judge
 from .params import Params
 from .results import Trajectory, build_result
 
@@ -51,8 +51,7 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
     for k in range(n_steps + 1):
         m = arm.measure()
         t, q_m, v_m = m.t, m.q, m.v
-        r = observer.update(t, q_m, v_m, tau)
-        d = isolator.update(t, r, tau, observer.noise_std)
+        r, d = judge(observer, isolator, t, q_m, v_m, tau)
         if d is not None:
             detection = detection or d
             ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)

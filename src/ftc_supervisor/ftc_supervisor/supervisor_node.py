@@ -24,7 +24,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ftc_core import build
-from ftc_core.detector import Detection
+from ftc_core.detector import Detection, judge
 from ftc_ros import persist, qos
 from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
@@ -196,8 +196,7 @@ class SupervisorNode(FtcNode):
                     return self._restart_at(k)
                 return None                  # not here yet: wait for it
             t, q, v, _, _ = self.states.pop(k)
-            r = self.observer.update(t, q, v, self.cmds[held])
-            return t, r, self.isolator.update(t, r, self.cmds[held], self.observer.noise_std)
+            return (t, *judge(self.observer, self.isolator, t, q, v, self.cmds[held]))
         if (self.lockstep and k > 0 and (k - 1) in self.cmds and self.observer.t is not None
                 and not self._final_answer(k - 1)):
             # two-hop lockstep: the controller answers again when the verdict on k-1 told it
@@ -230,8 +229,7 @@ class SupervisorNode(FtcNode):
             return self._restart_at(k)
         tau_prev = self.cmds.get(k - 1, np.zeros(self.nv))
         t, q, v, _, _ = self.states.pop(k)
-        r = self.observer.update(t, q, v, tau_prev)
-        return t, r, self.isolator.update(t, r, tau_prev, self.observer.noise_std)
+        return (t, *judge(self.observer, self.isolator, t, q, v, tau_prev))
 
     def _final_answer(self, j: int) -> bool:
         """Command j knows every failure of the verdict on state j (judged last, so that is
