@@ -8,15 +8,20 @@ import numpy as np
 import pytest
 
 from ftc_core import build
-from ftc_core.estimator import EstimatorConfig, JointStateEstimator
+from ftc_core.estimator import (CoupledJointStateEstimator, EstimatorConfig,
+                                JointStateEstimator)
 from ftc_core.plant import rk4_hold
 from ftc_core.scenario import run_offline
 
 NOISE = {"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5}
 
 
-def test_the_filter_is_the_identity_without_sensor_noise(paper_params):
-    est = JointStateEstimator(build.model_robot(paper_params), 0.01, EstimatorConfig())
+FILTERS = [JointStateEstimator, CoupledJointStateEstimator]
+
+
+@pytest.mark.parametrize("cls", FILTERS)
+def test_the_filter_is_the_identity_without_sensor_noise(paper_params, cls):
+    est = cls(build.model_robot(paper_params), 0.01, EstimatorConfig())
     q, v = np.arange(6) * 0.1, np.arange(6) * 0.01
     for _ in range(3):
         q_e, v_e = est.update(q, v, np.ones(6))
@@ -24,10 +29,12 @@ def test_the_filter_is_the_identity_without_sensor_noise(paper_params):
     cfg = build.estimator_config(paper_params)
     assert not cfg.enabled
     assert build.estimator_config(paper_params.updated(NOISE)) == EstimatorConfig(
-        1e-6, 1e-5, paper_params["estimator.accel_std"], paper_params["estimator.accel_relative"])
+        1e-6, 1e-5, paper_params["estimator.accel_std"], paper_params["estimator.accel_relative"],
+        coupled=True, adapt_min=0.1)
 
 
-def _filter_errors(paper_params, amplitude: float, n: int = 400):
+def _filter_errors(paper_params, amplitude: float, n: int = 400, cls=JointStateEstimator,
+                   cfg: EstimatorConfig = EstimatorConfig(1e-6, 1e-5)):
     """The model's own trajectory under gravity-compensating torque plus a sine of
     ``amplitude`` N m on joint 1, measured with 1e-6 rad / 1e-5 rad/s noise: the filter's
     and the raw measurement's velocity errors after the filter's start-up."""
@@ -35,7 +42,7 @@ def _filter_errors(paper_params, amplitude: float, n: int = 400):
     h = 0.01
     rng = np.random.default_rng(4)
     q, v = np.array(paper_params["scenario.q0"]), np.zeros(6)
-    est = JointStateEstimator(robot, h, EstimatorConfig(1e-6, 1e-5))
+    est = cls(robot, h, cfg)
     err_v, err_q, raw_v = [], [], []
     tau_held = np.zeros(6)              # the torque held over the interval that ended at k
     for k in range(n):
@@ -52,15 +59,43 @@ def _filter_errors(paper_params, amplitude: float, n: int = 400):
     return np.array(err_v), np.array(err_q), np.array(raw_v)
 
 
-def test_the_filter_smooths_a_held_arm_and_follows_a_moving_one(paper_params):
+@pytest.mark.parametrize("cls", FILTERS)
+def test_the_filter_smooths_a_held_arm_and_follows_a_moving_one(paper_params, cls):
     # held still (where the landing is judged): most of the velocity noise is gone
-    err_v, err_q, raw_v = _filter_errors(paper_params, 0.0)
+    err_v, err_q, raw_v = _filter_errors(paper_params, 0.0, cls=cls)
     assert err_v.std(axis=0).max() < 0.3 * raw_v.std(axis=0).min()
     assert np.abs(err_q).max() < 5e-6
     # moving (~0.3 rad/s^2): it follows without lag and is no worse than the sensor
-    err_v, err_q, raw_v = _filter_errors(paper_params, 0.5)
+    err_v, err_q, raw_v = _filter_errors(paper_params, 0.5, cls=cls)
     assert np.abs(err_v.mean(axis=0)).max() < 2e-6
     assert err_v.std(axis=0).max() < 1.1 * raw_v.std(axis=0).max()
+
+
+def _adapted_scale(paper_params, model_mass_scale: float) -> np.ndarray:
+    """The coupled filter's learnt process-noise scale after 8 s of a moving arm (a sine of
+    0.5 N m on joint 1 over the model's gravity compensation), the model's masses scaled."""
+    model = build.model_robot(paper_params.updated({"model.mass_scale": [model_mass_scale] * 6}))
+    truth = build.plant_robot(paper_params)
+    h, rng = 0.01, np.random.default_rng(5)
+    est = CoupledJointStateEstimator(model, h, EstimatorConfig(1e-5, 1e-4, adapt_min=0.1,
+                                                               coupled=True))
+    q, v, tau_held = np.array(paper_params["scenario.q0"]), np.zeros(6), np.zeros(6)
+    for k in range(800):
+        est.update(q + rng.normal(0, 1e-5, 6), v + rng.normal(0, 1e-4, 6), tau_held)
+        tau_held = model.gravity(q) + np.array([0.5 * np.sin(2 * np.pi * k * h), 0, 0, 0, 0, 0])
+        q, v = rk4_hold(truth, q, v, tau_held, h, 10)
+    return est.scale
+
+
+def test_the_coupled_filter_learns_how_good_the_model_is(paper_params):
+    """An exact model's innovations are the sensors' alone: the process noise goes down to
+    adapt_min on every joint.  Masses 20 % off: the shoulder's and elbow's predictions (they
+    carry the gravity) miss by ~20 % of their accelerations and their scale stays at 1, no
+    joint's near the floor (a filter that trusted the model lost phase 2)."""
+    exact = _adapted_scale(paper_params, 1.0)
+    assert exact.max() < 0.15, exact          # at the floor, give or take one noisy sample
+    off = _adapted_scale(paper_params, 0.8)
+    assert off[1:3].min() > 0.9 and off.min() > 0.4, off
 
 
 def test_a_noisy_paper_scenario_lands_with_the_filter_and_not_without(paper_params):
@@ -256,6 +291,51 @@ def test_the_filter_ignores_a_differenced_velocity(paper_params):
     e = build.estimator_config(p)
     assert e.position_std == pytest.approx(QUANT / np.sqrt(12))
     assert e.velocity_std == build.DIFFERENCED_VELOCITY_STD
+
+
+def test_the_coupled_filter_reads_a_quantized_encoder_as_a_cell(paper_params):
+    """A 2 pi / 2^18 encoder on an arm moving at up to 0.4 rad/s (a sine of 2 N m on joint 1
+    over gravity compensation): the velocity from rounded positions.  Joint by joint, with
+    the rounding taken as white noise, the filter follows the differenced readings (4.7e-4
+    rad/s rms on joint 1); the coupled filter keeps its model's prediction while the reading's
+    cell holds it (4.8e-5)."""
+    import dataclasses
+    from ftc_core.estimator import joint_state_estimator
+    p = paper_params.updated({"sim.quantization": QUANT})
+    model = build.model_robot(p)
+    cfg = build.estimator_config(p)
+    assert cfg.coupled and cfg.quantization == QUANT
+    rms = {}
+    for coupled in (True, False):
+        est = joint_state_estimator(model, 0.01, dataclasses.replace(cfg, coupled=coupled))
+        sensor = build.sensor_model(p)
+        q, v, tau, err = np.array(p["scenario.q0"]), np.zeros(6), np.zeros(6), []
+        for k in range(600):
+            _, v_e = est.update(*sensor.read(q, v), tau)
+            if k >= 100:
+                err.append(v_e - v)
+            tau = model.gravity(q) + np.array([2.0 * np.sin(np.pi * k * 0.01), 0, 0, 0, 0, 0])
+            q, v = rk4_hold(model, q, v, tau, 0.01, 10)
+        rms[coupled] = np.sqrt(np.mean(np.square(err), axis=0))
+    ratio = rms[True] / rms[False]
+    assert ratio.max() < 0.8 and ratio[0] < 0.2, ratio
+
+
+def test_encoder_noise_on_the_paper_scenario_jitters_half_as_much_with_the_coupled_filter(
+        paper_params):
+    """1e-5 rad / 1e-4 rad/s: joint by joint, the held joints' position errors (2e-6 rad) are
+    a gravity torque on the landed link its filter cannot see (dg_B/dq_A / M_BB ~ 40 s^-2);
+    coupled and with the process noise learnt, the free link's speed over the last 3 s is
+    half as large (seeds 0-2: 2.4-3.6e-5 rad/s against 5.7-7.6e-5)."""
+    p = paper_params.updated({"sim.noise_position": 1e-5, "sim.noise_velocity": 1e-4,
+                              "sim.noise_seed": 1})
+    def jitter(o):
+        return float(np.std(o.traj.v[o.traj.t > 32.0, 4]))
+    coupled = run_offline(p)
+    per_joint = run_offline(p.updated({"estimator.coupled": False}))
+    assert coupled.result["converged"], coupled.result["errors"]
+    assert jitter(coupled) < 4.5e-5 and jitter(per_joint) > 1.5 * jitter(coupled), (
+        jitter(coupled), jitter(per_joint))
 
 
 def test_com_error_moves_only_the_models_coms_within_the_bound(paper_params):

@@ -103,7 +103,10 @@ def estimator_config(p: Params) -> EstimatorConfig:
                            velocity_std=sv if p["estimator.velocity_std"] == -1.0
                            else p["estimator.velocity_std"],
                            accel_std=p["estimator.accel_std"],
-                           accel_relative=p["estimator.accel_relative"])
+                           accel_relative=p["estimator.accel_relative"],
+                           quantization=p["sim.quantization"],
+                           coupled=p["estimator.coupled"],
+                           adapt_min=p["estimator.adapt_min"])
 
 
 DIFFERENCED_VELOCITY_STD = 1e3   # [rad/s]: "no velocity measurement" for the filter

@@ -16,7 +16,7 @@ import numpy as np
 
 from .control import SampledPFL
 from .detector import MomentumObserver
-from .estimator import EstimatorConfig, JointStateEstimator
+from .estimator import EstimatorConfig, joint_state_estimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
 from .phase2.gravity_hold import GravityHold
@@ -208,7 +208,7 @@ class FaultTolerantController:
         self.replan_result: ReplanResult | None = None
         self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
         self._history: list[tuple[float, float, float, bool]] = []
-        self.estimator = JointStateEstimator(robot, cfg.period, cfg.estimator)
+        self.estimator = joint_state_estimator(robot, cfg.period, cfg.estimator)
         self._tau_held = np.zeros(self.n)
         self.phase2_start_speed: float | None = None
         self.identifier: CouplingIdentifier | None = None

@@ -4,8 +4,10 @@ Raw noisy (q, qdot) fed to the sampled PFL are amplified into torque noise: with
 on qdot the held actuated joints jitter at ~4e-5 rad/s and, through the coupling
 (a2bar / M_BB ~ 2.6 on the PUMA), the free link at ~1e-4 rad/s -- twice the landing goal.
 The filter predicts each sample with the model's forward dynamics under the torque the
-controller held (zero on a joint known to have failed), then corrects with the measurement
-through a steady-state Kalman gain per joint.  With no sensor noise configured it is the
+controller held (zero on a joint known to have failed), then corrects with the measurement:
+joint by joint (JointStateEstimator) or, by default, over the whole arm with the covariance
+carried through the model's linearised dynamics and the process noise learnt from the
+innovations (CoupledJointStateEstimator).  With no sensor noise configured it is the
 identity, so exact-model runs are unchanged bit for bit.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 
 from .plant import rk4_hold
 from .robot import Robot
@@ -25,10 +28,16 @@ class EstimatorConfig:
     velocity_std: float = 0.0     # ... on qdot [rad/s]
     accel_std: float = 1e-4       # the model's acceleration error at rest [rad/s^2] ...
     accel_relative: float = 0.2   # ... plus this fraction of the predicted acceleration
+    quantization: float = 0.0     # the encoder's resolution [rad] (0: not rounded)
+    coupled: bool = False         # one filter over all joints (CoupledJointStateEstimator)
+    # the coupled filter scales each joint's acceleration error by s in [adapt_min, 1],
+    # learnt from its innovations (1: not adapted); ... over about this time [s]
+    adapt_min: float = 1.0
+    adapt_time: float = 1.0
 
     @property
     def enabled(self) -> bool:
-        return self.position_std > 0 or self.velocity_std > 0
+        return self.position_std > 0 or self.velocity_std > 0 or self.quantization > 0
 
 
 class JointStateEstimator:
@@ -97,3 +106,113 @@ class JointStateEstimator:
         P[:, 0, 1] = P[:, 1, 0] = (1 - k00) * a01 - k01 * a11
         P[:, 1, 1] = -k10 * a01 + (1 - k11) * a11
         return self.q.copy(), self.v.copy()
+
+
+class CoupledJointStateEstimator(JointStateEstimator):
+    """The same filter over all joints at once: x = (q, qdot) of the whole arm, its covariance
+    propagated with the model's linearised dynamics (pinocchio's ABA derivatives).
+
+    The joint-by-joint filter cannot see that a held joint's position error is a gravity
+    torque on the others: on the PUMA's free wrist link dg_B/dq_A / M_BB is ~40 rad/s^2 per
+    rad, so a held joint known only to 7e-6 rad (a 2 pi / 2^18 encoder's rounding) makes the
+    free link's predicted acceleration ~3e-4 rad/s^2 wrong.  Coupled, the free link's motion
+    corrects the held joints' positions and the other way round.
+
+    A rounded reading (``quantization``) is used as what it is: the truth lies within half a
+    step of it.  A prediction inside that cell is kept (the reading says nothing more); one
+    outside is moved to the cell's edge.
+    """
+
+    def __init__(self, robot: Robot, period: float, cfg: EstimatorConfig) -> None:
+        # its own pinocchio data: the ABA derivatives must not overwrite the controller's
+        super().__init__(robot.with_own_data(), period, cfg)
+        n = robot.nv
+        self.P = np.zeros((2 * n, 2 * n))
+        self._G = np.vstack([0.5 * period**2 * np.eye(n), period * np.eye(n)])
+        self.scale = np.ones(n)            # s per joint (see EstimatorConfig.adapt_min)
+
+    def update(self, q_m: np.ndarray, v_m: np.ndarray,
+               tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q_m = np.asarray(q_m, dtype=float)
+        v_m = np.asarray(v_m, dtype=float)
+        cfg = self.cfg
+        if not cfg.enabled:
+            return q_m, v_m
+        n, h = self.robot.nv, self.h
+        if self.q is None:
+            self.q, self.v = q_m.copy(), v_m.copy()
+            # a first differenced reading has no predecessor: the sim reports the velocity it
+            # starts from, good to about a step per sample
+            r_v0 = (cfg.quantization / h) ** 2 if cfg.quantization > 0 else self.r_v
+            self.P = np.diag(np.r_[np.full(n, self.r_q), np.full(n, r_v0)])
+            return self.q.copy(), self.v.copy()
+        lim = self.robot.effort_limit
+        tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
+        q_p, v_p = rk4_hold(self.robot, self.q, self.v, tau, h, 1)
+        sa = self.scale * (cfg.accel_std + cfg.accel_relative * np.abs(v_p - self.v) / h)
+        model, data = self.robot.model, self.robot.data
+        pin.computeABADerivatives(model, data, self.q, self.v, tau)
+        A = np.zeros((2 * n, 2 * n))
+        A[:n, n:] = np.eye(n)
+        A[n:, :n], A[n:, n:] = data.ddq_dq, data.ddq_dv
+        hA = h * A
+        F = np.eye(2 * n) + hA + 0.5 * hA @ hA
+        G = self._G
+        P = F @ self.P @ F.T + (G * (sa * sa)) @ G.T
+        eq, ev = q_m - q_p, v_m - v_p
+        r_q = np.full(n, self.r_q)
+        use_q = np.ones(n, dtype=bool)
+        if cfg.quantization > 0:
+            half = 0.5 * cfg.quantization
+            eq = eq - np.clip(eq, -half, half)
+            use_q = eq != 0.0
+            r_q[:] = (QUANTIZED_EDGE_STD * cfg.quantization) ** 2
+        use_v = np.full(n, self.r_v < UNMEASURED_VELOCITY_VAR)
+        idx = np.r_[np.flatnonzero(use_q), n + np.flatnonzero(use_v)]
+        x_p = np.r_[q_p, v_p]
+        if idx.size:
+            y = np.r_[eq[use_q], ev[use_v]]
+            R = np.r_[r_q[use_q], np.full(int(use_v.sum()), self.r_v)]
+            S = P[np.ix_(idx, idx)] + np.diag(R)
+            PHt = P[:, idx]
+            if cfg.adapt_min < 1.0 and cfg.quantization <= 0:
+                self._adapt(idx % n, y * y / np.diag(S))
+            K = np.linalg.solve(S, PHt.T).T
+            x_p = x_p + K @ y
+            P = P - K @ PHt.T
+            P = 0.5 * (P + P.T)
+        self.P = P
+        self.q, self.v = x_p[:n], x_p[n:]
+        return self.q.copy(), self.v.copy()
+
+    def _adapt(self, joint: np.ndarray, nis: np.ndarray) -> None:
+        """Covariance matching, joint by joint: a mean normalised innovation y^2 / S above
+        ADAPT_TARGET says the model predicts worse than assumed (s up), below it better (s
+        down); an exact model ends at adapt_min within ~5 s.  Why learnt, not set: on the
+        20 encoder-noise campaign draws (exact model) the coupled filter landed 10 with the
+        defaults (1e-4 rad/s^2 + 20 %), 16 with a tenth of them and 16 adapted; with the
+        masses also off by up to 20 % (10 draws) the tenth lost phase 2 in 9 (the link left
+        0.2-1.8 rad off), adapted in 1 -- as with the defaults."""
+        cfg = self.cfg
+        m = np.bincount(joint, minlength=len(self.scale))
+        mean_nis = np.bincount(joint, weights=np.minimum(nis, 10.0),
+                               minlength=len(self.scale)) / np.maximum(m, 1)
+        rate = self.h / cfg.adapt_time
+        log_s = np.log(self.scale) + np.where(m > 0, rate * (mean_nis - ADAPT_TARGET), 0.0)
+        self.scale = np.clip(np.exp(log_s), cfg.adapt_min, 1.0)
+
+
+# the mean normalised innovation the adaptation holds (1 is a consistent filter, which an
+# exact model leaves anywhere between adapt_min and 1: its innovations are the sensors')
+ADAPT_TARGET = 1.5
+# the std [quantization steps] of a prediction moved to its cell's edge: close to a hard edge
+QUANTIZED_EDGE_STD = 0.1
+# a velocity variance this large [rad^2/s^2] is no measurement (a quantized encoder's)
+UNMEASURED_VELOCITY_VAR = 1e5
+
+
+def joint_state_estimator(robot: Robot, period: float, cfg: EstimatorConfig
+                          ) -> JointStateEstimator:
+    """The filter ``cfg`` asks for."""
+    cls = CoupledJointStateEstimator if cfg.coupled else JointStateEstimator
+    return cls(robot, period, cfg)

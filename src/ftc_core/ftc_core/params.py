@@ -217,6 +217,13 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("estimator.accel_relative", "double", 0.2,
               "... plus this fraction of the predicted acceleration (model mass error)",
               _nonneg),
+    ParamSpec("estimator.coupled", "bool", True,
+              "one Kalman filter over all joints, its covariance through the model's "
+              "linearised dynamics (false: a filter per joint, the filter of earlier releases)"),
+    ParamSpec("estimator.adapt_min", "double", 0.1,
+              "coupled filter: each joint's process noise is scaled by s in [adapt_min, 1], "
+              "learnt from its innovations (1: not adapted; a quantized encoder: not adapted)",
+              lambda x: None if 0 < x <= 1 else "must be in (0, 1]"),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, per_joint=True),
