@@ -83,7 +83,7 @@ class MomentumObserver:
         beta = self._beta(q, v, g)
         lim = self.robot.effort_limit
         # (np.clip's wrapper costs twice its arithmetic: the same bits, written out)
-        self.tau_ref = tau_cmd = np.asarray(tau_held, dtype=float)
+        tau_cmd = np.asarray(tau_held, dtype=float)
         tau_held = np.minimum(np.maximum(tau_cmd, -lim), lim)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
@@ -93,6 +93,7 @@ class MomentumObserver:
         h = t - self.t
         if h <= 0:
             return self.r
+        self.tau_ref = tau_cmd
         # r_k = K (p_k - p_{k-1} - h tau - h/2 (beta_{k-1} + beta_k) - h/2 (r_{k-1} + r_k)) + r_{k-1}
         # written incrementally so p(0) and the integral need not be stored
         # the actuators saturate at their known limits (clipped above): a clamped command is

@@ -130,6 +130,10 @@ class CoupledJointStateEstimator(JointStateEstimator):
         self.P = np.zeros((2 * n, 2 * n))
         self._G = np.vstack([0.5 * period**2 * np.eye(n), period * np.eye(n)])
         self.scale = np.ones(n)            # s per joint (see EstimatorConfig.adapt_min)
+        self._I = np.eye(2 * n)
+        self._A = np.zeros((2 * n, 2 * n))
+        self._A[:n, n:] = np.eye(n)
+        self._R = np.diag(np.r_[np.full(n, self.r_q), np.full(n, self.r_v)])
 
     def update(self, q_m: np.ndarray, v_m: np.ndarray,
                tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,40 +156,43 @@ class CoupledJointStateEstimator(JointStateEstimator):
         sa = self.scale * (cfg.accel_std + cfg.accel_relative * np.abs(v_p - self.v) / h)
         model, data = self.robot.model, self.robot.data
         pin.computeABADerivatives(model, data, self.q, self.v, tau)
-        A = np.zeros((2 * n, 2 * n))
-        A[:n, n:] = np.eye(n)
+        A = self._A
         A[n:, :n], A[n:, n:] = data.ddq_dq, data.ddq_dv
         hA = h * A
-        F = np.eye(2 * n) + hA + 0.5 * hA @ hA
+        F = self._I + hA + 0.5 * hA @ hA
         G = self._G
         P = F @ self.P @ F.T + (G * (sa * sa)) @ G.T
         eq, ev = q_m - q_p, v_m - v_p
-        r_q = np.full(n, self.r_q)
-        use_q = np.ones(n, dtype=bool)
+        x_p = np.concatenate((q_p, v_p))
         if cfg.quantization > 0:
             half = 0.5 * cfg.quantization
             eq = eq - np.clip(eq, -half, half)
             use_q = eq != 0.0
-            r_q[:] = (QUANTIZED_EDGE_STD * cfg.quantization) ** 2
-        use_v = np.full(n, self.r_v < UNMEASURED_VELOCITY_VAR)
-        idx = np.r_[np.flatnonzero(use_q), n + np.flatnonzero(use_v)]
-        x_p = np.r_[q_p, v_p]
-        if idx.size:
-            y = np.r_[eq[use_q], ev[use_v]]
-            R = np.r_[r_q[use_q], np.full(int(use_v.sum()), self.r_v)]
-            S = P[np.ix_(idx, idx)] + np.diag(R)
-            PHt = P[:, idx]
-            if cfg.adapt_min < 1.0 and cfg.quantization <= 0:
-                self._adapt(idx % n, y * y / np.diag(S))
-            K = np.linalg.solve(S, PHt.T).T
+            idx = np.flatnonzero(use_q)        # no velocity measured (differenced)
+            if idx.size:
+                y = eq[use_q]
+                S = P[np.ix_(idx, idx)]
+                S[np.diag_indices_from(S)] += (QUANTIZED_EDGE_STD * cfg.quantization) ** 2
+                PHt = P[:, idx]
+                K = np.linalg.solve(S, PHt.T).T
+                x_p = x_p + K @ y
+                P = P - K @ PHt.T
+                P = 0.5 * (P + P.T)
+        else:
+            # both q and qdot measured on every joint: H = I
+            y = np.concatenate((eq, ev))
+            S = P + self._R
+            if cfg.adapt_min < 1.0:
+                self._adapt(y * y / np.diag(S))
+            K = np.linalg.solve(S, P).T       # P S^-1 (S, P symmetric)
             x_p = x_p + K @ y
-            P = P - K @ PHt.T
+            P = P - K @ P
             P = 0.5 * (P + P.T)
         self.P = P
         self.q, self.v = x_p[:n], x_p[n:]
         return self.q.copy(), self.v.copy()
 
-    def _adapt(self, joint: np.ndarray, nis: np.ndarray) -> None:
+    def _adapt(self, nis: np.ndarray) -> None:
         """Covariance matching, joint by joint: a mean normalised innovation y^2 / S above
         ADAPT_TARGET says the model predicts worse than assumed (s up), below it better (s
         down); an exact model ends at adapt_min within ~5 s.  Why learnt, not set: on the
@@ -194,11 +201,9 @@ class CoupledJointStateEstimator(JointStateEstimator):
         masses also off by up to 20 % (10 draws) the tenth lost phase 2 in 9 (the link left
         0.2-1.8 rad off), adapted in 1 -- as with the defaults."""
         cfg = self.cfg
-        m = np.bincount(joint, minlength=len(self.scale))
-        mean_nis = np.bincount(joint, weights=np.minimum(nis, 10.0),
-                               minlength=len(self.scale)) / np.maximum(m, 1)
+        mean_nis = np.minimum(nis, 10.0).reshape(2, -1).mean(axis=0)   # (q, qdot) per joint
         rate = self.h / cfg.adapt_time
-        log_s = np.log(self.scale) + np.where(m > 0, rate * (mean_nis - ADAPT_TARGET), 0.0)
+        log_s = np.log(self.scale) + rate * (mean_nis - ADAPT_TARGET)
         self.scale = np.clip(np.exp(log_s), cfg.adapt_min, 1.0)
 
 
@@ -207,8 +212,6 @@ class CoupledJointStateEstimator(JointStateEstimator):
 ADAPT_TARGET = 1.5
 # the std [quantization steps] of a prediction moved to its cell's edge: close to a hard edge
 QUANTIZED_EDGE_STD = 0.1
-# a velocity variance this large [rad^2/s^2] is no measurement (a quantized encoder's)
-UNMEASURED_VELOCITY_VAR = 1e5
 
 
 def joint_state_estimator(robot: Robot, period: float, cfg: EstimatorConfig
