@@ -70,3 +70,32 @@ def test_the_simulated_arm_gives_one_reading_per_step(paper_params):
     assert a is b and not np.array_equal(a.q, arm.q)     # a re-send is the same reading
     arm.step(np.zeros(6))
     assert arm.measure().k == 1 and not np.array_equal(arm.measure().q, a.q)
+
+
+def test_phase_1_starts_from_where_the_arm_is_when_the_first_re_planned_command_is_made(
+        paper_params):
+    """Realtime: the sim brakes the arm while the re-plan is computed (0.55 s in a CI run),
+    so the first re-planned command answers a later state.  A profile still anchored at
+    the detection asked 2552 N m of joint 1 (limit 97.6) and the run flailed at the limits;
+    re-anchored, every joint is within its limit.  Offline and in lockstep the first answer
+    is to the detection's own state, which anchors nothing anew."""
+    p = paper_params
+    arm, model = build.simulated_arm(p), build.model_robot(p)
+    ctrl = build.controller(p, model)
+    m = arm.measure()
+    while m.t < 2.52 - 1e-9:
+        arm.step(ctrl.step(m.t, m.q, m.v))
+        m = arm.measure()
+    ctrl.on_fault(4, m.t, m.q, m.v)
+    arm.brakes_engaged = True
+    for _ in range(55):
+        arm.step(np.zeros(6))
+    arm.brakes_engaged = False
+    m = arm.measure()
+    tau = ctrl.step(m.t, m.q, m.v)
+    assert ctrl.phase1_reanchored_at == pytest.approx(3.07)
+    assert np.all(np.abs(tau) <= model.effort_limit), tau
+    assert np.allclose(ctrl.profile.sample(m.t)[0], m.q[ctrl.active])
+    from ftc_core.scenario import run_offline
+    offline = run_offline(p.updated({"scenario.t_final": 3.0})).controller
+    assert offline.failed == 4 and offline.phase1_reanchored_at is None

@@ -233,7 +233,10 @@ def _realtime_sim_node(monkeypatch, start_timeout: float):
 def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
     """A stall of the sim's timer (330 ms, seen once in CI) makes it catch up the missed
     steps; a report sent in that tick (here the stale-command one) must already count them
-    as late -- CI caught achieved_hz 89 with late_steps 0."""
+    as late -- CI caught achieved_hz 89 with late_steps 0.  A tick catches up at most
+    MAX_CATCHUP steps: one that caught up everything ran for seconds behind a plant slower
+    than real time, and the node missed SIGINT (CI: killed, exit -9)."""
+    from ftc_sim import sim_node
     with _realtime_sim_node(monkeypatch, 0.0) as (node, wall):
         reports = []
         orig = node._report
@@ -251,6 +254,9 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         assert node.k == 5 and node.late_steps == 0
         wall[0] = 1000.0 + 0.38                                # the stall, no fresh command
         node._realtime_tick()
+        assert node.k == 5 + sim_node.MAX_CATCHUP                # bounded, not all 33
+        while node.k < 38:
+            node._realtime_tick()
         monkeypatch.undo()
         assert node.k == 38
         assert any("stale command" in m for m, _, _ in reports), reports

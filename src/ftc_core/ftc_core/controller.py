@@ -208,6 +208,8 @@ class FaultTolerantController:
         self.replan_result: ReplanResult | None = None
         self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
         self._history: list[tuple[float, float, float, bool]] = []
+        self._phase1_from: float | None = None   # the time phase 1's profile starts from
+        self.phase1_reanchored_at: float | None = None
         self.estimator = joint_state_estimator(robot, cfg.period, cfg.estimator)
         self._tau_held = np.zeros(self.n)
         self.phase2_start_speed: float | None = None
@@ -306,6 +308,7 @@ class FaultTolerantController:
         self.profile = QuinticProfile(q[self.active].copy(), v[self.active].copy(), a0,
                                       plan.q_desired[self.active].copy(), t, t_end)
         self.t_phase1_end = t_end
+        self._phase1_from = t
         qB_d = float(plan.q_desired[joint])
         if self.cfg.law == "predictive":
             pred = SampledCyclePredictor(coupling, self.cfg.phase2.T, self.cfg.period,
@@ -358,6 +361,10 @@ class FaultTolerantController:
 
     def _step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         h = self.cfg.period
+        if self._phase1_from is not None and self.phase is Phase.PHASE1:
+            if t > self._phase1_from + 1.5 * h:
+                self._reanchor_phase1(t, q, v)
+            self._phase1_from = None
         if self.phase is Phase.PHASE1 and t >= self.t_phase1_end - 1e-9:
             self._enter(t, Phase.PHASE2)
         if self.phase in PHASE2_PHASES:
@@ -367,6 +374,19 @@ class FaultTolerantController:
         a_m = self.profile.mean_accel(t, h)
         return self.pfl.torque(q, v, self.active, self.passive, q_r[idx], v_r[idx], a_m[idx],
                                self._disturbance)
+
+    def _reanchor_phase1(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """Phase 1 from where the arm is when the first re-planned command is computed.
+
+        Offline and in lockstep that is the state the failure was detected at.  In realtime
+        the arm moves on (or the sim brakes it) while the re-plan is computed: a realtime run
+        on a loaded machine answered 0.55 s later with a profile still anchored at detection,
+        0.05 rad off, and its feedback saturated every joint for the rest of the run."""
+        t_end = max(self.t_phase1_end, t + self.cfg.phase1_min_remaining)
+        self.profile = QuinticProfile(q[self.active].copy(), v[self.active].copy(),
+                                      np.zeros(len(self.active)), self.profile.q1, t, t_end)
+        self.t_phase1_end = t_end
+        self.phase1_reanchored_at = t
 
     def _driving_ref(self, t: float) -> tuple[float, float]:
         for s in self.segments:

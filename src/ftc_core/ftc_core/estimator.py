@@ -116,7 +116,8 @@ class CoupledJointStateEstimator(JointStateEstimator):
     torque on the others: on the PUMA's free wrist link dg_B/dq_A / M_BB is ~40 rad/s^2 per
     rad, so a held joint known only to 7e-6 rad (a 2 pi / 2^18 encoder's rounding) makes the
     free link's predicted acceleration ~3e-4 rad/s^2 wrong.  Coupled, the free link's motion
-    corrects the held joints' positions and the other way round.
+    corrects the held joints' positions and the other way round.  Each joint's process noise
+    is scaled by s in [adapt_min, 1], learnt from its innovations (:meth:`_adapt`).
 
     A rounded reading (``quantization``) is used as what it is: the truth lies within half a
     step of it.  A prediction inside that cell is kept (the reading says nothing more); one

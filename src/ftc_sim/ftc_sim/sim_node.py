@@ -403,7 +403,12 @@ class SimNode(FtcNode):
                 self.diag.warn("stale_command", f"no fresh effort command ({stale_why}): brakes engaged")
             self.arm.brakes_engaged = self.k > 0 or self.last_cmd_wall is None
             tau = np.zeros(self.robot.nv)
-        while self.k < n_due and not self.finished:
+        # at most MAX_CATCHUP steps a tick: a plant that integrates slower than real time (a
+        # flailing arm under dopri5) made one tick catch up for seconds, and the node missed
+        # SIGINT (killed after 10 s); what is not run now is run late by the next ticks
+        for _ in range(MAX_CATCHUP):
+            if self.k >= n_due or self.finished:
+                break
             if late:
                 self.late_steps += 1
             if not fresh:
@@ -412,6 +417,10 @@ class SimNode(FtcNode):
         if stale_why is not None:
             # after the catch-up: a report of achieved_hz must carry the late steps behind it
             self._report(f"stale command ({stale_why}): brakes engaged", self.diag.WARN)
+
+
+# steps one realtime tick runs at most (0.1 s of sim time at 10 ms)
+MAX_CATCHUP = 10
 
 
 def main(argv=None) -> int:
