@@ -236,9 +236,7 @@ def test_a_hand_started_recording_of_a_lockstep_run_holds_every_step(tmp_path):
     env = ros_env(dom)
     env.pop("AMENT_PREFIX_PATH", None)
     bag = tmp_path / "hand.mcap"
-    rec = subprocess.Popen([executable("ftc_record"), "-o", str(bag)], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    time.sleep(3.0)                       # "started 3 s before the three nodes"
+    rec, head = _started_recorder(["-o", str(bag)], env)   # started (and ready) before the nodes
     g = Graph(tmp_path, {"scenario.t_final": 35.0, "sim.expected_subscribers": 0},
               domain_id=dom)
     try:
@@ -268,14 +266,27 @@ def test_recorder_without_ament_prefix_path_finds_the_definitions(tmp_path):
         "sensor_msgs/msg/JointState")), res.stderr
 
 
+def _started_recorder(args: list[str], env: dict) -> tuple[subprocess.Popen, str]:
+    """ftc_record, returned once it says "recording to" (its known topics are subscribed by
+    then), with what it printed so far.  A fixed 2 s was not enough on a loaded CI machine:
+    the SIGINT hit its imports (a KeyboardInterrupt traceback)."""
+    rec = subprocess.Popen([executable("ftc_record")] + args, env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    head = []
+    for line in rec.stdout:
+        head.append(line)
+        if "recording to" in line:
+            break
+    return rec, "".join(head)
+
+
 def test_a_recording_that_captured_nothing_is_an_error(tmp_path):
     env = ros_env(fresh_domain_id())           # a domain where nothing is published
     bag = tmp_path / "empty.mcap"
-    rec = subprocess.Popen([executable("ftc_record"), "-o", str(bag)], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    time.sleep(2.0)
+    rec, head = _started_recorder(["-o", str(bag)], env)
     rec.send_signal(signal.SIGINT)
     out, _ = rec.communicate(timeout=30)
+    out = head + out
     assert rec.returncode not in (0, None), out
     assert "no message was recorded" in out and "Traceback" not in out
 

@@ -380,8 +380,9 @@ class FaultTolerantController:
 
         Offline and in lockstep that is the state the failure was detected at.  In realtime
         the arm moves on (or the sim brakes it) while the re-plan is computed: a realtime run
-        on a loaded machine answered 0.55 s later with a profile still anchored at detection,
-        0.05 rad off, and its feedback saturated every joint for the rest of the run."""
+        on a loaded machine answered 0.55 s later with a profile still anchored at detection
+        (replayed offline: 2552 N m asked of joint 1, limit 97.6), and its feedback saturated
+        every joint for the rest of the run."""
         t_end = max(self.t_phase1_end, t + self.cfg.phase1_min_remaining)
         self.profile = QuinticProfile(q[self.active].copy(), v[self.active].copy(),
                                       np.zeros(len(self.active)), self.profile.q1, t, t_end)
