@@ -33,8 +33,7 @@ def test_the_filter_is_the_identity_without_sensor_noise(paper_params, cls):
         coupled=True, adapt_min=0.1)
 
 
-def _filter_errors(paper_params, amplitude: float, n: int = 400, cls=JointStateEstimator,
-                   cfg: EstimatorConfig = EstimatorConfig(1e-6, 1e-5)):
+def _filter_errors(paper_params, amplitude: float, n: int = 400, cls=JointStateEstimator):
     """The model's own trajectory under gravity-compensating torque plus a sine of
     ``amplitude`` N m on joint 1, measured with 1e-6 rad / 1e-5 rad/s noise: the filter's
     and the raw measurement's velocity errors after the filter's start-up."""
@@ -42,7 +41,7 @@ def _filter_errors(paper_params, amplitude: float, n: int = 400, cls=JointStateE
     h = 0.01
     rng = np.random.default_rng(4)
     q, v = np.array(paper_params["scenario.q0"]), np.zeros(6)
-    est = cls(robot, h, cfg)
+    est = cls(robot, h, EstimatorConfig(1e-6, 1e-5))
     err_v, err_q, raw_v = [], [], []
     tau_held = np.zeros(6)              # the torque held over the interval that ended at k
     for k in range(n):
