@@ -85,3 +85,37 @@ def test_node_reports_peers_it_cannot_match(tmp_path):
     assert codes["ftc_supervisor"] == 0
     assert text.count("incompatible QoS") == 1 and text.count("uses type") == 1, text
     assert "Traceback" not in text
+
+
+def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
+    """rclpy's destroy_node hung once in CI after a clean stop (the controller was killed
+    10 s after SIGINT).  Once the node's own work is closed, a teardown still running after
+    TEARDOWN_GRACE_S ends the process with the node's exit code, and says so."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from ftc_ros.procs import ros_env
+    from ros_graph import fresh_domain_id
+    code = (
+        "import sys, time\n"
+        "from rclpy.node import Node\n"
+        "from ftc_ros.runtime import run\n"
+        "class Stuck(Node):\n"
+        "    def __init__(self):\n"
+        "        super().__init__('stuck')\n"
+        "        print('up', flush=True)\n"
+        "    def close(self):\n"
+        "        print('closed', flush=True)\n"
+        "    def destroy_node(self):\n"
+        "        time.sleep(60)\n"
+        "sys.exit(run(Stuck, ['stuck']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=ros_env(fresh_domain_id()),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert proc.stdout.readline().strip() == "up"
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    took = time.monotonic() - t0
+    assert proc.returncode == 0 and "closed" in out, out
+    assert "teardown still running" in out and took < 9.0, (took, out)

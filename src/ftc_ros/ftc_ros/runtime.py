@@ -130,11 +130,19 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
         if rclpy.ok():
             raise
     finally:
+        watchdog = None
         if node is not None:
             try:
                 close = getattr(node, "close", None)
                 if close:
-                    close()
+                    close()          # the node's own work (a bag's summary): no time limit
+                # rclpy's destroy_node once hung in destroy_when_not_in_use (CI: the
+                # controller, after a clean stop, killed 10 s after SIGINT): with the node's
+                # work closed, a teardown that hangs ends the process itself
+                watchdog = threading.Timer(TEARDOWN_GRACE_S, _teardown_hung,
+                                           args=(os.path.basename(argv[0]), code))
+                watchdog.daemon = True
+                watchdog.start()
                 # the executor first: an EventsExecutor destroyed after its node aborts
                 # ("Destroying callback manager with callbacks remaining")
                 executor.remove_node(node)
@@ -144,7 +152,21 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
                 pass
         if rclpy.ok():
             rclpy.shutdown()
+        if watchdog is not None:
+            watchdog.cancel()
     return code
+
+
+# how long the rclpy teardown may take after the node closed its own work [s] (the test
+# harness kills a node 10 s after SIGINT)
+TEARDOWN_GRACE_S = 5.0
+
+
+def _teardown_hung(prog: str, code: int) -> None:
+    print(f"{prog}: rclpy's teardown still running after {TEARDOWN_GRACE_S:.0f} s "
+          "(its own work already closed): exiting", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(code)
 
 
 def wall_timer(node, period: float, callback):
