@@ -124,3 +124,65 @@ def test_a_com_error_draw_lands_with_the_gravity_hold_and_not_without(hold):
         assert "gravity hold from" in res["phase2"]["note"]
     else:
         assert not res["converged"] and e["qB"] > 1e-3
+
+
+def test_the_dither_puts_no_torque_on_the_free_joint_and_stays_within_its_peak(robot, q_d):
+    """Quantized encoder: the hold dithers the held joints along directions where neither
+    gravity nor inertia reaches the free joint, at most ``dither`` on any joint."""
+    import pinocchio as pin
+    from ftc_core.phase2.gravity_hold import dither_directions
+    D = dither_directions(robot, q_d, B, ACTIVE)
+    assert D.shape == (3, len(ACTIVE))                         # 5 held joints, 2 constraints
+    dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q_d)[B, ACTIVE]
+    m_ba = robot.mass_matrix(q_d)[B, ACTIVE]
+    assert np.max(np.abs(D @ dg)) <= 1e-12 * np.linalg.norm(dg)
+    assert np.max(np.abs(D @ m_ba)) <= 1e-12 * np.linalg.norm(m_ba)
+    assert np.max(np.sum(np.abs(D), axis=0)) == pytest.approx(1.0)
+    peak = 3 * 2 * np.pi / 2**18
+    h = 0.01
+    gh = GravityHold(robot, q_d, B, ACTIVE, h, noisy=True, dither=peak)
+    plain = GravityHold(robot, q_d, B, ACTIVE, h, noisy=True)
+    for g in (gh, plain):
+        g.engage(0.0)
+        g.response = 1.0                                       # measured: the PID holds
+    offs, torques = [], []
+    for k in range(int(6.0 / h)):
+        t = k * h
+        off, off0 = gh.offset(t, float(q_d[B]), 0.0, np.zeros(5)), \
+            plain.offset(t, float(q_d[B]), 0.0, np.zeros(5))
+        q = q_d.copy()
+        q[ACTIVE] += off - off0                                # the dither alone
+        offs.append(off - off0)
+        torques.append(robot.gravity(q)[B] - robot.gravity(q_d)[B])
+    offs = np.array(offs)
+    assert np.max(np.abs(offs[:int(1.0 / h)])) < np.max(np.abs(offs))   # ramped in
+    assert np.max(np.abs(offs)) <= peak * (1 + 1e-12)
+    # every held joint it moves crosses several encoder steps, none reaches the free link
+    moved = np.ptp(offs, axis=0)
+    assert np.sum(moved > 2 * np.pi / 2**18) >= 4
+    assert np.max(np.abs(torques)) <= 1e-3 * gh.authority * peak
+    # no dither while the doublet measures the response (its fits must see the tilt alone)
+    g = GravityHold(robot, q_d, B, ACTIVE, h, noisy=True, dither=peak)
+    g.engage(0.0)
+    assert not g.holding and g._dither(0.5) @ g._dither(0.5) == 0.0
+
+
+# a quantized-encoder campaign draw (robustness.yaml, seed 11, index 14): without the dither
+# the landed link ends at 1.0e-4 rad/s (2.2e-4 rms over the last 3 s), with it 1.8e-5
+QUANTIZED_DRAW = {"fault.time": 0.81, "sim.quantization": 2 * np.pi / 2**18,
+                  "scenario.p_desired": [0.418967, 0.457149, -0.40551]}
+
+
+@pytest.mark.parametrize("dither", [3.0, 0.0])
+def test_a_quantized_encoder_draw_lands_with_the_dither_and_not_without(dither):
+    run = run_offline(load(CONFIG).updated({**QUANTIZED_DRAW, "control.hold_dither": dither}))
+    res, tr = run.result, run.traj
+    e = res["errors"]
+    last = tr.t >= tr.t[-1] - 3.0
+    rms = float(np.sqrt(np.mean(tr.v[last, B] ** 2)))
+    assert "gravity hold from" in res["phase2"]["note"]
+    if dither:
+        assert res["converged"], (e, res["phase2"]["note"])
+        assert rms < 5e-5 and e["qA"] <= dither * QUANTIZED_DRAW["sim.quantization"] + 2e-5
+    else:
+        assert not res["converged"] and e["qB_dot"] > 5e-5 and rms > 1e-4

@@ -80,6 +80,7 @@ def controller_config(p: Params) -> ControllerConfig:
                             approach_velocity=p["phase2.approach_velocity"]),
         law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
         pole=p["control.pole"], hold_pole=p["control.hold_pole"], integral_time=p["control.integral_time"],
+        hold_dither=p["control.hold_dither"] * p["sim.quantization"],
         estimator=estimator_config(p),
         settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]
                    if p["phase2.settle_time"] > 0 else None),

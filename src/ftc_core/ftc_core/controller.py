@@ -69,6 +69,7 @@ class ControllerConfig:
     driving_joint: int | None = None  # 0-based; None = automatic
     pole: float = 0.5
     hold_pole: float = 0.9            # the joint feedback's pole during the gravity hold
+    hold_dither: float = 0.0          # ... and the held joints' dither, peak [rad] (0: none)
     observe: float = 0.1              # rest after each cycle before the next decision [s]
     integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
     estimator: EstimatorConfig = EstimatorConfig()   # off unless sensor noise is configured
@@ -323,7 +324,8 @@ class FaultTolerantController:
                 self.watch = HoldWatch(self.cfg.velocity_std)
             if self.cfg.gravity_hold:
                 gh = GravityHold(self.robot, plan.q_desired, joint, self.active,
-                                 self.cfg.period, noisy=self.estimator.enabled)
+                                 self.cfg.period, noisy=self.estimator.enabled,
+                                 dither=self.cfg.hold_dither)
                 self.gravity_hold = gh if gh.available else None
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)
@@ -663,10 +665,15 @@ class FaultTolerantController:
             self._enter(t, Phase.LANDED)
         gh = self.gravity_hold
         off = gh.offset(t, qB, wB, v[self.active])
-        if gh.holding and self.estimator.enabled and self.pfl.pole != self.cfg.hold_pole:
+        if gh.holding and self.estimator.enabled and not self.estimator.cfg.quantization \
+                and self.pfl.pole != self.cfg.hold_pole:
             # softer joint feedback once gravity holds the link (the measurement ran with
             # the stiff one): the stiff pole amplified the sensors' noise into held-joint
-            # jitter that the coupling passes to the free link
+            # jitter that the coupling passes to the free link.  Not under a quantized
+            # encoder, whose held joints the hold dithers: there the soft pole's lag kept a
+            # sub-step limit cycle of the link going (quantized campaign draws, 2026-12-18:
+            # 0.9 landed 12 of 20, median speed over the last 3 s 4.9e-5 rad/s; 0.5 16 of
+            # 20, 3.4e-5)
             self.pfl.set_pole(self.cfg.hold_pole)
         if gh.failed:                  # no authority after all: the law decides again
             self._release_gravity(t)

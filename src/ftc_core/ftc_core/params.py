@@ -119,8 +119,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "the joint feedback's pole while gravity holds the free link (phase2.gravity_hold)"
               " with noisy sensors: softer, so the noise jitters the held joints less (on 20 "
               "encoder-noise "
-              "draws 0.8 and 0.9 landed about as many, 0.95 destabilized the hold)",
+              "draws 0.8 and 0.9 landed about as many, 0.95 destabilized the hold); not with "
+              "a quantized encoder (control.hold_dither), which keeps control.pole",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("control.hold_dither", "double", 3.0,
+              "with a quantized encoder (sim.quantization), the held joints' dither while "
+              "gravity holds the free link, at most this many encoder steps on each joint, "
+              "along directions that put no torque on the free joint: each crossing of a cell "
+              "tells the filter where the joint is (0: none)", _nonneg),
     ParamSpec("control.integral_time", "double", 0.3,
               "integral time of the joint feedback, against model error (0: off) [s]", _nonneg),
     ParamSpec("control.disturbance_gain", "double", 50.0,

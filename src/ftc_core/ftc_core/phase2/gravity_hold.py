@@ -23,6 +23,15 @@ per half; the difference of the two fitted accelerations is the response with an
 constant torque (a tilt the sensors cannot see) cancelled.  The PID's output is divided by
 the measured response.
 
+Under a quantized encoder the held joints rest inside their cells, where the filter cannot see
+them: their sub-cell positions, each a tilt, wander unseen and the free link's predicted
+acceleration with them; the hold's feedback then chases estimates (given the true state, a
+quantized campaign draw whose link ended at 2e-4 rad/s landed to 1e-10).  So while it holds,
+the hold *dithers* the held joints (``dither`` > 0): a sum of three sines along directions that
+put neither a gravity torque (dg_B/dq_A d = 0) nor an inertial one (M_BA d = 0) on the free
+joint, so each held joint crosses its cells every fraction of a second and the filter pins it
+down at each crossing.
+
 Not from the paper: its h(q) = 0 is what makes gravity vanish; this leaves it by micro-
 radians once the link is landed or phase 2 has only braking left.
 """
@@ -85,6 +94,10 @@ class GravityHoldTuning:
     # the measured response over the model's is kept within this range of magnitudes; below
     # the smallest the hold gives up (no authority worth the name)
     response_range: tuple[float, float] = (0.1, 10.0)
+    # the dither's frequencies [Hz]: incommensurate (no common period in a run), under the
+    # held joints' feedback bandwidth; ... ramped in over this time [s]
+    dither_hz: tuple[float, float, float] = (1.0, 1.37, 1.81)
+    dither_ramp: float = 1.0
 
 
 GRAVITY_HOLD = GravityHoldTuning()
@@ -106,13 +119,30 @@ def tilt_direction(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
     return g_n / authority ** 2, authority
 
 
+def dither_directions(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
+                      ) -> np.ndarray:
+    """Rows d (over the active joints) with dg_B/dq_A d = 0 and M_BA d = 0 at q_d: moving the
+    held joints along them puts no torque on the free ``joint`` to first order.  Scaled
+    together so that a sum of the rows times sines is at most 1 on every joint."""
+    q_d = np.asarray(q_d, float)
+    dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q_d)[joint, active]
+    m_ba = robot.mass_matrix(q_d)[joint, active]
+    C = np.vstack([r / n for r in (dg, m_ba) if (n := float(np.linalg.norm(r))) > 0])
+    _, sv, Vt = np.linalg.svd(C)
+    rank = int(np.sum(sv > 1e-9 * max(float(sv[0]), 1e-300)))
+    rows = Vt[rank:]
+    peak = float(np.max(np.sum(np.abs(rows), axis=0), initial=0.0))
+    return rows / peak if peak > 0 else rows
+
+
 class GravityHold:
     """``offset(t, qB, wB) -> delta q_A``, once per control sample, for the held joints'
     reference: first the doublet that measures the response (started once the held joints
-    are quiet, or ``quiet_wait`` after engaging), then the PID."""
+    are quiet, or ``quiet_wait`` after engaging), then the PID (plus the dither, if any: at
+    most ``dither`` [rad] on each held joint)."""
 
     def __init__(self, robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
-                 period: float, noisy: bool = False,
+                 period: float, noisy: bool = False, dither: float = 0.0,
                  tuning: GravityHoldTuning = GRAVITY_HOLD) -> None:
         self.tuning, self.h = tuning, period
         self.bandwidth = tuning.bandwidth_noisy if noisy else tuning.bandwidth
@@ -131,6 +161,10 @@ class GravityHold:
         self.integral = 0.0
         self.u = 0.0
         self._ramp = (0.0, 0.0)    # (since when, from which u) the PID's output is blended in
+        self.dither = dither
+        self._dither_d = (dither_directions(robot, q_d, joint, active) if dither > 0
+                          else np.zeros((0, len(active))))
+        self._dither_t0: float | None = None
 
     @property
     def holding(self) -> bool:
@@ -160,6 +194,7 @@ class GravityHold:
             self._probe = ([], [])
             self.integral = 0.0
             self._ramp = (t, 0.0)
+            self._dither_t0 = None
 
     def release(self, t: float) -> None:
         if self.engaged_at is not None:
@@ -181,7 +216,19 @@ class GravityHold:
             t0, u0 = self._ramp
             u = self._blend(t - t0, u0, self._pid(qB, wB) / self.response)
         self.u = float(np.clip(u, -self.u_max, self.u_max))
+        if self.dither > 0:
+            return self.d * self.u + self._dither(t)
         return self.d * self.u
+
+    def _dither(self, t: float) -> np.ndarray:
+        if not self.holding or not len(self._dither_d):
+            return self.d * 0.0
+        if self._dither_t0 is None:
+            self._dither_t0 = t
+        s = t - self._dither_t0
+        level = self.dither * min(1.0, s / self.tuning.dither_ramp)
+        sines = np.sin(2 * np.pi * np.asarray(self.tuning.dither_hz[:len(self._dither_d)]) * s)
+        return level * (sines @ self._dither_d)
 
     def _doublet(self, t: float, qB: float, wB: float) -> float:
         tn = self.tuning
