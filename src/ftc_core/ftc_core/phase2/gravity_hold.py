@@ -26,7 +26,7 @@ the measured response.
 Under a quantized encoder the held joints rest inside their cells, where the filter cannot see
 them: their sub-cell positions, each a tilt, wander unseen and the free link's predicted
 acceleration with them; the hold's feedback then chases estimates (given the true state, a
-quantized campaign draw whose link ended at 2e-4 rad/s landed to 1e-10).  So while it holds,
+quantized campaign draw whose link swung at 2.8e-4 rad/s rms settled to 1e-10).  So while it holds,
 the hold *dithers* the held joints (``dither`` > 0): a sum of three sines along directions that
 put neither a gravity torque (dg_B/dq_A d = 0) nor an inertial one (M_BA d = 0) on the free
 joint, so each held joint crosses its cells every fraction of a second and the filter pins it
@@ -95,7 +95,8 @@ class GravityHoldTuning:
     # the smallest the hold gives up (no authority worth the name)
     response_range: tuple[float, float] = (0.1, 10.0)
     # the dither's frequencies [Hz]: incommensurate (no common period in a run), under the
-    # held joints' feedback bandwidth; ... ramped in over this time [s]
+    # held joints' feedback bandwidth (twice these landed 8 of the 20 quantized draws, these
+    # 12, both with the soft joint pole); ... ramped in over this time [s]
     dither_hz: tuple[float, float, float] = (1.0, 1.37, 1.81)
     dither_ramp: float = 1.0
 
