@@ -99,3 +99,34 @@ def test_phase_1_starts_from_where_the_arm_is_when_the_first_re_planned_command_
     from ftc_core.scenario import run_offline
     offline = run_offline(p.updated({"scenario.t_final": 3.0})).controller
     assert offline.failed == 4 and offline.phase1_reanchored_at is None
+
+
+def test_commands_are_clamped_to_the_effort_limits_and_the_integral_stops_against_them(
+        paper_params):
+    """Joint 2 limited to 8 N m, under half what holding the arm takes (19 N m): every command the
+    controller gives is within the limits (the plant is not left to clamp it), the samples
+    are counted, and the joint's integral action does not grow while it cannot act."""
+    import dataclasses
+
+    from ftc_core.controller import FaultTolerantController
+    from ftc_core.plant import rk4_hold
+    from ftc_core.robot import Robot
+
+    p = paper_params.updated({"scenario.q_nominal_goal": paper_params["scenario.q0"]})
+    base = Robot(build.robot_config(p, for_plant=False))
+    lim = base.effort_limit.copy()
+    lim[1] = 8.0
+    robot = Robot(dataclasses.replace(build.robot_config(p, for_plant=False),
+                                      effort_limit=tuple(lim)))
+    assert abs(robot.gravity(np.array(p["scenario.q0"]))[1]) > 2 * lim[1]
+    ctrl = FaultTolerantController(robot.with_own_data(), build.controller_config(p))
+    q, v = np.array(p["scenario.q0"], float), np.zeros(6)
+    h = p["control.period"]
+    for k in range(50):
+        tau = ctrl.step(k * h, q, v)
+        assert np.all(np.abs(tau) <= lim)
+        q, v = rk4_hold(robot, q, v, tau, h, 10)
+    assert ctrl.saturated_samples == 50 and ctrl.summary().saturated_samples == 50
+    assert abs(q[1] - p["scenario.q0"][1]) > 1e-2                # it falls: the limit holds
+    integral = ctrl.pfl._integral
+    assert integral[1] == 0.0 and np.any(integral != 0.0)     # the others integrate

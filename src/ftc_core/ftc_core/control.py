@@ -92,7 +92,16 @@ class SampledPFL:
         self.integral_time = integral_time
         self.ki = self.k1 / integral_time if integral_time > 0 else 0.0
         self._integral: np.ndarray | None = None
+        self._last_step: np.ndarray | None = None
         self._active_key: bytes | None = None
+
+    def unwind(self, saturated: np.ndarray) -> None:
+        """Take back the last step's integration on the active joints whose torque the
+        actuators could not give (``saturated``, over the active joints): an integral that
+        keeps growing against a limit only overshoots once the limit lets go."""
+        if self.ki and self._integral is not None and self._last_step is not None:
+            self._integral = self._integral - np.where(saturated, self._last_step, 0.0)
+            self._last_step = None
 
     def set_pole(self, pole: float) -> None:
         """New feedback gains; the integral's torque carries over unchanged (no step)."""
@@ -116,7 +125,8 @@ class SampledPFL:
                 self._active_key, self._integral = key, np.zeros(len(active))
             # integrate only where the reference rests (a held joint), never while tracking
             resting = (np.abs(v_ref) < 1e-12) & (np.abs(a_ref_mean) < 1e-12)
-            self._integral = np.where(resting, self._integral + e * self.period, self._integral)
+            self._last_step = np.where(resting, e * self.period, 0.0)
+            self._integral = self._integral + self._last_step
             a_A = a_A - self.ki * np.where(resting, self._integral, 0.0)
         tau, S = pfl_torque(self.robot, q, v, a_A, active, passive, disturbance)
         for _ in range(self.corrections):

@@ -122,6 +122,7 @@ class ControllerSummary:
     identified: Coupling | None = None        # the coupling identified on line, once it is
     identified_beta: float | None = None      # ... and the free joint's viscous decay [1/s]
     held_replans: int = 0            # q^d re-planned around a held link (phase2.hold_replan)
+    saturated_samples: int = 0       # control samples whose command hit an effort limit
 
     @property
     def active(self) -> np.ndarray:
@@ -213,6 +214,7 @@ class FaultTolerantController:
         self.phase1_reanchored_at: float | None = None
         self.estimator = joint_state_estimator(robot, cfg.period, cfg.estimator)
         self._tau_held = np.zeros(self.n)
+        self.saturated_samples = 0          # control samples whose command was clamped
         self.phase2_start_speed: float | None = None
         self.identifier: CouplingIdentifier | None = None
         # what the model leaves out (gravity of COMs off by a centimetre, masses off by
@@ -268,7 +270,7 @@ class FaultTolerantController:
             phase2_start_speed=self.phase2_start_speed,
             identified=idf.coupling() if idf is not None and idf.identified else None,
             identified_beta=idf.beta if idf is not None and idf.identified else None,
-            held_replans=self.held_replans)
+            held_replans=self.held_replans, saturated_samples=self.saturated_samples)
 
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
@@ -358,8 +360,17 @@ class FaultTolerantController:
         q, v = self.estimator.update(q, v, self._tau_held)
         if self.dob is not None:
             self._disturbance = self.dob.update(t, q, v, self._tau_held).copy()
-        self._tau_held = self._step(t, q, v)
-        return self._tau_held
+        tau = self._step(t, q, v)
+        # the actuators' limits: a command beyond them is clamped here, where the feedback is,
+        # not left to the plant (its integral then stops against the limit)
+        lim = self.robot.effort_limit
+        over = (tau > lim) | (tau < -lim)
+        if over.any():
+            tau = np.minimum(np.maximum(tau, -lim), lim)
+            self.pfl.unwind(over[self.active])
+            self.saturated_samples += 1
+        self._tau_held = tau
+        return tau
 
     def _step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         h = self.cfg.period

@@ -77,6 +77,8 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
                        "qB_offset": ctrl.identified.qB_offset,
                        "viscous_decay": ctrl.identified_beta}},
         "tau_peak": np.max(np.abs(traj.tau_cmd), axis=0).tolist(),
+        # control samples whose command the controller clamped to the effort limits
+        "saturated_samples": ctrl.saturated_samples,
         "events": [{"t": t, "phase": ph} for t, ph in ctrl.events],
     }
     rr = ctrl.replan
