@@ -200,6 +200,11 @@ def test_a_killed_campaign_resumes_without_redoing_finished_scenarios(tmp_path, 
     assert "| payload | 4 |" in (out / "summary.md").read_text()
 
 
+def test_each_record_counts_the_commands_the_controller_clamped(reference):
+    # none of these draws asks more than the PUMA's actuators give
+    assert [r["saturated_samples"] for r in reference.values()] == [0] * len(reference)
+
+
 def test_a_dir_of_another_spec_is_refused(tmp_path):
     doc = dict(SMALL, variations=[dict(SMALL["variations"][0], count=1)])
     spec = _spec(tmp_path, doc)

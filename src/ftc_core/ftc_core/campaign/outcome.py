@@ -104,7 +104,8 @@ def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
                        "cycles": p2["cycles"], "note": p2.get("note", ""),
                        "qdot_B_at_start": p2.get("qdot_B_at_start"),
                        "held_replans": p2.get("held_replans", 0)},
-               t_final=result["t_final"])
+               t_final=result["t_final"],
+               saturated_samples=result.get("saturated_samples", 0))
     return rec
 
 
