@@ -138,6 +138,9 @@ def test_the_dither_puts_no_torque_on_the_free_joint_and_stays_within_its_peak(r
     assert np.max(np.abs(D @ dg)) <= 1e-12 * np.linalg.norm(dg)
     assert np.max(np.abs(D @ m_ba)) <= 1e-12 * np.linalg.norm(m_ba)
     assert np.max(np.sum(np.abs(D), axis=0)) == pytest.approx(1.0)
+    # an arm with more held joints than sines (a 7-DOF arm) dithers along as many as it has
+    two = dither_directions(robot, q_d, B, ACTIVE, count=2)
+    assert two.shape == (2, 5) and np.max(np.sum(np.abs(two), axis=0)) == pytest.approx(1.0)
     peak = 3 * 2 * np.pi / 2**18
     h = 0.01
     gh = GravityHold(robot, q_d, B, ACTIVE, h, noisy=True, dither=peak)

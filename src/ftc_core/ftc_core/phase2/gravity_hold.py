@@ -120,18 +120,19 @@ def tilt_direction(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
     return g_n / authority ** 2, authority
 
 
-def dither_directions(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
-                      ) -> np.ndarray:
-    """Rows d (over the active joints) with dg_B/dq_A d = 0 and M_BA d = 0 at q_d: moving the
-    held joints along them puts no torque on the free ``joint`` to first order.  Scaled
-    together so that a sum of the rows times sines is at most 1 on every joint."""
+def dither_directions(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
+                      count: int = 3) -> np.ndarray:
+    """At most ``count`` rows d (over the active joints) with dg_B/dq_A d = 0 and M_BA d = 0
+    at q_d: moving the held joints along them puts no torque on the free ``joint`` to first
+    order.  Scaled together so that a sum of the rows times sines is at most 1 on every
+    joint."""
     q_d = np.asarray(q_d, float)
     dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q_d)[joint, active]
     m_ba = robot.mass_matrix(q_d)[joint, active]
     C = np.vstack([r / n for r in (dg, m_ba) if (n := float(np.linalg.norm(r))) > 0])
     _, sv, Vt = np.linalg.svd(C)
     rank = int(np.sum(sv > 1e-9 * max(float(sv[0]), 1e-300)))
-    rows = Vt[rank:]
+    rows = Vt[rank:rank + count]
     peak = float(np.max(np.sum(np.abs(rows), axis=0), initial=0.0))
     return rows / peak if peak > 0 else rows
 
@@ -163,8 +164,8 @@ class GravityHold:
         self.u = 0.0
         self._ramp = (0.0, 0.0)    # (since when, from which u) the PID's output is blended in
         self.dither = dither
-        self._dither_d = (dither_directions(robot, q_d, joint, active) if dither > 0
-                          else np.zeros((0, len(active))))
+        self._dither_d = (dither_directions(robot, q_d, joint, active, len(tuning.dither_hz))
+                          if dither > 0 else np.zeros((0, len(active))))
         self._dither_t0: float | None = None
 
     @property
