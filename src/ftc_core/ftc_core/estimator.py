@@ -69,6 +69,14 @@ class JointStateEstimator:
     def mark_free(self, joint: int) -> None:
         self.free[joint] = True
 
+    def _predict(self, tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tau, q, qdot): the torque the arm got (clamped to the limits, zero on a free
+        joint) and the model's state one sample on under it."""
+        lim = self.robot.effort_limit
+        tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
+        q_p, v_p = rk4_hold(self.robot, self.q, self.v, tau, self.h, 1)
+        return tau, q_p, v_p
+
     def update(self, q_m: np.ndarray, v_m: np.ndarray,
                tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q_m = np.asarray(q_m, dtype=float)
@@ -80,9 +88,7 @@ class JointStateEstimator:
             self.P[:, 0, 0], self.P[:, 1, 1] = self.r_q, self.r_v
             return self.q.copy(), self.v.copy()
         h, cfg = self.h, self.cfg
-        lim = self.robot.effort_limit
-        tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
-        q_p, v_p = rk4_hold(self.robot, self.q, self.v, tau, h, 1)
+        _, q_p, v_p = self._predict(tau_held)
         sa = cfg.accel_std + cfg.accel_relative * np.abs(v_p - self.v) / h
         # P <- F P F^T + G G^T sa^2, F = [[1, h], [0, 1]], G = [h^2/2, h]
         P = self.P
@@ -151,9 +157,7 @@ class CoupledJointStateEstimator(JointStateEstimator):
             r_v0 = (cfg.quantization / h) ** 2 if cfg.quantization > 0 else self.r_v
             self.P = np.diag(np.r_[np.full(n, self.r_q), np.full(n, r_v0)])
             return self.q.copy(), self.v.copy()
-        lim = self.robot.effort_limit
-        tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
-        q_p, v_p = rk4_hold(self.robot, self.q, self.v, tau, h, 1)
+        tau, q_p, v_p = self._predict(tau_held)
         sa = self.scale * (cfg.accel_std + cfg.accel_relative * np.abs(v_p - self.v) / h)
         model, data = self.robot.model, self.robot.data
         pin.computeABADerivatives(model, data, self.q, self.v, tau)

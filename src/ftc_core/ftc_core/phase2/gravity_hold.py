@@ -166,6 +166,7 @@ class GravityHold:
         self.dither = dither
         self._dither_d = (dither_directions(robot, q_d, joint, active, len(tuning.dither_hz))
                           if dither > 0 else np.zeros((0, len(active))))
+        self._dither_w = 2 * np.pi * np.asarray(tuning.dither_hz[:len(self._dither_d)])
         self._dither_t0: float | None = None
 
     @property
@@ -229,8 +230,7 @@ class GravityHold:
             self._dither_t0 = t
         s = t - self._dither_t0
         level = self.dither * min(1.0, s / self.tuning.dither_ramp)
-        sines = np.sin(2 * np.pi * np.asarray(self.tuning.dither_hz[:len(self._dither_d)]) * s)
-        return level * (sines @ self._dither_d)
+        return level * (np.sin(self._dither_w * s) @ self._dither_d)
 
     def _doublet(self, t: float, qB: float, wB: float) -> float:
         tn = self.tuning
