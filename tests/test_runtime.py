@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import types
 
+import pytest
+
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -88,9 +90,11 @@ def test_node_reports_peers_it_cannot_match(tmp_path):
 
 
 def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
-    """rclpy's destroy_node hung once in CI after a clean stop (the controller was killed
-    10 s after SIGINT).  Once the node's own work is closed, a teardown still running after
-    TEARDOWN_GRACE_S ends the process with the node's exit code, and says so."""
+    """rclpy's destroy_node hung in CI after a clean stop (each node once), in C++ and
+    holding the GIL, so no Python thread could end it.  Once the node's own work is closed,
+    a teardown still running after TEARDOWN_GRACE_S ends the process with the node's exit
+    code from a native timer, after dumping the stacks.  The hang here holds the GIL too
+    (a PyDLL call does not release it): a threading.Timer never fires on it."""
     import signal
     import subprocess
     import sys
@@ -98,7 +102,7 @@ def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
     from ftc_ros.procs import ros_env
     from ros_graph import fresh_domain_id
     code = (
-        "import sys, time\n"
+        "import ctypes, sys\n"
         "from rclpy.node import Node\n"
         "from ftc_ros.runtime import run\n"
         "class Stuck(Node):\n"
@@ -108,7 +112,7 @@ def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
         "    def close(self):\n"
         "        print('closed', flush=True)\n"
         "    def destroy_node(self):\n"
-        "        time.sleep(60)\n"
+        "        ctypes.PyDLL(None).sleep(60)\n"
         "sys.exit(run(Stuck, ['stuck']))\n")
     proc = subprocess.Popen([sys.executable, "-c", code], env=ros_env(fresh_domain_id()),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -118,4 +122,30 @@ def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
     out, _ = proc.communicate(timeout=30)
     took = time.monotonic() - t0
     assert proc.returncode == 0 and "closed" in out, out
-    assert "teardown still running" in out and took < 9.0, (took, out)
+    # faulthandler's dump names the hung frame
+    assert "Timeout" in out and "destroy_node" in out and "_rclpy_teardown" in out, out
+    assert took < 9.0, (took, out)
+
+
+@pytest.mark.parametrize("cancel", [False, True])
+def test_the_exit_timer_needs_no_gil_and_can_be_cancelled(cancel):
+    """ExitTimer ends a process stuck in C code that holds the GIL, with the code given;
+    cancelled, it does nothing."""
+    import subprocess
+    import sys
+    from ftc_ros.exit_timer import native_supported
+    assert native_supported()            # the machines this project runs on
+    code = (
+        "import ctypes, time\n"
+        "from ftc_ros.exit_timer import ExitTimer\n"
+        "t = ExitTimer(0.6, 7).start()\n"
+        f"if {cancel}: t.cancel()\n"
+        "ctypes.PyDLL(None).sleep(2)\n"
+        "print('woke', flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=30)
+    if cancel:
+        assert (proc.returncode, proc.stdout.strip()) == (0, "woke"), proc
+    else:
+        assert proc.returncode == 7 and "woke" not in proc.stdout, proc
+        assert "Timeout" in proc.stderr, proc.stderr

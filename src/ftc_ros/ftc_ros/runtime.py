@@ -130,30 +130,16 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
         if rclpy.ok():
             raise
     finally:
-        watchdog = None
         if node is not None:
+            close = getattr(node, "close", None)
             try:
-                close = getattr(node, "close", None)
                 if close:
                     close()          # the node's own work (a bag's summary): no time limit
-                # rclpy's destroy_node once hung in destroy_when_not_in_use (CI: the
-                # controller, after a clean stop, killed 10 s after SIGINT): with the node's
-                # work closed, a teardown that hangs ends the process itself
-                watchdog = threading.Timer(TEARDOWN_GRACE_S, _teardown_hung,
-                                           args=(os.path.basename(argv[0]), code))
-                watchdog.daemon = True
-                watchdog.start()
-                # the executor first: an EventsExecutor destroyed after its node aborts
-                # ("Destroying callback manager with callbacks remaining")
-                executor.remove_node(node)
-                executor.shutdown()
-                node.destroy_node()
             except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
                 pass
+            _rclpy_teardown(executor, node, code)
         if rclpy.ok():
             rclpy.shutdown()
-        if watchdog is not None:
-            watchdog.cancel()
     return code
 
 
@@ -162,11 +148,26 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
 TEARDOWN_GRACE_S = 5.0
 
 
-def _teardown_hung(prog: str, code: int) -> None:
-    print(f"{prog}: rclpy's teardown still running after {TEARDOWN_GRACE_S:.0f} s "
-          "(its own work already closed): exiting", file=sys.stderr, flush=True)
-    sys.stdout.flush()
-    os._exit(code)
+def _rclpy_teardown(executor, node, code: int) -> None:
+    """Destroy the node and shut rclpy down, bounded by TEARDOWN_GRACE_S.  rclpy's
+    destroy_node has hung here after a clean stop (CI, all three nodes once each, inside
+    destroy_when_not_in_use, holding the GIL): then ``ExitTimer`` dumps the stacks to stderr
+    ("Timeout ...") and ends the process with the node's exit code from a native thread."""
+    from .exit_timer import ExitTimer
+    timer = ExitTimer(TEARDOWN_GRACE_S, code).start()
+    try:
+        # the executor first: an EventsExecutor destroyed after its node aborts
+        # ("Destroying callback manager with callbacks remaining")
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+    except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
+        pass
+    try:
+        if rclpy.ok():
+            rclpy.shutdown()
+    finally:
+        timer.cancel()
 
 
 def wall_timer(node, period: float, callback):
