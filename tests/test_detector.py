@@ -41,3 +41,46 @@ def test_torque_loss_is_isolated_on_joint2():
     assert out.detection is not None and out.detection.joint == 1
     assert out.detection.mode == "torque_loss"
     assert not out.result["replan"]["success"]  # not a free-swinging failure: safe hold
+
+
+def _isolate(offset: float, delivered: float, tau_after: float = -0.11) -> tuple:
+    """A synthetic joint-0 residual: ``offset`` (model error) for 1 s, then an actuator that
+    delivers ``delivered`` x the command while the command grows to ``tau_after``."""
+    from ftc_core.detector import FaultIsolator
+    iso = FaultIsolator(np.array([0.05]), relative=0.2)
+    d, k = None, 0
+    while d is None and k < 200:
+        t = 0.01 * k
+        tau = -0.004 if t < 1.0 else -0.004 + (tau_after + 0.004) * min(1.0, (t - 1.0) / 0.08)
+        r = offset + (0.0 if t < 1.0 else -(1.0 - delivered) * tau)
+        d = iso.update(t, np.array([r]), np.array([tau]))
+        k += 1
+    return d, -d.residual / tau
+
+
+@pytest.mark.parametrize("offset", [-0.026, 0.0, 0.026])
+def test_the_mode_is_judged_off_the_residuals_offset_before_the_failure(offset):
+    """Model error leaves an offset in r before any failure (a campaign draw with masses
+    20 % and COMs 1 cm off: -0.026 N m); -r/tau with it in read a free-swinging joint as
+    torque_loss (0.77) and stopped the arm.  Judged on r's departure from its level 0.2-0.3 s
+    before the trip it is free-swinging; a torque loss (half the command) stays one."""
+    d, raw = _isolate(offset, delivered=0.0)
+    assert d.mode == "free_swinging"
+    if offset < 0:
+        assert raw < 0.8          # what the raw ratio alone would have called torque_loss
+    d, _ = _isolate(offset, delivered=0.5, tau_after=-0.3)
+    assert d.mode == "torque_loss"
+
+
+def test_a_free_swinging_failure_under_mass_and_com_error_is_not_taken_for_torque_loss():
+    """The campaign draw itself (masses 20 % and COMs 1 cm off, seed 709835): joint 5 alone,
+    free-swinging (before: torque_loss at 3.14 s, then a second 'failure' of joint 4)."""
+    from ftc_core.params import load
+    p = load("config/paper_puma600.yaml").updated({
+        "fault.time": 3.06, "model.com_error": 0.01, "model.com_error_seed": 709835,
+        "model.mass_scale": [1.089, 0.927, 1.177, 1.033, 1.013, 1.141],
+        "scenario.p_desired": [0.481168, 0.470949, -0.388096], "scenario.t_final": 3.5})
+    out = run_offline(p)
+    assert [(d["joint"], d["mode"]) for d in out.result["detections"]] == [
+        ("joint_5", "free_swinging")]
+    assert out.controller.phase is Phase.PHASE1

@@ -162,7 +162,19 @@ class FaultIsolator:
     threshold_i = base_i + relative |tau_cmd,i|: a model that is off by a fraction of the
     masses makes r off by about that fraction of the torque, while a lost actuator makes
     |r| ~ |tau_cmd| (free-swinging) or (1 - scale) |tau_cmd| (torque loss).
+
+    The mode is judged on the residual and on its departure from its level before the
+    failure: model error leaves a slowly varying offset in r that is there before any
+    failure, and -r / tau_cmd read with it classified a free-swinging joint torque_loss (a
+    campaign draw with masses 20 % and COMs 1 cm off: offset -0.026 N m on a -0.114 N m
+    command, -r/tau 0.77; 1.00 from the offset).  The offset is r's mean over
+    ``baseline_window`` samples (20-30 before the trip: 0.2-0.3 s at 10 ms, longer than the
+    campaigns' isolation delays of 10-90 ms).  Either reading near 1 is free-swinging: a
+    free joint taken for torque_loss stops the arm (no recovery), while a torque_loss taken
+    for free-swinging is commanded zero, which it delivers -- so the doubt goes that way.
     """
+
+    baseline_window = (20, 30)   # [samples before the trip]: from the 30th to the 21st
 
     # the controller stops safely (brakes) on a second failure: the brake torques make every
     # residual trip, so a third "failure" would be an artefact of the stop
@@ -176,6 +188,8 @@ class FaultIsolator:
         self.persistence = max(1, int(persistence))
         self._count = np.zeros(len(self.thresholds), dtype=int)
         self.detections: list[Detection] = []
+        self._history = np.zeros((self.baseline_window[1], len(self.thresholds)))
+        self._samples = 0
 
     @property
     def detection(self) -> Detection | None:
@@ -189,15 +203,29 @@ class FaultIsolator:
         self.detections.append(detection)
         return True
 
+    def offset(self) -> np.ndarray:
+        """The residual's mean over ``baseline_window`` samples before the newest (zero
+        until that many have been seen): its level before a failure now tripping."""
+        lo, hi = self.baseline_window
+        if self._samples <= hi:
+            return np.zeros(len(self.thresholds))
+        n_hist = len(self._history)
+        rows = [(self._samples - 1 - back) % n_hist for back in range(lo + 1, hi + 1)]
+        return self._history[rows].mean(axis=0)
+
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
                noise_std: np.ndarray | None = None) -> Detection | None:
         """``noise_std``: the residual's std from sensor noise (MomentumObserver.noise_std);
         the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample."""
         if len(self.detections) >= self.max_detections:
             return None
+        r = np.asarray(r, dtype=float)
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
         if noise_std is not None:
             limit = limit + self.noise_margin * noise_std
+        n_hist = len(self._history)
+        self._history[self._samples % n_hist] = r
+        self._samples += 1
         ratio = np.abs(r) / limit
         over = ratio > 1.0
         for d in self.detections:
@@ -207,8 +235,10 @@ class FaultIsolator:
         if not ready.any():
             return None
         j = int(np.argmax(np.where(ready, ratio, -np.inf)))
-        # r ~ applied - commanded: -r/tau_cmd ~ 1 when nothing is delivered
-        lost = -r[j] / tau_cmd[j] if abs(tau_cmd[j]) > 1e-12 else 1.0
+        # r ~ applied - commanded (+ the offset): -r/tau_cmd ~ 1 when nothing is delivered
+        tau_j = float(tau_cmd[j])
+        lost = max(-r[j] / tau_j, -(r[j] - self.offset()[j]) / tau_j) \
+            if abs(tau_j) > 1e-12 else 1.0
         mode = "free_swinging" if lost > 0.8 else "torque_loss"
         d = Detection(joint=j, time=t, residual=float(r[j]), threshold=float(limit[j]),
                       mode=mode)
