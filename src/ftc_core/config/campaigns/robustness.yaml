@@ -1,4 +1,4 @@
-# The robustness campaign (README "Campaigns"): the paper scenario varied 14 ways, 20 draws
+# The robustness campaign (README "Campaigns"): the paper scenario varied 15 ways, 20 draws
 # each.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
 # Draws: a fixed value, {uniform: [a, b]}, {normal: [mu, sigma]}, {choice: [...]},
 # {randint: [a, b]} (both ends included), optional round: N; a per-joint vector is a list of
@@ -67,6 +67,12 @@ variations:
   - name: model COM 1 cm
     count: 20
     params:
+      model.com_error: 0.01
+      model.com_error_seed: {randint: [0, 1000000]}
+  - name: model masses 20 % and COM 1 cm
+    count: 20
+    params:
+      model.mass_scale: {uniform: [0.8, 1.2], round: 3}
       model.com_error: 0.01
       model.com_error_seed: {randint: [0, 1000000]}
   # each failed joint on its own constraint manifold (issue 10): the wrist joints the PUMA
