@@ -75,12 +75,27 @@ class MomentumObserver:
         C = self.robot.coriolis_matrix(q, v)
         return C.T @ v - g
 
-    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray) -> np.ndarray:
-        """Advance to sample t with the torque commanded over the previous interval."""
+    # (model, q bytes, v bytes, M, g, p, beta) of the last update in this process: offline the
+    # supervisor's observer and the controller's disturbance observer see the same state on
+    # the same model each sample, and the second takes the first's terms.  The entry holds
+    # the model itself (compared by identity), so a new model cannot alias an old one.
+    _last_terms: tuple | None = None
+
+    def _terms(self, q: np.ndarray, v: np.ndarray) -> tuple:
+        model = self.robot.model
+        kq, kv = q.tobytes(), v.tobytes()
+        c = MomentumObserver._last_terms
+        if c is not None and c[0] is model and c[1] == kq and c[2] == kv:
+            return c[3:]
         M = self.robot.mass_matrix(q)
         g = self.robot.gravity(q)
-        p = M @ v
-        beta = self._beta(q, v, g)
+        terms = (M, g, M @ v, self._beta(q, v, g))
+        MomentumObserver._last_terms = (model, kq, kv, *terms)
+        return terms
+
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray) -> np.ndarray:
+        """Advance to sample t with the torque commanded over the previous interval."""
+        M, g, p, beta = self._terms(np.asarray(q, dtype=float), np.asarray(v, dtype=float))
         lim = self.robot.effort_limit
         # (np.clip's wrapper costs twice its arithmetic: the same bits, written out)
         tau_cmd = np.asarray(tau_held, dtype=float)
