@@ -1,6 +1,6 @@
 """Offline runner speed: simulated seconds per wall second for the paper scenario (goal >= 100x).
 
-Side by side in one run, for the plant's two integrators (``sim.integrator``): the full
+Side by side in one run, for the plant's integrators (``sim.integrator``): the full
 closed loop (plant, detector, controller), the plant alone replaying the same commands, and
 where the time goes; the dopri5 trajectory's distance to the 1 ms RK4 one.  Best of
 ``--repeat`` runs each (the machine is noisy), alternating.
@@ -24,7 +24,11 @@ from ftc_core.scenario import run_offline
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
 INTEGRATORS = {"rk4 1 ms": {"sim.integrator": "rk4"},
-               "dopri5 1e-9": {"sim.integrator": "dopri5", "sim.tolerance": 1e-9}}
+               "dopri5 1e-9": {"sim.integrator": "dopri5", "sim.tolerance": 1e-9},
+               # MuJoCo's compiled RK4 (mujoco_plant): at 1 ms, and at the coarsest step
+               # whose run stays within the goal's 1e-6 rad of the 1 ms RK4 one
+               "mujoco 1 ms": {"sim.integrator": "mujoco", "sim.dt": 1e-3},
+               "mujoco 5 ms": {"sim.integrator": "mujoco", "sim.dt": 5e-3}}
 
 
 def plant_alone(p, taus) -> tuple[float, int]:
@@ -63,10 +67,11 @@ def main() -> None:
         print(f"{name:12}: full run {f:5.2f} s -> {t_f / f:5.1f}x real time; plant alone "
               f"{a:5.2f} s -> {t_f / a:5.1f}x ({evals[name]} model evaluations); controller + "
               f"detector {(f - a) / f:4.0%} of the run; max |q - q_rk4 1 ms| {d:.1e} rad")
-    r, d5 = "rk4 1 ms", "dopri5 1e-9"
-    print(f"dopri5 vs rk4: full run {min(full[r]) / min(full[d5]):.2f}x faster, plant alone "
-          f"{min(alone[r]) / min(alone[d5]):.2f}x; closed loop (dopri5) vs the bare rk4 plant "
-          f"loop: {min(alone[r]) / min(full[d5]):.2f} (goal > 1)")
+    r = "rk4 1 ms"
+    for name in list(INTEGRATORS)[1:]:
+        print(f"{name} vs rk4: full run {min(full[r]) / min(full[name]):.2f}x faster, plant "
+              f"alone {min(alone[r]) / min(alone[name]):.2f}x; closed loop ({name}) vs the bare "
+              f"rk4 plant loop: {min(alone[r]) / min(full[name]):.2f} (goal > 1)")
     best = t_f / min(min(v) for v in full.values())
     print(f"goal 100x: {'met' if best >= 100 else 'NOT met'} (best {best:.1f}x, "
           f"{best / 100:.2f} of the goal)")

@@ -135,9 +135,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "0: off) [1/s]", _nonneg),
     ParamSpec("sim.integrator", "string", "dopri5",
               "the plant's integrator: dopri5 (Dormand-Prince 5(4), error-controlled to "
-              "sim.tolerance, cut at command changes and fault onsets) or rk4 (fixed step "
-              "sim.dt)", _one_of(("rk4", "dopri5"))),
-    ParamSpec("sim.dt", "double", 0.001, "plant RK4 step (sim.integrator rk4) [s]", _positive),
+              "sim.tolerance, cut at command changes and fault onsets), rk4 (fixed step "
+              "sim.dt) or mujoco (MuJoCo's RK4 at sim.dt, compiled; needs mujoco-core; no "
+              "Coulomb friction)", _one_of(("rk4", "dopri5", "mujoco"))),
+    ParamSpec("sim.dt", "double", 0.001,
+              "plant RK4 step (sim.integrator rk4 or mujoco) [s]", _positive),
     ParamSpec("sim.tolerance", "double", 1e-9,
               "sim.integrator dopri5: relative and absolute error per step on (q, qdot)",
               _positive),
@@ -376,8 +378,12 @@ def check_consistency(p: dict[str, Any]) -> None:
             raise ParameterError(name, f"must be in [0, {n}] ({p['robot.urdf']} has {n} "
                                  f"joints), got {p[name]}")
     ratio = p["control.period"] / p["sim.dt"]
-    if p["sim.integrator"] == "rk4" and (abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1):
+    if p["sim.integrator"] in ("rk4", "mujoco") and (abs(ratio - round(ratio)) > 1e-9
+                                                     or round(ratio) < 1):
         raise ParameterError("sim.dt", "control.period must be a whole multiple of sim.dt")
+    if p["sim.integrator"] == "mujoco" and any(c != 0 for c in p["robot.coulomb"]):
+        raise ParameterError("sim.integrator", "mujoco does not model Coulomb friction "
+                             "(robot.coulomb): use dopri5")
     if p["fault.second_joint"] and p["fault.second_joint"] == p["fault.joint"]:
         raise ParameterError("fault.second_joint", "must differ from fault.joint")
     if p["phase2.driving_joint"] and p["phase2.driving_joint"] == p["fault.joint"]:

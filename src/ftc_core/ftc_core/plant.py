@@ -9,6 +9,7 @@ evaluations instead of RK4's 40 at 1 ms) and stays within 4e-9 rad of the 1 ms R
 With Coulomb friction on the free joint (smoothed with a 1 mrad/s knee: stiff) it takes
 small steps where the link sticks, and is right where RK4 at 1 ms is not: a stuck link read
 5e-3 rad/s of numerical chatter under RK4 at 1 ms, 2e-4 at 0.1 ms, 6e-10 under dopri5.
+A third, ``mujoco``, is MuJoCo's RK4 at ``sim.dt`` (compiled; ``mujoco_plant``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from .robot import Robot
 
 FAULT_MODES = ("none", "free_swinging", "locked", "torque_loss")
-INTEGRATORS = ("rk4", "dopri5")
+INTEGRATORS = ("rk4", "dopri5", "mujoco")
 
 
 @dataclasses.dataclass
@@ -72,6 +73,10 @@ class Plant:
         self._locked_at: dict[int, float] = {}
         # all brakes on (a lost command in realtime mode): the arm is held where it is
         self.brakes_engaged = False
+        self._engine = None
+        if integrator == "mujoco":
+            from .mujoco_plant import MujocoEngine
+            self._engine = MujocoEngine(robot)
 
     def add_fault(self, fault: Fault) -> None:
         self.faults.append(fault)
@@ -119,6 +124,13 @@ class Plant:
             for t_stop in cuts + [t_end]:
                 self._dopri5_to(tau_cmd, t_stop)
             return
+        if self._engine is not None:
+            t_end = self.t + period
+            cuts = sorted(f.time for f in self.faults
+                          if f.mode != "none" and self.t + 1e-12 < f.time < t_end - 1e-12)
+            for t_stop in cuts + [t_end]:
+                self._mujoco_to(tau_cmd, t_stop)
+            return
         n_sub = max(1, int(round(period / self.dt)))
         h = period / n_sub
         for _ in range(n_sub):
@@ -136,6 +148,22 @@ class Plant:
             self.v[j] = 0.0
         self.applied = tau
         return tau, locked
+
+    def _mujoco_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
+        """MuJoCo's RK4 at ~sim.dt to t_stop; a locked joint (or the brakes) is Pinocchio's
+        reduced system, which MuJoCo has no model of here."""
+        span = t_stop - self.t
+        n_sub = max(1, int(round(span / self.dt)))
+        tau, locked = self._prepare(tau_cmd)
+        if locked:
+            h = span / n_sub
+            for _ in range(n_sub):
+                self.q, self.v = rk4_step(lambda q, v: self._accel(q, v, tau, locked),
+                                          self.q, self.v, h)
+        else:
+            self.q, self.v = self._engine.hold(self.q, self.v, tau, span, n_sub)
+            self.evaluations += 4 * n_sub
+        self.t = t_stop
 
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
         """Integrate to t_stop with the actuators' torque of now held (one smooth piece)."""
