@@ -84,3 +84,24 @@ def test_a_free_swinging_failure_under_mass_and_com_error_is_not_taken_for_torqu
     assert [(d["joint"], d["mode"]) for d in out.result["detections"]] == [
         ("joint_5", "free_swinging")]
     assert out.controller.phase is Phase.PHASE1
+
+
+@pytest.mark.parametrize("over, t_final, second", [
+    # masses 20 % off: a healthy joint_1 read 0.071 N m on a 0.014 N m command in phase 1
+    ({"fault.time": 3.04, "model.mass_scale": [1.152, 1.152, 0.804, 1.01, 1.018, 0.808],
+      "scenario.p_desired": [0.371139, 0.473421, -0.404627]}, 3.9, "joint_1"),
+    # exact model, joint 6 failed with an off-axis payload, spinning at 17 rad/s: joint_5
+    ({"fault.joint": 6, "fault.time": 4.16, "robot.tool_com": [0.05, 0.0, 0.1],
+      "robot.tool_mass": 0.5, "scenario.p_desired": [0.379532, 0.091104, 0.329925]},
+     5.0, "joint_5"),
+], ids=["masses-20%", "joint6-spinning"])
+def test_the_recoverys_motion_makes_no_false_second_failure(over, t_final, second):
+    """Two campaign draws (robustness.yaml, seed 12) whose recovery the isolator stopped with
+    a false second failure: after the first detection the other joints' thresholds add a
+    fraction of their momentum balance's terms (detector.dynamic_threshold)."""
+    from ftc_core.params import load
+    p = load("config/paper_puma600.yaml").updated({**over, "scenario.t_final": t_final})
+    assert [d["joint"] for d in run_offline(p).result["detections"]] == [
+        f"joint_{over.get('fault.joint', 5)}"]
+    off = run_offline(p.updated({"detector.dynamic_threshold": 0.0})).result["detections"]
+    assert [d["joint"] for d in off][1:] == [second]      # what it did without

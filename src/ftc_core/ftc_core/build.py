@@ -132,7 +132,7 @@ def detector(p: Params, model: Robot) -> tuple[MomentumObserver, FaultIsolator]:
     return (MomentumObserver(model.with_own_data(), p["detector.gain"], sq, sv,
                              differenced=p["sim.quantization"] > 0),
             FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"],
-                          p["detector.noise_margin"]))
+                          p["detector.noise_margin"], p["detector.dynamic_threshold"]))
 
 
 def plant_faults(p: Params) -> list[Fault]:

@@ -69,6 +69,9 @@ class MomentumObserver:
         # the commanded torque the last residual is the error of (the held one; with a
         # differenced velocity the mean of the last two)
         self.tau_ref = np.zeros(self.robot.nv)
+        # per joint, the size of the momentum balance's terms over the last interval [N m]:
+        # |M dqdot| / h + |dM qdot| / h + |beta| (FaultIsolator's dynamic threshold)
+        self.dynamic_scale = np.zeros(self.robot.nv)
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -102,6 +105,7 @@ class MomentumObserver:
         tau_held = np.minimum(np.maximum(tau_cmd, -lim), lim)
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
+            self._M_prev, self._v_prev = M, np.asarray(v, dtype=float)
             self.tau_prev = None
             self.r = np.zeros(self.robot.nv)
             return self.r
@@ -132,6 +136,11 @@ class MomentumObserver:
             self._h, self._c_old, self._c_new = h, 1 - 0.5 * K * h, 1 + 0.5 * K * h
         r_new = (self.r * self._c_old + K * rhs) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
+        v = np.asarray(v, dtype=float)
+        # p - p_prev = M (v - v_prev) + (M - M_prev) v_prev: each part, and beta, in size
+        self.dynamic_scale = (np.abs(M @ (v - self._v_prev)) / h
+                              + np.abs((M - self._M_prev) @ self._v_prev) / h + np.abs(beta))
+        self._M_prev, self._v_prev = M, v
         if self.sq or self.sv:
             self.noise_std = self._noise_std(M, g, h)
         return r_new
@@ -154,7 +163,8 @@ def judge(observer: MomentumObserver, isolator: "FaultIsolator", t: float, q: np
           v: np.ndarray, tau_held: np.ndarray) -> tuple[np.ndarray, "Detection | None"]:
     """One sample: the residual, and the isolator on it with the torque it refers to."""
     r = observer.update(t, q, v, tau_held)
-    return r, isolator.update(t, r, observer.tau_ref, observer.noise_std)
+    return r, isolator.update(t, r, observer.tau_ref, observer.noise_std,
+                              observer.dynamic_scale)
 
 
 def com_margin(robot: Robot, uncertainty: float) -> np.ndarray:
@@ -187,6 +197,16 @@ class FaultIsolator:
     campaigns' isolation delays of 10-90 ms).  Either reading near 1 is free-swinging: a
     free joint taken for torque_loss stops the arm (no recovery), while a torque_loss taken
     for free-swinging is commanded zero, which it delivers -- so the doubt goes that way.
+
+    Once a failure is known the arm moves as it never did before it: a free link at up to
+    20 rad/s, phase 1's fast re-plan.  There the model's error (and the observer's trapezoid
+    on beta) is a fraction of the momentum balance's terms, which cancel in tau_cmd: a
+    healthy joint_1 read 0.071 N m on a 0.014 N m command (masses 20 % off), a healthy
+    joint_5 0.0022 N m next to a joint_6 spinning at 17 rad/s (exact model), four false
+    second failures in 300 campaign draws (seed 12), each 0.009-0.013 of
+    |M dqdot| / h + |dM qdot| / h + |beta|.  So after the first detection every other
+    joint's threshold adds ``dynamic`` times that (MomentumObserver.dynamic_scale); the
+    first detection, which the nominal thresholds were set on, is unchanged.
     """
 
     baseline_window = (20, 30)   # [samples before the trip]: from the 30th to the 21st
@@ -196,9 +216,11 @@ class FaultIsolator:
     max_detections = 2
 
     def __init__(self, thresholds: np.ndarray, persistence: int = 1,
-                 relative: float = 0.0, noise_margin: float = 6.0) -> None:
+                 relative: float = 0.0, noise_margin: float = 6.0,
+                 dynamic: float = 0.0) -> None:
         self.thresholds = np.asarray(thresholds, dtype=float)
         self.relative = float(relative)
+        self.dynamic = float(dynamic)
         self.noise_margin = float(noise_margin)
         self.persistence = max(1, int(persistence))
         self._count = np.zeros(len(self.thresholds), dtype=int)
@@ -229,15 +251,20 @@ class FaultIsolator:
         return self._history[rows].mean(axis=0)
 
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
-               noise_std: np.ndarray | None = None) -> Detection | None:
+               noise_std: np.ndarray | None = None,
+               dynamic_scale: np.ndarray | None = None) -> Detection | None:
         """``noise_std``: the residual's std from sensor noise (MomentumObserver.noise_std);
-        the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample."""
+        the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample.
+        ``dynamic_scale``: MomentumObserver.dynamic_scale; once a failure is known the
+        threshold adds ``dynamic`` of it (see the class)."""
         if len(self.detections) >= self.max_detections:
             return None
         r = np.asarray(r, dtype=float)
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
         if noise_std is not None:
             limit = limit + self.noise_margin * noise_std
+        if self.detections and dynamic_scale is not None and self.dynamic:
+            limit = limit + self.dynamic * np.asarray(dynamic_scale)
         n_hist = len(self._history)
         self._history[self._samples % n_hist] = r
         self._samples += 1

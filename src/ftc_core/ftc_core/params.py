@@ -238,6 +238,11 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("detector.relative_threshold", "double", 0.25,
               "adds this fraction of |commanded torque| to each threshold (model error margin)",
               lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+    ParamSpec("detector.dynamic_threshold", "double", 0.05,
+              "once a failure is known, each other joint's threshold adds this fraction of "
+              "its momentum balance's terms |M dqdot|/h + |dM qdot|/h + |beta| (the "
+              "recovery's motion; false second failures read 0.009-0.013 of it)",
+              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
     ParamSpec("detector.noise_margin", "double", 6.0,
               "each threshold also adds this many std of the residual the sensor noise makes "
               "(from M(q), the gain and estimator.*_std)", _nonneg),
