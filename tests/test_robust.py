@@ -363,3 +363,17 @@ def test_com_uncertainty_keeps_the_isolator_from_false_failures(paper_params):
     without = run_offline(paper_params.updated({**base, "detector.com_uncertainty": 0.0})).result
     first = without["detections"][0]
     assert first["joint"] != "joint_5" or first["time"] < 2.5
+
+
+def test_a_crawl_that_friction_stops_short_is_sent_round(paper_params):
+    """A campaign draw (robustness.yaml, seed 12, viscous friction 7.9e-5 N m s/rad): phase
+    2 found the link crawling toward q_B^d at 0.034 rad/s where the coupling can only brake
+    it, and coasted 24 s; the identified decay stopped it 0.37 rad short.  A crawl whose
+    coast ends short is now treated as one at rest (a cycle the way the coupling pushes, and
+    round), and lands."""
+    p = paper_params.updated({"fault.time": 3.86, "robot.viscous": [0, 0, 0, 0, 7.9e-05, 0],
+                              "scenario.p_desired": [0.564644, 0.303561, -0.39884]})
+    out = run_offline(p)
+    e = out.result["errors"]
+    assert out.result["phase2"]["landed_at"] is not None
+    assert e["qB"] <= 2e-3 and e["qB_dot"] <= 5e-5 and e["p_mm"] <= 0.5

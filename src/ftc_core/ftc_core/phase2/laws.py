@@ -340,6 +340,12 @@ class PredictiveLaw(Phase2Law):
             u = u_new
         return math.sqrt(u)
 
+    def _stops_short(self, qB: float, wB: float) -> bool:
+        """A coast under the identified viscous decay beta ends at rest |w| / beta on, short
+        of the copy of q_B^d ahead of the link."""
+        beta = getattr(self.predict, "beta", 0.0)
+        return beta > 1e-9 and abs(wB) / beta < abs(self._target_ahead(qB, wB) - qB)
+
     def _landing_plan(self, t, qB, wB):
         T = self.cfg.T
         tn = self.tuning
@@ -468,11 +474,13 @@ class PredictiveLaw(Phase2Law):
             # near the target an excursion (speeding the link up to go round again) would
             # only make things worse: coast, re-measure, brake when the coupling allows
             return [Phase2Segment(t, T, 0.0, "coast")]
-        if abs(wB) < tn.at_rest_velocity or (abs(wB) < tn.crawl_fraction * self.w_app
-                                             and abs(self._target_ahead(qB, wB) - qB) > math.pi):
+        if abs(wB) < tn.at_rest_velocity or (abs(wB) < tn.crawl_fraction * self.w_app and (
+                abs(self._target_ahead(qB, wB) - qB) > math.pi or self._stops_short(qB, wB))):
             # at rest, or crawling away from the target (an overshoot at a creep), where the
             # coupling has the wrong sign: move the way it can push, to where it has the
-            # other sign (a crawl toward the target just coasts in)
+            # other sign (a crawl toward the target just coasts in -- unless the free joint's
+            # friction stops it short: a viscous-friction draw crawled from 0.034 rad/s for
+            # 24 s and came to rest 0.37 rad before q_B^d, never slower than at_rest_velocity)
             k = self.c.authority(qB, T)
             v = self.solve_velocity(qB, wB, math.copysign(self.w_app, k))
             if v is not None and v > 0:
