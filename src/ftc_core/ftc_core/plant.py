@@ -115,21 +115,15 @@ class Plant:
         return a
 
     def step(self, tau_cmd: np.ndarray, period: float) -> None:
-        if self.integrator == "dopri5":
+        if self.integrator in ("dopri5", "mujoco"):
             t_end = self.t + period
             # a fault onset inside the interval is an event: integrate up to it, then on
             # with the actuators as they are from then
             cuts = sorted(f.time for f in self.faults
                           if f.mode != "none" and self.t + 1e-12 < f.time < t_end - 1e-12)
+            piece = self._dopri5_to if self._engine is None else self._mujoco_to
             for t_stop in cuts + [t_end]:
-                self._dopri5_to(tau_cmd, t_stop)
-            return
-        if self._engine is not None:
-            t_end = self.t + period
-            cuts = sorted(f.time for f in self.faults
-                          if f.mode != "none" and self.t + 1e-12 < f.time < t_end - 1e-12)
-            for t_stop in cuts + [t_end]:
-                self._mujoco_to(tau_cmd, t_stop)
+                piece(tau_cmd, t_stop)
             return
         n_sub = max(1, int(round(period / self.dt)))
         h = period / n_sub
