@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -69,9 +69,7 @@ class MomentumObserver:
         # the commanded torque the last residual is the error of (the held one; with a
         # differenced velocity the mean of the last two)
         self.tau_ref = np.zeros(self.robot.nv)
-        # per joint, the size of the momentum balance's terms over the last interval [N m]:
-        # |M dqdot| / h + |dM qdot| / h + |beta| (FaultIsolator's dynamic threshold)
-        self.dynamic_scale = np.zeros(self.robot.nv)
+        self._balance: tuple | None = None     # (M, M_prev, v, v_prev, beta, h) of the last step
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -106,6 +104,7 @@ class MomentumObserver:
         if self.t is None:
             self.t, self.p_prev, self.beta_prev = t, p, beta
             self._M_prev, self._v_prev = M, np.asarray(v, dtype=float)
+            self._balance = None
             self.tau_prev = None
             self.r = np.zeros(self.robot.nv)
             return self.r
@@ -137,13 +136,20 @@ class MomentumObserver:
         r_new = (self.r * self._c_old + K * rhs) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         v = np.asarray(v, dtype=float)
-        # p - p_prev = M (v - v_prev) + (M - M_prev) v_prev: each part, and beta, in size
-        self.dynamic_scale = (np.abs(M @ (v - self._v_prev)) / h
-                              + np.abs((M - self._M_prev) @ self._v_prev) / h + np.abs(beta))
+        self._balance = (M, self._M_prev, v, self._v_prev, beta, h)
         self._M_prev, self._v_prev = M, v
         if self.sq or self.sv:
             self.noise_std = self._noise_std(M, g, h)
         return r_new
+
+    def dynamic_scale(self) -> np.ndarray:
+        """Per joint, the size of the momentum balance's terms over the last interval [N m]:
+        p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta (computed on
+        demand: only an isolator that knows a failure asks)."""
+        if self._balance is None:
+            return np.zeros(self.robot.nv)
+        M, M_prev, v, v_prev, beta, h = self._balance
+        return np.abs(M @ (v - v_prev)) / h + np.abs((M - M_prev) @ v_prev) / h + np.abs(beta)
 
     def _noise_std(self, M: np.ndarray, g: np.ndarray, h: float) -> np.ndarray:
         """The residual's std from white sensor noise: r_k = a r_(k-1) + b rhs_k (above),
@@ -164,7 +170,7 @@ def judge(observer: MomentumObserver, isolator: "FaultIsolator", t: float, q: np
     """One sample: the residual, and the isolator on it with the torque it refers to."""
     r = observer.update(t, q, v, tau_held)
     return r, isolator.update(t, r, observer.tau_ref, observer.noise_std,
-                              observer.dynamic_scale)
+                              observer.dynamic_scale)   # called only once a failure is known
 
 
 def com_margin(robot: Robot, uncertainty: float) -> np.ndarray:
@@ -252,11 +258,11 @@ class FaultIsolator:
 
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
                noise_std: np.ndarray | None = None,
-               dynamic_scale: np.ndarray | None = None) -> Detection | None:
+               dynamic_scale: Callable[[], np.ndarray] | None = None) -> Detection | None:
         """``noise_std``: the residual's std from sensor noise (MomentumObserver.noise_std);
         the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample.
         ``dynamic_scale``: MomentumObserver.dynamic_scale; once a failure is known the
-        threshold adds ``dynamic`` of it (see the class)."""
+        threshold adds ``dynamic`` of what it returns (see the class)."""
         if len(self.detections) >= self.max_detections:
             return None
         r = np.asarray(r, dtype=float)
@@ -264,7 +270,7 @@ class FaultIsolator:
         if noise_std is not None:
             limit = limit + self.noise_margin * noise_std
         if self.detections and dynamic_scale is not None and self.dynamic:
-            limit = limit + self.dynamic * np.asarray(dynamic_scale)
+            limit = limit + self.dynamic * dynamic_scale()
         n_hist = len(self._history)
         self._history[self._samples % n_hist] = r
         self._samples += 1
