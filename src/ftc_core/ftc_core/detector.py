@@ -269,12 +269,15 @@ class FaultIsolator:
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
         if noise_std is not None:
             limit = limit + self.noise_margin * noise_std
-        if self.detections and dynamic_scale is not None and self.dynamic:
-            limit = limit + self.dynamic * dynamic_scale()
         n_hist = len(self._history)
         self._history[self._samples % n_hist] = r
         self._samples += 1
         ratio = np.abs(r) / limit
+        if self.detections and dynamic_scale is not None and self.dynamic and \
+                (ratio > 1.0).any():
+            # (only a joint over the nominal limit can be over the raised one)
+            limit = limit + self.dynamic * dynamic_scale()
+            ratio = np.abs(r) / limit
         over = ratio > 1.0
         for d in self.detections:
             over[d.joint] = False
