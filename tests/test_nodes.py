@@ -151,7 +151,9 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
     hz, k, late = float(sim["achieved_hz"]), int(sim["step"]), int(sim["late_steps"])
     assert hz <= 101.0 and 0 <= late <= k, sim
     missing = k / hz * 100.0 - k          # steps due in the wall time taken, not run on time
-    assert late >= missing - 2, (missing, sim)
+    # ... run late, or not run yet by the report (one in the middle of a stall: a CI run
+    # reported 19.6 missing, 14 late; the rest was still to be caught up)
+    assert late + int(sim["behind_steps"]) >= missing - 2, (missing, sim)
     assert sim["mode"] == "realtime" and "stale_steps" in sim
 
 

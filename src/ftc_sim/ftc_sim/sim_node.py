@@ -167,7 +167,8 @@ class SimNode(FtcNode):
                            "finished": self.finished, "late_steps": self.late_steps,
                            "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
                            "brakes": self.arm.brakes_engaged,
-                           "achieved_hz": self._achieved_hz()},
+                           "achieved_hz": self._achieved_hz(),
+                           "behind_steps": self._behind_steps()},
                           stamp=time_to_msg(self.k * self.h))
 
     def _advance(self, tau: np.ndarray, command_step: int | None) -> None:
@@ -315,6 +316,14 @@ class SimNode(FtcNode):
                        "re-publishing the state")
             self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)
             self._publish_state()
+
+    def _behind_steps(self) -> int:
+        """Realtime: the steps the wall clock has made due that are not run yet (a report
+        in the middle of a stall: they are run, and counted late, by the next ticks), so
+        that late_steps + behind_steps is the whole shortfall of achieved_hz."""
+        if self.p["sim.mode"] != "realtime" or self.t_wall0 is None or self.finished:
+            return 0
+        return max(0, int((time.monotonic() - self.t_wall0) / self.h) - self.k)
 
     def _achieved_hz(self) -> float:
         """Steps per wall second since step 0 (lockstep: the protocol's throughput)."""
