@@ -4,7 +4,7 @@ Pinocchio stays the controller's and the detector's model; MuJoCo only integrate
 arm: the same kinematic tree, masses, COMs, inertias, rotor armature, viscous friction and
 gravity, built from the plant's own Pinocchio model (not from the URDF, so a tool payload,
 scaled masses or COM offsets carry over), stepped by MuJoCo's RK4 at ``sim.dt`` under the
-held torque.  Forward dynamics agree with ``pin.aba`` to ~1e-14 relative
+held torque.  Forward dynamics agree with ``pin.aba`` to ~1e-12 relative
 (``tests/test_mujoco_plant.py``).
 
 Why: the whole 10 ms hold is one C call (``mj_step(nstep)``), where the Pinocchio plant

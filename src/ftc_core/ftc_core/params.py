@@ -37,6 +37,10 @@ def _positive(x):
     return None if x > 0 else "must be > 0"
 
 
+def _fraction(x):
+    return None if 0 <= x < 1 else "must be in [0, 1)"
+
+
 def _nonneg(x):
     return None if x >= 0 else "must be >= 0"
 
@@ -114,14 +118,14 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("control.period", "double", 0.01, "control sampling period [s]", _positive),
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
-              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+              _fraction),
     ParamSpec("control.hold_pole", "double", 0.9,
               "the joint feedback's pole while gravity holds the free link (phase2.gravity_hold)"
               " with noisy sensors: softer, so the noise jitters the held joints less (on 20 "
               "encoder-noise "
               "draws 0.8 and 0.9 landed about as many, 0.95 destabilized the hold); not with "
               "a quantized encoder (control.hold_dither), which keeps control.pole",
-              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+              _fraction),
     ParamSpec("control.hold_dither", "double", 3.0,
               "with a quantized encoder (sim.quantization), the held joints' dither while "
               "gravity holds the free link, at most this many encoder steps on each joint, "
@@ -237,12 +241,12 @@ SPECS: tuple[ParamSpec, ...] = (
               "residual thresholds per joint [N m]", _all_positive, per_joint=True),
     ParamSpec("detector.relative_threshold", "double", 0.25,
               "adds this fraction of |commanded torque| to each threshold (model error margin)",
-              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+              _fraction),
     ParamSpec("detector.dynamic_threshold", "double", 0.05,
               "once a failure is known, each other joint's threshold adds this fraction of "
               "its momentum balance's terms |M dqdot|/h + |dM qdot|/h + |beta| (the "
               "recovery's motion; false second failures read 0.009-0.013 of it)",
-              lambda x: None if 0 <= x < 1 else "must be in [0, 1)"),
+              _fraction),
     ParamSpec("detector.noise_margin", "double", 6.0,
               "each threshold also adds this many std of the residual the sensor noise makes "
               "(from M(q), the gain and estimator.*_std)", _nonneg),
