@@ -30,7 +30,7 @@ def test_the_filter_is_the_identity_without_sensor_noise(paper_params, cls):
     assert not cfg.enabled
     assert build.estimator_config(paper_params.updated(NOISE)) == EstimatorConfig(
         1e-6, 1e-5, paper_params["estimator.accel_std"], paper_params["estimator.accel_relative"],
-        coupled=True, adapt_min=0.1)
+        coupled=True, adapt_min=0.005)
 
 
 def _filter_errors(paper_params, amplitude: float, n: int = 400, cls=JointStateEstimator):
@@ -335,6 +335,30 @@ def test_encoder_noise_on_the_paper_scenario_jitters_half_as_much_with_the_coupl
     assert coupled.result["converged"], coupled.result["errors"]
     assert jitter(coupled) < 4.5e-5 and jitter(per_joint) > 1.5 * jitter(coupled), (
         jitter(coupled), jitter(per_joint))
+
+
+# an encoder-noise campaign draw (robustness.yaml, seed 11, index 13) that the earlier
+# defaults (adapt_min 0.1, hold_pole 0.9) held at 6.6e-5 rad/s at t_f
+ENCODER_DRAW = {"fault.time": 2.37, "scenario.p_desired": [0.384232, 0.502323, -0.389104],
+                "sim.noise_position": 1e-5, "sim.noise_velocity": 1e-4,
+                "sim.noise_seed": 19685}
+
+
+def test_a_confident_filter_lets_the_held_joints_keep_their_stiff_pole(paper_params):
+    """The filter's process-noise floor 0.005 (not 0.1) and the held joints' pole left at
+    0.5 (not softened to 0.9): the landed link's gravity torque from the held joints'
+    position errors halves, and so does its speed over the last 3 s (this draw: 9.8e-6
+    rad/s rms against 3-4e-5; on the 40 encoder-noise draws of seeds 11 and 12 a median
+    1.6-1.8e-5 against 3.7-4.1e-5)."""
+    p = paper_params.updated(ENCODER_DRAW)
+    def jitter(o):
+        return float(np.sqrt(np.mean(o.traj.v[o.traj.t > 32.0, 4] ** 2)))
+    new = run_offline(p)
+    old = run_offline(p.updated({"estimator.adapt_min": 0.1, "control.hold_pole": 0.9}))
+    assert new.result["converged"], new.result["errors"]
+    assert not old.result["converged"], old.result["errors"]
+    assert "gravity hold from" in new.result["phase2"]["note"]
+    assert jitter(new) < 2e-5 and jitter(old) > 2 * jitter(new), (jitter(new), jitter(old))
 
 
 def test_com_error_moves_only_the_models_coms_within_the_bound(paper_params):

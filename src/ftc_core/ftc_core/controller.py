@@ -68,7 +68,7 @@ class ControllerConfig:
     law: str = "predictive"
     driving_joint: int | None = None  # 0-based; None = automatic
     pole: float = 0.5
-    hold_pole: float = 0.9            # the joint feedback's pole during the gravity hold
+    hold_pole: float = 0.5            # the joint feedback's pole during the gravity hold
     hold_dither: float = 0.0          # ... and the held joints' dither, peak [rad] (0: none)
     observe: float = 0.1              # rest after each cycle before the next decision [s]
     integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
@@ -678,9 +678,10 @@ class FaultTolerantController:
         off = gh.offset(t, qB, wB, v[self.active])
         if gh.holding and self.estimator.enabled and not self.estimator.cfg.quantization \
                 and self.pfl.pole != self.cfg.hold_pole:
-            # softer joint feedback once gravity holds the link (the measurement ran with
-            # the stiff one): the stiff pole amplified the sensors' noise into held-joint
-            # jitter that the coupling passes to the free link.  Not under a quantized
+            # the joint feedback's pole once gravity holds the link (the measurement ran with
+            # control.pole): softer jitters the held joints less under noise but lags the
+            # tilt; with the filter's floor at 0.005 (EstimatorConfig.adapt_min) the default
+            # keeps the stiff one (see control.hold_pole's description).  Not under a quantized
             # encoder, whose held joints the hold dithers: there the soft pole's lag kept a
             # sub-step limit cycle of the link going (quantized campaign draws, 2026-12-18:
             # 0.9 landed 12 of 20, median speed over the last 3 s 4.9e-5 rad/s; 0.5 16 of

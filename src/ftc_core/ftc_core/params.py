@@ -119,13 +119,13 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
               _fraction),
-    ParamSpec("control.hold_pole", "double", 0.9,
+    ParamSpec("control.hold_pole", "double", 0.5,
               "the joint feedback's pole while gravity holds the free link (phase2.gravity_hold)"
-              " with noisy sensors: softer, so the noise jitters the held joints less (on 20 "
-              "encoder-noise "
-              "draws 0.8 and 0.9 landed about as many, 0.95 destabilized the hold); not with "
-              "a quantized encoder (control.hold_dither), which keeps control.pole",
-              _fraction),
+              " with noisy sensors (a softer one jitters the held joints less but lags the "
+              "hold's tilt: on the 40 encoder-noise draws of seeds 11 and 12, with "
+              "estimator.adapt_min 0.005, 0.5 / 0.8 / 0.85 / 0.9 / 0.95 landed 37 / 37 / 36 "
+              "/ 32 / 0); not with a quantized encoder (control.hold_dither), which keeps "
+              "control.pole", _fraction),
     ParamSpec("control.hold_dither", "double", 3.0,
               "with a quantized encoder (sim.quantization), the held joints' dither while "
               "gravity holds the free link, at most this many encoder steps on each joint, "
@@ -232,9 +232,11 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("estimator.coupled", "bool", True,
               "one Kalman filter over all joints, its covariance through the model's "
               "linearised dynamics (false: a filter per joint, the filter of earlier releases)"),
-    ParamSpec("estimator.adapt_min", "double", 0.1,
+    ParamSpec("estimator.adapt_min", "double", 0.005,
               "coupled filter: each joint's process noise is scaled by s in [adapt_min, 1], "
-              "learnt from its innovations (1: not adapted; a quantized encoder: not adapted)",
+              "learnt from its innovations (1: not adapted; a quantized encoder: not adapted; "
+              "on the 40 encoder-noise draws of seeds 11 and 12, with control.hold_pole 0.5, "
+              "0.1 / 0.02 / 0.005 / 0.001 landed 28 / 37 / 37 / 36)",
               lambda x: None if 0 < x <= 1 else "must be in (0, 1]"),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
