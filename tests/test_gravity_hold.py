@@ -4,11 +4,15 @@ encoder-noise runs that land with it and not without."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
 import os
 
 import numpy as np
 import pytest
 
+from ftc_core import controller
 from ftc_core.params import load
 from ftc_core.phase2.gravity_hold import GRAVITY_HOLD, GravityHold, tilt_direction
 from ftc_core.replan import plan_final_configuration
@@ -170,22 +174,55 @@ def test_the_dither_puts_no_torque_on_the_free_joint_and_stays_within_its_peak(r
     assert not g.holding and g._dither(0.5) @ g._dither(0.5) == 0.0
 
 
+# a COM-error campaign draw (robustness.yaml, seed 11, index 12) that the law brought within
+# 0.05 rad and 1e-2 rad/s of q_B^d only at the settle time (29.4 s): held from there it ended
+# 7.6e-5 rad off at 1.2e-4 rad/s; taken over 0.5 rad / 0.1 rad/s out it is held from 26.3 s
+FAR_DRAW = {"fault.time": 4.1, "model.com_error": 0.01, "model.com_error_seed": 1015,
+            "scenario.p_desired": [0.673731, -0.044668, -0.390211]}
+NEAR_ONLY = dataclasses.replace(GRAVITY_HOLD, capture_q=0.05, capture_w=1e-2, release_q=0.1,
+                                release_w=0.05, approach_error=math.inf)
+
+
+@pytest.mark.parametrize("tuning", [GRAVITY_HOLD, NEAR_ONLY], ids=["far", "near_only"])
+def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch):
+    monkeypatch.setattr(controller, "GravityHold", functools.partial(GravityHold, tuning=tuning))
+    res = run_offline(load(CONFIG).updated(FAR_DRAW)).result
+    note, e = res["phase2"]["note"], res["errors"]
+    if tuning is GRAVITY_HOLD:
+        assert res["converged"] and "not landed" not in note, (e, note)
+        assert e["qB_dot"] < 2e-5 and e["qB"] < 2e-5, e
+    else:
+        assert not res["converged"] and "not landed by" in note and e["qB_dot"] > 5e-5, e
+
+
+def test_the_approach_from_afar_is_velocity_limited(robot, q_d):
+    """0.4 rad off and at rest: the P term is capped at approach_error, so the hold asks the
+    link for at most ~3 w^2 x 0.03 rad/s^2, not 3 w^2 x 0.4 (a tilt past max_tilt)."""
+    g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+    g.response = 1.0
+    w = g.bandwidth
+    u_far = g._pid(float(q_d[B]) + 0.4, 0.0)
+    assert u_far == pytest.approx(g.m_bb * 3 * w * w * GRAVITY_HOLD.approach_error)
+    assert g.integral == 0.0                      # no windup outside the cap
+    g._pid(float(q_d[B]) + 0.01, 0.0)
+    assert g.integral == pytest.approx(0.01 * 0.01)
+
+
 # a quantized-encoder campaign draw (robustness.yaml, seed 11, index 14): without the dither
-# the landed link ends at 1.0e-4 rad/s (2.2e-4 rms over the last 3 s), with it 1.8e-5
+# the landed link swings at 1.9e-4 rad/s rms over the last 3 s, with it 5.5e-5 (1.8e-5 when the
+# hold took over only within 0.05 rad; without the dither it then ended at 1.0e-4 rad/s)
 QUANTIZED_DRAW = {"fault.time": 0.81, "sim.quantization": 2 * np.pi / 2**18,
                   "scenario.p_desired": [0.418967, 0.457149, -0.40551]}
 
 
-@pytest.mark.parametrize("dither", [3.0, 0.0])
-def test_a_quantized_encoder_draw_lands_with_the_dither_and_not_without(dither):
-    run = run_offline(load(CONFIG).updated({**QUANTIZED_DRAW, "control.hold_dither": dither}))
-    res, tr = run.result, run.traj
+def test_a_quantized_encoder_draw_lands_with_the_dither_and_swings_without():
+    def run(dither):
+        out = run_offline(load(CONFIG).updated({**QUANTIZED_DRAW, "control.hold_dither": dither}))
+        last = out.traj.t >= out.traj.t[-1] - 3.0
+        assert "gravity hold from" in out.result["phase2"]["note"]
+        return out.result, float(np.sqrt(np.mean(out.traj.v[last, B] ** 2)))
+    (res, rms), (_, rms_bare) = run(3.0), run(0.0)
     e = res["errors"]
-    last = tr.t >= tr.t[-1] - 3.0
-    rms = float(np.sqrt(np.mean(tr.v[last, B] ** 2)))
-    assert "gravity hold from" in res["phase2"]["note"]
-    if dither:
-        assert res["converged"], (e, res["phase2"]["note"])
-        assert rms < 5e-5 and e["qA"] <= dither * QUANTIZED_DRAW["sim.quantization"] + 2e-5
-    else:
-        assert not res["converged"] and e["qB_dot"] > 5e-5 and rms > 1e-4
+    assert res["converged"], (e, res["phase2"]["note"])
+    assert e["qA"] <= 3.0 * QUANTIZED_DRAW["sim.quantization"] + 2e-5
+    assert rms_bare > 1e-4 and rms < rms_bare / 3, (rms, rms_bare)

@@ -14,6 +14,13 @@ with e = q_B - q_B^d (a triple pole at -w: M_BB q_ddot_B = -g_B), makes q_B^d an
 asymptotically stable rest point; its integral takes up a constant tilt the sensors cannot
 see.  The tilts are small: 1e-3 rad of error asks ~1e-5 rad of the held joints.
 
+The hold also brings the link in from afar: it takes over at any decision of the law with
+the link within 0.5 rad and 0.1 rad/s of rest at q_B^d, its position error capped (an
+approach at ~bandwidth x 0.03 rad/s, the tilt far inside its limit).  Near the target the
+coupling can only brake a link coming in the landing's way (it would speed it up only the
+other way), so a landing that left a slow crawl short of q_B^d was there to stay; the tilt
+pushes either way.
+
 The model's gravity authority is not trusted: with COMs off by up to 1 cm the true response
 of the PUMA's wrist to the model's tilt was 0.45 to 4.2 times the model's, and of the opposite
 sign in 3 of 20 campaign draws (a hold that pushes the link away).  So the hold first
@@ -55,23 +62,33 @@ class GravityHoldTuning:
     # the triple pole [rad/s] with exact sensors: 4e-2 rad of error is down to 1e-4 in ~5 s
     # (at 1 rad/s a masses-20 % draw engaged 9 s before t_f still moved at 6e-5 rad/s)
     bandwidth: float = 2.0
-    # ... and with noisy ones (the sensors' noise configured: the estimator runs), where the
-    # held joints' loop is softened (control.hold_pole).  On the 20 encoder-noise campaign
-    # draws (1e-5 rad, 1e-4 rad/s): 0.5 rad/s left 6 landed, 1.0 ten, 2.0 none (the soft
-    # joint loop lags it)
+    # ... and with noisy ones (the sensors' noise configured: the estimator runs).  On the
+    # 20 encoder-noise campaign draws (1e-5 rad, 1e-4 rad/s), with the held joints' loop
+    # softened (control.hold_pole 0.9, the default then): 0.5 rad/s left 6 landed, 1.0
+    # ten, 2.0 none (the soft joint loop lags it)
     bandwidth_noisy: float = 1.0
     # at most this much tilt of the held joints [rad] (the final hold needs ~1e-5 rad)
     max_tilt: float = 0.02
     # the hold takes over from the law at a decision this close [rad] and slow [rad/s]
     # (landed, or not: under model error the law's cycles kept missing by 1e-3..1e-2 rad,
-    # and a hold engaged only at the settle time had 6 s; COM-error draws: 9 of 20 landed
-    # with 0.02 rad and 2e-3 rad/s, 15 with these).  Farther, its PID saturates the tilt
-    # (0.139 rad off: 0.64 rad/s^2 on the link) and throws the link out of its reach ...
-    capture_q: float = 0.05
-    capture_w: float = 1e-2
+    # and its landings left crawls the coupling cannot speed up near the target -- 0.15 rad
+    # short at 0.013 rad/s, 11 s from q_B^d at the settle time).  The tilt is the stronger
+    # actuator there, and it pushes either way: its limit is 0.64 rad/s^2 on the PUMA's
+    # wrist link.  Captured as close as
+    # 0.05 rad and 1e-2 rad/s the 52 misses of both seeds' campaigns (no other joint, no
+    # joint 4) landed 8; within 0.3 / 0.05, 22; 0.5 / 0.1 (these), 27 ...
+    capture_q: float = 0.5
+    capture_w: float = 0.1
     # ... which is this far [rad] or fast [rad/s]: the law decides again
-    release_q: float = 0.1
-    release_w: float = 0.05
+    release_q: float = 0.8
+    release_w: float = 0.2
+    # ... and the PID's position error is capped at this [rad], so a hold engaged far away
+    # approaches at about bandwidth x this and its integral runs only inside the cap.  Not
+    # what lands those 52 (uncapped, 27 as well), but the held joints tilt less on the way:
+    # at most 5.7e-3 rad where the uncapped P term sat at max_tilt (a quantized draw engaged
+    # 0.46 rad off).  Of the 52, with 0.3 rad / 0.1 rad/s captured 0.02 / 0.03 rad landed
+    # 20 / 26; with 0.3 / 0.05, 0.03 / 0.06 rad landed 22 / 21
+    approach_error: float = 0.03
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
@@ -264,11 +281,14 @@ class GravityHold:
         return u_from + (u_to - u_from) * 0.5 * (1.0 - math.cos(math.pi * dt / skip))
 
     def _pid(self, qB: float, wB: float) -> float:
-        """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), with anti-windup."""
+        """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), e capped at approach_error (a
+        velocity-limited approach from afar), with anti-windup."""
         w = self.bandwidth
         e = float(wrap_angle(qB - self.qB_d))
-        u = self.m_bb * (3 * w * wB + 3 * w * w * e + w ** 3 * self.integral)
-        if abs(u / (self.response or 1.0)) < self.u_max:
+        e_max = self.tuning.approach_error
+        e_s = min(max(e, -e_max), e_max)
+        u = self.m_bb * (3 * w * wB + 3 * w * w * e_s + w ** 3 * self.integral)
+        if abs(u / (self.response or 1.0)) < self.u_max and abs(e) < e_max:
             self.integral += e * self.h
         return u
 
