@@ -232,6 +232,7 @@ class FaultTolerantController:
         self.watch: HoldWatch | None = None
         self.held_replans = 0
         self.held_note = ""
+        self.hold_settle_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
         # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
@@ -266,7 +267,8 @@ class FaultTolerantController:
             t_phase1_end=self.t_phase1_end, driving_joint=self.nz, cycles=self.cycles,
             landed_at=self.landed_at, replan=self.replan_result, events=tuple(self.events),
             note="; ".join(x for x in (self.law.note if self.law is not None else "",
-                                       self.held_note, self._gravity_note()) if x),
+                                       self.hold_settle_note, self.held_note,
+                                       self._gravity_note()) if x),
             phase2_start_speed=self.phase2_start_speed,
             identified=idf.coupling() if idf is not None and idf.identified else None,
             identified_beta=idf.beta if idf is not None and idf.identified else None,
@@ -674,6 +676,15 @@ class FaultTolerantController:
             if self.landed_at is None:
                 self.landed_at = t
             self._enter(t, Phase.LANDED)
+        settle = self.cfg.settle_at
+        if settle is not None and t >= settle - 1e-9 and self.landed_at is None \
+                and not self.hold_settle_note:
+            # the law's own settle note is written only at its decisions, which the hold
+            # has taken over: say why this run may not land by t_f
+            self.hold_settle_note = (
+                f"not landed by t = {t:.2f} s (settle time): the gravity hold still brings "
+                f"the link in (|q_B - q_B^d| = {abs(float(wrap_angle(qB - self.q_desired[B]))):.3g}"
+                f" rad, |qdot_B| = {abs(wB):.3g} rad/s)")
         gh = self.gravity_hold
         off = gh.offset(t, qB, wB, v[self.active])
         if gh.holding and self.estimator.enabled and not self.estimator.cfg.quantization \
