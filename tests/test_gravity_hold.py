@@ -189,7 +189,7 @@ def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch
     res = run_offline(load(CONFIG).updated(FAR_DRAW)).result
     note, e = res["phase2"]["note"], res["errors"]
     if tuning is GRAVITY_HOLD:
-        assert res["converged"] and "not landed" not in note, (e, note)
+        assert res["converged"] and "gravity hold from" in note, (e, note)
         assert e["qB_dot"] < 2e-5 and e["qB"] < 2e-5, e
     else:
         assert not res["converged"] and "not landed by" in note and e["qB_dot"] > 5e-5, e
