@@ -97,6 +97,37 @@ def test_the_coupled_filter_learns_how_good_the_model_is(paper_params):
     assert off[1:3].min() > 0.9 and off.min() > 0.4, off
 
 
+def _held_velocity_error(paper_params, disturbance_time: float) -> float:
+    """rms velocity error of the coupled filter over the last 3 s of 8 s holding the arm
+    still, its model's masses 20 % off: the torque holding the arm is the truth's gravity, and
+    the filter is told the model's gravity error d = g_model - g as a disturbance estimate
+    would give it (observe_disturbance), or not."""
+    model = build.model_robot(paper_params.updated({"model.mass_scale": [0.8] * 6}))
+    truth = build.plant_robot(paper_params)
+    h, rng = 0.01, np.random.default_rng(7)
+    est = CoupledJointStateEstimator(model, h, EstimatorConfig(
+        1e-5, 1e-4, adapt_min=0.005, coupled=True, disturbance_time=disturbance_time))
+    q = np.array(paper_params["scenario.q0"])
+    v, errs = np.zeros(6), []
+    tau = truth.gravity(q)
+    for k in range(800):
+        est.observe_disturbance(model.gravity(q) - tau)
+        _, v_e = est.update(q + rng.normal(0, 1e-5, 6), v + rng.normal(0, 1e-4, 6), tau)
+        if k >= 500:
+            errs.append(v_e - v)
+        q, v = rk4_hold(truth, q, v, tau, h, 10)
+    return float(np.sqrt(np.mean(np.square(errs))))
+
+
+def test_the_filter_takes_in_the_models_torque_error_when_asked(paper_params):
+    """Masses 20 % off: the model's prediction of a held arm is off by M^-1 (g - g_model),
+    so the filter, its process noise kept high by the innovations, passes the sensors' noise
+    through (1.5e-4 rad/s rms, above the sensor's 1e-4); with the model's torque error taken
+    into the prediction it smooths again (6.8e-6)."""
+    bare, told = _held_velocity_error(paper_params, 0.0), _held_velocity_error(paper_params, 1.0)
+    assert bare > 1e-4 and told < 0.1 * bare, (bare, told)
+
+
 def test_a_noisy_paper_scenario_lands_with_the_filter_and_not_without(paper_params):
     """1e-6 rad / 1e-5 rad/s sensor noise: raw measurements make the held joints jitter
     (~3e-5 rad/s) and, through the coupling, the free link at ~1e-4 rad/s, over the goal."""

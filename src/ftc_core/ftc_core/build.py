@@ -107,7 +107,8 @@ def estimator_config(p: Params) -> EstimatorConfig:
                            accel_relative=p["estimator.accel_relative"],
                            quantization=p["sim.quantization"],
                            coupled=p["estimator.coupled"],
-                           adapt_min=p["estimator.adapt_min"])
+                           adapt_min=p["estimator.adapt_min"],
+                           disturbance_time=p["estimator.disturbance_time"])
 
 
 DIFFERENCED_VELOCITY_STD = 1e3   # [rad/s]: "no velocity measurement" for the filter

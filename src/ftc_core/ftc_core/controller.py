@@ -359,6 +359,7 @@ class FaultTolerantController:
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The torque to hold until the next sample, from the measured (q, qdot) at t."""
         self._measured = (q, v)
+        self.estimator.observe_disturbance(self._disturbance)
         q, v = self.estimator.update(q, v, self._tau_held)
         if self.dob is not None:
             self._disturbance = self.dob.update(t, q, v, self._tau_held).copy()

@@ -34,6 +34,10 @@ class EstimatorConfig:
     # learnt from its innovations (1: not adapted); ... over about this time [s]
     adapt_min: float = 1.0
     adapt_time: float = 1.0
+    # the controller's estimate of what its model leaves out (its disturbance observer),
+    # low-passed over this time [s], taken into the prediction (0: not): with model error the
+    # prediction is otherwise off by M^-1 d, seconds of it on a held arm
+    disturbance_time: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -61,6 +65,7 @@ class JointStateEstimator:
         self.r_q = max(cfg.position_std, 1e-12) ** 2
         self.r_v = max(cfg.velocity_std, 1e-12) ** 2
         self.free = np.zeros(n, dtype=bool)   # joints that deliver no torque
+        self.disturbance: np.ndarray | None = None   # low-passed (disturbance_time)
 
     @property
     def enabled(self) -> bool:
@@ -69,11 +74,25 @@ class JointStateEstimator:
     def mark_free(self, joint: int) -> None:
         self.free[joint] = True
 
+    def observe_disturbance(self, d: np.ndarray | None) -> None:
+        """The controller's disturbance estimate (M q'' + n = tau + d) at this sample; the
+        prediction adds its low-pass on the joints that deliver torque (a free joint's
+        estimate is the noisiest and its torque is zero by the failure's definition)."""
+        tc = self.cfg.disturbance_time
+        if tc <= 0 or d is None:
+            return
+        if self.disturbance is None:
+            self.disturbance = np.array(d, dtype=float)
+        else:
+            self.disturbance += min(self.h / tc, 1.0) * (d - self.disturbance)
+
     def _predict(self, tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau, q, qdot): the torque the arm got (clamped to the limits, zero on a free
         joint) and the model's state one sample on under it."""
         lim = self.robot.effort_limit
         tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
+        if self.disturbance is not None:
+            tau = tau + np.where(self.free, 0.0, self.disturbance)
         q_p, v_p = rk4_hold(self.robot, self.q, self.v, tau, self.h, 1)
         return tau, q_p, v_p
 

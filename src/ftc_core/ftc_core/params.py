@@ -238,6 +238,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "on the 40 encoder-noise draws of seeds 11 and 12, with control.hold_pole 0.5, "
               "0.1 / 0.02 / 0.005 / 0.001 landed 28 / 37 / 37 / 36)",
               lambda x: None if 0 < x <= 1 else "must be in (0, 1]"),
+    ParamSpec("estimator.disturbance_time", "double", 0.0,
+              "the filter's prediction takes in the controller's disturbance estimate "
+              "(control.disturbance_gain), low-passed over this time (0: not): for sensor "
+              "noise together with model error (encoder noise with masses 20 % off, 20 draws: "
+              "with 5 s the landed link's speed over the last 3 s fell from a median 5.8e-4 to "
+              "1.2e-4 rad/s, 0 -> 9 under the goal at t_f), at a cost where the model is exact "
+              "(encoder noise alone, 40 draws: 37 -> 36 landed; a quantized encoder 32 -> 27)"
+              " [s]", _nonneg),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, per_joint=True),
