@@ -88,7 +88,8 @@ class JointStateEstimator:
 
     def _predict(self, tau_held: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau, q, qdot): the torque the arm got (clamped to the limits, zero on a free
-        joint) and the model's state one sample on under it."""
+        joint) plus what the model leaves out (observe_disturbance, if asked), and the
+        model's state one sample on under it."""
         lim = self.robot.effort_limit
         tau = np.where(self.free, 0.0, np.clip(np.asarray(tau_held, dtype=float), -lim, lim))
         if self.disturbance is not None:
