@@ -343,7 +343,7 @@ class PredictiveLaw(Phase2Law):
     def _stops_short(self, qB: float, wB: float) -> bool:
         """A coast under the identified viscous decay beta ends at rest |w| / beta on, short
         of the copy of q_B^d ahead of the link."""
-        beta = getattr(self.predict, "beta", 0.0)
+        beta = self.predict.beta
         return beta > 1e-9 and abs(wB) / beta < abs(self._target_ahead(qB, wB) - qB)
 
     def _landing_plan(self, t, qB, wB):

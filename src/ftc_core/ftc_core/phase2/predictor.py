@@ -66,6 +66,7 @@ class CyclePredictor:
     """Interface: ``predictor(qB, wB, v, tau) -> (q_B, qdot_B)`` after coast tau + one cycle."""
 
     learns = False
+    beta = 0.0   # the free joint's viscous decay it predicts with [1/s] (0: none)
 
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0) -> tuple[float, float]:
         raise NotImplementedError
