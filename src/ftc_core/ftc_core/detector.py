@@ -55,6 +55,7 @@ class MomentumObserver:
         sample earlier; the torque integral is then shifted by half a sample to match."""
         self.robot = robot
         self.K = np.broadcast_to(np.asarray(gain, dtype=float), (robot.nv,)).copy()
+        self._half_K = 0.5 * self.K
         self.sq, self.sv = float(position_std), float(velocity_std)
         self.differenced = differenced
         self.reset()
@@ -131,8 +132,9 @@ class MomentumObserver:
             self.tau_ref = 0.5 * (tau_cmd + self._tau_cmd_prev)
         self.tau_prev, self._tau_cmd_prev = tau_held, tau_cmd
         K = self.K
-        if h != self._h:
-            self._h, self._c_old, self._c_new = h, 1 - 0.5 * K * h, 1 + 0.5 * K * h
+        if h != self._h:            # (h's last bits change from sample to sample)
+            x = self._half_K * h
+            self._h, self._c_old, self._c_new = h, 1 - x, 1 + x
         r_new = (self.r * self._c_old + K * rhs) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         v = np.asarray(v, dtype=float)
@@ -273,17 +275,22 @@ class FaultIsolator:
         self._history[self._samples % n_hist] = r
         self._samples += 1
         ratio = np.abs(r) / limit
+        over = ratio > 1.0
+        # (np.count_nonzero: a quarter of ndarray.any's cost, and this runs every sample)
         if self.detections and dynamic_scale is not None and self.dynamic and \
-                (ratio > 1.0).any():
+                np.count_nonzero(over):
             # (only a joint over the nominal limit can be over the raised one)
             limit = limit + self.dynamic * dynamic_scale()
             ratio = np.abs(r) / limit
-        over = ratio > 1.0
+            over = ratio > 1.0
         for d in self.detections:
             over[d.joint] = False
+        if not np.count_nonzero(over):
+            self._count[:] = 0
+            return None
         self._count = np.where(over, self._count + 1, 0)
         ready = self._count >= self.persistence
-        if not ready.any():
+        if not np.count_nonzero(ready):
             return None
         j = int(np.argmax(np.where(ready, ratio, -np.inf)))
         # r ~ applied - commanded (+ the offset): -r/tau_cmd ~ 1 when nothing is delivered
