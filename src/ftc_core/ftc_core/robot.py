@@ -187,12 +187,26 @@ class Robot:
         return J[:3].copy()
 
     # ------------------------------------------------------------------ dynamics
+    # (model, q bytes, D(q)) of the last mass matrix in this process, for every Robot on
+    # that model: offline the detector's observer, the controller's disturbance observer and
+    # its PFL ask for D at the same sample's q.  The entry holds the model itself (compared
+    # by identity: a new model cannot alias an old one); the matrix is read-only, as its
+    # callers share it.
+    _last_M: tuple | None = None
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """D(q) of eq. 1, symmetric (crba fills the upper triangle only)."""
+        """D(q) of eq. 1, symmetric (crba fills the upper triangle only); read-only."""
+        q = np.asarray(q, dtype=float)
+        kq = q.tobytes()
+        c = Robot._last_M
+        if c is not None and c[0] is self.model and c[1] == kq:
+            return c[2]
         U = pin.crba(self.model, self.data, q)
         M = U.copy()
         # (a masked copy: half the time of fancy-indexing the triangle, 1/7 of np.triu twice)
         np.copyto(M, U.T, where=self._lower_mask)
+        M.flags.writeable = False
+        Robot._last_M = (self.model, kq, M)
         return M
 
     def nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -226,6 +240,10 @@ class Robot:
 
 def wrap_angle(x: float | np.ndarray) -> float | np.ndarray:
     """Map an angle (difference) to (-pi, pi]."""
+    if isinstance(x, float):
+        # a scalar in Python arithmetic: float % is np.mod's algorithm (fmod, then the
+        # divisor's sign), so the same bits, at a tenth of the cost of five numpy scalar ops
+        return -((-x + math.pi) % (2 * math.pi) - math.pi)
     return -(np.mod(-np.asarray(x) + math.pi, 2 * math.pi) - math.pi)
 
 

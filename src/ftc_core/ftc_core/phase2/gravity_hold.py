@@ -235,7 +235,7 @@ class GravityHold:
         else:
             t0, u0 = self._ramp
             u = self._blend(t - t0, u0, self._pid(qB, wB) / self.response)
-        self.u = float(np.clip(u, -self.u_max, self.u_max))
+        self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
         return self.d * self.u
