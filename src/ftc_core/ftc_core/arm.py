@@ -138,8 +138,9 @@ class SimulatedArm:
     def step(self, tau: np.ndarray) -> list[int]:
         """Hold tau for one period; returns the joints whose command was beyond the limits
         (the actuators saturate: the plant applies the limit)."""
-        lim = self.robot.effort_limit
-        clamped = [i for i in range(len(tau)) if not -lim[i] <= tau[i] <= lim[i]]
+        within = np.abs(tau) <= self.robot.effort_limit      # (a NaN is not within)
+        clamped = ([] if np.count_nonzero(within) == within.shape[0]
+                   else np.flatnonzero(~within).tolist())
         self.plant.step(tau, self.period)
         self.k += 1
         return clamped

@@ -94,6 +94,7 @@ class MujocoEngine:
             self.model.body_inertia[i] = w
             self.model.body_iquat[i] = _quat(R)
         self.data = mujoco.MjData(self.model)
+        self._timestep = float(self.model.opt.timestep)
         mujoco.mj_setConst(self.model, self.data)   # the derived constants of the new masses
 
     def accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -107,7 +108,9 @@ class MujocoEngine:
              n_sub: int) -> tuple[np.ndarray, np.ndarray]:
         """(q, v) after ``span`` seconds under the held torque, in n_sub RK4 steps."""
         d = self.data
-        self.model.opt.timestep = span / n_sub
+        h = span / n_sub
+        if h != self._timestep:          # (MuJoCo's option setter costs ~4 us a call)
+            self.model.opt.timestep = self._timestep = h
         d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, v, tau
         self._mj.mj_step(self.model, d, n_sub)
         return d.qpos.copy(), d.qvel.copy()

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 
 from .robot import Robot
 
@@ -119,10 +120,12 @@ class Plant:
             t_end = self.t + period
             # a fault onset inside the interval is an event: integrate up to it, then on
             # with the actuators as they are from then
-            cuts = sorted(f.time for f in self.faults
-                          if f.mode != "none" and self.t + 1e-12 < f.time < t_end - 1e-12)
+            cuts = [f.time for f in self.faults
+                    if f.mode != "none" and self.t + 1e-12 < f.time < t_end - 1e-12]
+            cuts.sort()
+            cuts.append(t_end)
             piece = self._dopri5_to if self._engine is None else self._mujoco_to
-            for t_stop in cuts + [t_end]:
+            for t_stop in cuts:
                 piece(tau_cmd, t_stop)
             return
         n_sub = max(1, int(round(period / self.dt)))
@@ -238,9 +241,22 @@ def rk4_step(accel, q: np.ndarray, v: np.ndarray, h: float) -> tuple[np.ndarray,
 
 def rk4_hold(robot: Robot, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float,
              n_sub: int) -> tuple[np.ndarray, np.ndarray]:
-    """The model's own one-period prediction under a held torque (used by the controller)."""
+    """The model's own one-period prediction under a held torque (used by the controller).
+
+    :func:`rk4_step` with q and v apart and pin.aba called directly: the controller runs it
+    every sample, and the stacking and the wrapper were a third of its cost.  The same
+    arithmetic in the same order, so the same bits."""
     h = period / n_sub
-    accel = lambda q, v: robot.aba(q, v, tau)  # noqa: E731
+    hh, h6 = 0.5 * h, h / 6
+    model, data, aba = robot.model, robot.data, pin.aba
     for _ in range(n_sub):
-        q, v = rk4_step(accel, q, v, h)
+        # (aba returns its data's buffer: copied where a later call would overwrite it)
+        a1 = aba(model, data, q, v, tau).copy()
+        v2 = v + hh * a1
+        a2 = aba(model, data, q + hh * v, v2, tau).copy()
+        v3 = v + hh * a2
+        a3 = aba(model, data, q + hh * v2, v3, tau).copy()
+        v4 = v + h * a3
+        a4 = aba(model, data, q + h * v3, v4, tau)
+        q, v = q + h6 * (v + v4 + 2 * (v2 + v3)), v + h6 * (a1 + a4 + 2 * (a2 + a3))
     return q, v
