@@ -23,13 +23,23 @@ def _index_key(idx: np.ndarray) -> bytes:
     return np.asarray(idx, dtype=np.intp).tobytes()
 
 
+_LAST_BLOCKS: tuple = (None, None, None)   # (active, passive, blocks) of the last call
+
+
 def _blocks(active: np.ndarray, passive: np.ndarray) -> tuple:
-    """np.ix_ index grids of the AA, AB, BA, BB blocks, cached (np.ix_ costs ~20 us)."""
+    """np.ix_ index grids of the AA, AB, BA, BB blocks, cached (np.ix_ costs ~20 us); the
+    controller passes the same two arrays every sample (held here, so their ids stay theirs;
+    it replaces them, never writes into them)."""
+    global _LAST_BLOCKS
+    last_a, last_p, blocks = _LAST_BLOCKS
+    if active is last_a and passive is last_p:
+        return blocks
     key = (_index_key(active), _index_key(passive))
     out = _IX.get(key)
     if out is None:
         out = _IX[key] = (np.ix_(active, active), np.ix_(active, passive),
                           np.ix_(passive, active), np.ix_(passive, passive))
+    _LAST_BLOCKS = (active, passive, out)
     return out
 
 
@@ -94,6 +104,7 @@ class SampledPFL:
         self._integral: np.ndarray | None = None
         self._last_step: np.ndarray | None = None
         self._active_key: bytes | None = None
+        self._active_ref: np.ndarray | None = None
 
     def unwind(self, saturated: np.ndarray) -> None:
         """Take back the last step's integration on the active joints whose torque the
@@ -120,9 +131,11 @@ class SampledPFL:
         de = v[active] - v_ref
         a_A = a_ref_mean - self.k1 * e - self.k2 * de
         if self.ki:
-            key = _index_key(active)
-            if key != self._active_key:
-                self._active_key, self._integral = key, np.zeros(len(active))
+            if active is not self._active_ref:     # (the same array: the same joints)
+                key = _index_key(active)
+                if key != self._active_key:
+                    self._active_key, self._integral = key, np.zeros(len(active))
+                self._active_ref = active
             # integrate only where the reference rests (a held joint), never while tracking
             resting = (np.abs(v_ref) < 1e-12) & (np.abs(a_ref_mean) < 1e-12)
             self._last_step = np.where(resting, e * self.period, 0.0)

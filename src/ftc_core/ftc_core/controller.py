@@ -226,6 +226,7 @@ class FaultTolerantController:
         self.dob = (MomentumObserver(robot.with_own_data(), cfg.disturbance_gain)
                     if cfg.disturbance_gain > 0 else None)
         self._disturbance: np.ndarray | None = None
+        self._driver_at: tuple | None = None      # (active, nz, nz's index in active)
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
         # a free link that friction holds (phase2/held.py): watched while the driver moves;
         # once found held, q^d is re-planned around it and the arm transfers there
@@ -367,8 +368,9 @@ class FaultTolerantController:
         # the actuators' limits: a command beyond them is clamped here, where the feedback is,
         # not left to the plant (its integral then stops against the limit)
         lim = self.robot.effort_limit
-        over = (tau > lim) | (tau < -lim)
-        if over.any():
+        # (np.count_nonzero is a quarter of ndarray.any's cost; a NaN is over neither way)
+        over = np.abs(tau) > lim
+        if np.count_nonzero(over):
             tau = np.minimum(np.maximum(tau, -lim), lim)
             self.pfl.unwind(over[self.active])
             self.saturated_samples += 1
@@ -703,6 +705,14 @@ class FaultTolerantController:
             self._release_gravity(t)
         return self._hold_driving(t, q, v, off)
 
+    def _driver_index(self) -> int:
+        """The driving joint's place among the active ones (cached: asked every sample)."""
+        c = self._driver_at
+        if c is None or c[0] is not self.active or c[1] != self.nz:
+            c = self._driver_at = (self.active, self.nz,
+                                   int(np.where(self.active == self.nz)[0][0]))
+        return c[2]
+
     def _hold_driving(self, t, q, v, offset: np.ndarray | None = None):
         h = self.cfg.period
         qd = self.q_desired
@@ -712,7 +722,7 @@ class FaultTolerantController:
         v_r = np.zeros(len(self.active))
         x0, v0 = self._driving_ref(t)
         x1, v1 = self._driving_ref(t + h)
-        k = int(np.where(self.active == self.nz)[0][0])
+        k = self._driver_index()
         q_r[k] += x0
         v_r[k] = v0
         a_m = np.zeros(len(self.active))
