@@ -44,15 +44,15 @@ def h_constraint(robot: Robot, q: np.ndarray, joint: int) -> np.ndarray:
 
 
 def _axis_jacobian(axes: np.ndarray, joint: int) -> np.ndarray:
-    """d z_joint / d q: only joints before it turn it, by a_j x z (3 x n)."""
+    """The horizontal rows of d z_joint / d q (2 x n; what h(q) of eq. 11 needs): only joints
+    before it turn it, by a_j x z."""
     n = axes.shape[0]
-    J = np.zeros((3, n))
+    J = np.zeros((2, n))
     z = axes[joint]
     a = axes[:joint]
     # a_j x z, written out: np.cross costs ~30 us per call on 3-vectors
     J[0, :joint] = a[:, 1] * z[2] - a[:, 2] * z[1]
     J[1, :joint] = a[:, 2] * z[0] - a[:, 0] * z[2]
-    J[2, :joint] = a[:, 0] * z[1] - a[:, 1] * z[0]
     return J
 
 
@@ -66,7 +66,7 @@ def project_to_vertical(robot: Robot, q: np.ndarray, joint: int, iters: int = 60
     for _ in range(iters):
         axes = robot.joint_axes(q)
         h = axes[joint, :2]
-        J = _axis_jacobian(axes, joint)[:2]
+        J = _axis_jacobian(axes, joint)
         if not J.any() or np.linalg.norm(h) < 1e-13:
             break
         dq = np.linalg.lstsq(J, h, rcond=None)[0]
@@ -110,8 +110,10 @@ def _vertical(robot: Robot, joints: tuple[int, ...]):
     def cons(q: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not joints:
             return np.zeros(0), np.zeros((0, robot.nv))
+        if len(joints) == 1:                 # (the usual case: no list to stack)
+            return axes[joints[0], :2].copy(), _axis_jacobian(axes, joints[0])
         return (np.concatenate([axes[j, :2] for j in joints]),
-                np.vstack([_axis_jacobian(axes, j)[:2] for j in joints]))
+                np.vstack([_axis_jacobian(axes, j) for j in joints]))
     return cons
 
 
@@ -150,9 +152,10 @@ def _lm(robot: Robot, q0: np.ndarray, p_d: np.ndarray, cons, iters: int = 80,
 
     r, J = cost(q)
     c = float(r @ r)
+    eye = np.eye(len(q))
     for _ in range(iters):
         H = J.T @ J
-        dq = -np.linalg.solve(H + lam * np.eye(len(q)), J.T @ r)
+        dq = -np.linalg.solve(H + lam * eye, J.T @ r)
         q_new = q + dq
         r_new, J_new = cost(q_new)
         c_new = float(r_new @ r_new)
