@@ -107,3 +107,27 @@ def test_the_shared_mass_matrix_is_the_fresh_one_and_read_only():
     q2 = q.copy()
     q2[1] += 1e-3
     assert not np.array_equal(a.mass_matrix(q2), Ma)   # a new q: recomputed
+
+
+def _cyclic_plain(s, v_max, T):
+    """Fig. 3 as first written: the completed segments summed at each call."""
+    from ftc_core.profiles import CYCLE_PATTERN
+    if s <= 0.0 or s >= T or v_max == 0.0:
+        return 0.0, 0.0, 0.0
+    seg = T / 8
+    a = v_max / seg
+    k = min(int(s / seg), 7)
+    x = v = 0.0
+    for j in range(k):
+        sign = CYCLE_PATTERN[j]
+        x += v * seg + 0.5 * sign * a * seg * seg
+        v += sign * a * seg
+    r = s - k * seg
+    sign = CYCLE_PATTERN[k]
+    return x + v * r + 0.5 * sign * a * r * r, v + sign * a * r, sign * a
+
+
+def test_the_cycle_profile_from_its_segment_table_is_the_summed_one_bit_for_bit():
+    for v_max, T in ((0.8, 1.0), (-1.3, 0.7), (2.5e-3, 1.0), (0.0, 1.0)):
+        for s in np.linspace(-0.01, T + 0.01, 977).tolist() + [T / 8, 7 * T / 8, T]:
+            assert cyclic_profile(s, v_max, T) == _cyclic_plain(s, v_max, T), (s, v_max, T)

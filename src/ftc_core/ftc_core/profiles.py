@@ -7,6 +7,7 @@ over a sampling interval (what a zero-order-hold controller must realise).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -99,15 +100,27 @@ def cyclic_profile(s: float, v_max: float, T: float) -> tuple[float, float, floa
     seg = T / 8
     a = v_max / seg
     k = min(int(s / seg), 7)
-    x = 0.0
-    v = 0.0
-    for j in range(k):  # closed form per completed segment
-        sign = CYCLE_PATTERN[j]
-        x += v * seg + 0.5 * sign * a * seg * seg
-        v += sign * a * seg
+    x, v = _segment_starts(v_max, T)[k]
     r = s - k * seg
     sign = CYCLE_PATTERN[k]
     return x + v * r + 0.5 * sign * a * r * r, v + sign * a * r, sign * a
+
+
+@functools.lru_cache(maxsize=256)
+def _segment_starts(v_max: float, T: float) -> tuple[tuple[float, float], ...]:
+    """(displacement, velocity) at the start of each of Fig. 3's eight segments, summed in
+    order over the completed ones (the same sums, so the same bits, as summing them at each
+    call: the predictor asks ~100 times per cycle it predicts)."""
+    seg = T / 8
+    a = v_max / seg
+    x = v = 0.0
+    out = [(x, v)]
+    for j in range(7):  # closed form per completed segment
+        sign = CYCLE_PATTERN[j]
+        x += v * seg + 0.5 * sign * a * seg * seg
+        v += sign * a * seg
+        out.append((x, v))
+    return tuple(out)
 
 
 @dataclasses.dataclass
