@@ -131,3 +131,17 @@ def test_the_cycle_profile_from_its_segment_table_is_the_summed_one_bit_for_bit(
     for v_max, T in ((0.8, 1.0), (-1.3, 0.7), (2.5e-3, 1.0), (0.0, 1.0)):
         for s in np.linspace(-0.01, T + 0.01, 977).tolist() + [T / 8, 7 * T / 8, T]:
             assert cyclic_profile(s, v_max, T) == _cyclic_plain(s, v_max, T), (s, v_max, T)
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_the_plants_written_out_dynamics_are_its_accel_bit_for_bit(friction):
+    from ftc_core.plant import Plant
+    cfg = RobotConfig(viscous=[0, 0, 0, 0, 1e-4, 0], coulomb=[0, 0, 0, 0, 0.01, 0]) \
+        if friction else RobotConfig()
+    plant = Plant(Robot(cfg), np.zeros(6), integrator="dopri5")
+    rng = np.random.default_rng(5)
+    tau = rng.normal(0, 1, 6)
+    f = plant._rhs(tau, [])
+    for y in rng.normal(0, 1e-3, (20, 12)):         # slow joints: the Coulomb knee
+        want = np.concatenate((y[6:], plant._accel(y[:6], y[6:], tau, [])))
+        assert np.array_equal(f(y), want)

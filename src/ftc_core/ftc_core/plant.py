@@ -15,6 +15,7 @@ A third, ``mujoco``, is MuJoCo's RK4 at ``sim.dt`` (compiled; ``mujoco_plant``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -100,7 +101,7 @@ class Plant:
         return [f.joint for f in self.faults if f.mode == "locked" and f.active(t)]
 
     def _accel(self, q, v, tau, locked):
-        self.evaluations += 1
+        """Forward dynamics (friction, the brakes); its callers count the evaluations."""
         if self.robot.has_friction:
             tau = tau + self.robot.friction(v)
         if not locked:
@@ -134,6 +135,7 @@ class Plant:
             tau, locked = self._prepare(tau_cmd)
             self.q, self.v = rk4_step(lambda q, v: self._accel(q, v, tau, locked),
                                       self.q, self.v, h)
+            self.evaluations += 4
             self.t += h
 
     def _prepare(self, tau_cmd: np.ndarray) -> tuple[np.ndarray, list[int]]:
@@ -157,28 +159,53 @@ class Plant:
             for _ in range(n_sub):
                 self.q, self.v = rk4_step(lambda q, v: self._accel(q, v, tau, locked),
                                           self.q, self.v, h)
+            self.evaluations += 4 * n_sub
         else:
             self.q, self.v = self._engine.hold(self.q, self.v, tau, span, n_sub)
             self.evaluations += 4 * n_sub
         self.t = t_stop
 
+    def _rhs(self, tau: np.ndarray, locked: list[int]):
+        """y -> [qdot, qddot] under the held torque: :meth:`_accel` with its calls written
+        out where no joint is locked (a Coulomb knee takes dopri5 ~90 steps a period, and
+        the call layers were a sixth of the plant's time).  The same arithmetic in the same
+        order (friction -viscous v - coulomb tanh(v / 1e-3), as Robot.friction), so the
+        same bits; the caller counts the evaluations."""
+        n = self.robot.nv
+        if locked:
+            return lambda y: np.concatenate((y[n:], self._accel(y[:n], y[n:], tau, locked)))
+        robot = self.robot
+        model, data, aba = robot.model, robot.data, pin.aba
+        if not robot.has_friction:
+            return lambda y: np.concatenate((y[n:], aba(model, data, y[:n], y[n:], tau)))
+        neg_viscous, coulomb = -robot.viscous, robot.coulomb
+
+        def f(y):
+            v = y[n:]
+            return np.concatenate(
+                (v, aba(model, data, y[:n], v, tau + (neg_viscous * v
+                                                      - coulomb * np.tanh(v / 1e-3)))))
+        return f
+
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
         """Integrate to t_stop with the actuators' torque of now held (one smooth piece)."""
         tau, locked = self._prepare(tau_cmd)
         n = self.robot.nv
-        f = lambda y: np.concatenate((y[n:], self._accel(y[:n], y[n:], tau, locked)))  # noqa: E731
+        f = self._rhs(tau, locked)
         y = np.concatenate((self.q, self.v))
         span = t_stop - self.t
         h = self._h or span
         k1 = f(y)
+        self.evaluations += 1
         done = 0.0
         tol = self.tolerance
         while span - done > 1e-15:
             h = min(h, span - done)
             y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
+            self.evaluations += 6
             scale = tol + tol * np.maximum(np.abs(y), np.abs(y_new))
             x = err_vec / scale
-            err = float(np.sqrt(x @ x / x.shape[0]))
+            err = math.sqrt(x @ x / x.shape[0])    # (IEEE sqrt: np.sqrt's bits)
             if err <= 1.0:
                 done += h
                 y, k1 = y_new, k7                   # first same as last
