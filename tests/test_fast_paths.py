@@ -48,7 +48,8 @@ def test_a_scalar_angle_wraps_to_the_bits_of_the_array_path():
 
 
 def _predict_plain(p: SampledCyclePredictor, qB, wB, v, tau=0.0):
-    """The sampled predictor as first written: rk4_free over Coupling.passive_accel."""
+    """The sampled predictor spelt plainly: rk4_free over Coupling.passive_accel (the
+    predictor runs the same steps inline, over Coupling.accel_fn's closure)."""
     h, T, m = p.h, p.T, p.substeps
     hs = h / m
     k_start = int(math.floor(tau / h + 1e-9))
@@ -76,7 +77,7 @@ def _predict_plain(p: SampledCyclePredictor, qB, wB, v, tau=0.0):
 
 
 @pytest.mark.parametrize("a3bar", [1.0, -0.7])           # parallel and opposite axes
-def test_the_written_out_cycle_prediction_is_the_plain_one_bit_for_bit(a3bar):
+def test_the_cycle_prediction_is_rk4_over_the_passive_row_bit_for_bit(a3bar):
     c = Coupling(a2bar=2.591, a3bar=a3bar, m_bb=1.0, qB_offset=-0.261,
                  a2bar_geometric=2.5, fit_residual=0.0)
     p = SampledCyclePredictor(c, 1.0, 0.01, 2500.0, 87.5)

@@ -166,11 +166,9 @@ class Plant:
         self.t = t_stop
 
     def _rhs(self, tau: np.ndarray, locked: list[int]):
-        """y -> [qdot, qddot] under the held torque: :meth:`_accel` with its calls written
-        out where no joint is locked (a Coulomb knee takes dopri5 ~90 steps a period, and
-        the call layers were a sixth of the plant's time).  The same arithmetic in the same
-        order (friction -viscous v - coulomb tanh(v / 1e-3), as Robot.friction), so the
-        same bits; the caller counts the evaluations."""
+        """y -> [qdot, qddot] under the held torque: :meth:`_accel` without its call layers
+        where no joint is locked (a Coulomb knee takes dopri5 ~90 steps a period); the same
+        arithmetic, so the same bits.  The caller counts the evaluations."""
         n = self.robot.nv
         if locked:
             return lambda y: np.concatenate((y[n:], self._accel(y[:n], y[n:], tau, locked)))
@@ -178,13 +176,11 @@ class Plant:
         model, data, aba = robot.model, robot.data, pin.aba
         if not robot.has_friction:
             return lambda y: np.concatenate((y[n:], aba(model, data, y[:n], y[n:], tau)))
-        neg_viscous, coulomb = -robot.viscous, robot.coulomb
+        friction = robot.friction
 
         def f(y):
             v = y[n:]
-            return np.concatenate(
-                (v, aba(model, data, y[:n], v, tau + (neg_viscous * v
-                                                      - coulomb * np.tanh(v / 1e-3)))))
+            return np.concatenate((v, aba(model, data, y[:n], v, tau + friction(v))))
         return f
 
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:

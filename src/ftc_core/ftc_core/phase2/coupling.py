@@ -52,6 +52,24 @@ class Coupling:
         return -((self.a3bar + self.a2bar * math.cos(qb)) * a1
                  + self.sign * self.a2bar * math.sin(qb) * v1 * v1) / self.m_bb
 
+    def accel_fn(self, gain: float = 1.0):
+        """:meth:`passive_accel` (times ``gain``) as a closure over its constants: the
+        predictor calls it ~800 times per cycle it predicts, and the attribute and property
+        lookups were a third of an offline run (profile, 2026-12-15).  The same arithmetic,
+        in the same order, so the same bits."""
+        a3, a2, mbb, off, sign = self.a3bar, self.a2bar, self.m_bb, self.qB_offset, self.sign
+        cos, sin = math.cos, math.sin
+        if gain == 1.0:
+            def f(qB: float, v1: float, a1: float) -> float:
+                qb = qB + off
+                return -((a3 + a2 * cos(qb)) * a1 + sign * a2 * sin(qb) * v1 * v1) / mbb
+        else:
+            def f(qB: float, v1: float, a1: float) -> float:
+                qb = qB + off
+                return gain * (-((a3 + a2 * cos(qb)) * a1
+                                 + sign * a2 * sin(qb) * v1 * v1) / mbb)
+        return f
+
     def authority(self, qB: float, T: float) -> float:
         """Small-velocity one-cycle gain: dqdot_B ~ authority * v^2.
 

@@ -166,12 +166,7 @@ class SampledCyclePredictor(CyclePredictor):
             xr, vr, _ = cyclic_profile(s, v, T)
             return xr, vr
 
-        # Coupling.passive_accel (eq. 27) times the learnt gain, written out below: its
-        # call was a quarter of the predictor's time.  gain * x is x's bits at gain 1, and
-        # sa2 = sign * a2 is the product passive_accel forms first: the same bits
-        c = self.c
-        a3, a2, mbb, off, sa2 = c.a3bar, c.a2bar, c.m_bb, c.qB_offset, c.sign * c.a2bar
-        gain, cos, sin = self.gain, math.cos, math.sin
+        f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
         beta, k1, k2 = self.beta, self.k1, self.k2
         half, sixth = hs / 2, hs / 6
@@ -184,21 +179,13 @@ class SampledCyclePredictor(CyclePredictor):
                 v1 = xd + a * i * hs
                 v1m = v1 + a * hs / 2
                 v1b = v1 + a * hs
-                qb = q + off
-                k1w = gain * (-((a3 + a2 * cos(qb)) * a + sa2 * sin(qb) * v1 * v1) / mbb) \
-                    - beta * w
+                k1w = f(q, v1, a) - beta * w
                 k2q = w + half * k1w
-                qb = q + half * w + off
-                k2w = gain * (-((a3 + a2 * cos(qb)) * a + sa2 * sin(qb) * v1m * v1m) / mbb) \
-                    - beta * k2q
+                k2w = f(q + half * w, v1m, a) - beta * k2q
                 k3q = w + half * k2w
-                qb = q + half * k2q + off
-                k3w = gain * (-((a3 + a2 * cos(qb)) * a + sa2 * sin(qb) * v1m * v1m) / mbb) \
-                    - beta * k3q
+                k3w = f(q + half * k2q, v1m, a) - beta * k3q
                 k4q = w + hs * k3w
-                qb = q + hs * k3q + off
-                k4w = gain * (-((a3 + a2 * cos(qb)) * a + sa2 * sin(qb) * v1b * v1b) / mbb) \
-                    - beta * k4q
+                k4w = f(q + hs * k3q, v1b, a) - beta * k4q
                 q, w = (q + sixth * (w + 2 * k2q + 2 * k3q + k4q),
                         w + sixth * (k1w + 2 * k2w + 2 * k3w + k4w))
             x += xd * h + 0.5 * a * h * h
