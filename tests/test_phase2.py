@@ -8,7 +8,7 @@ import pytest
 from ftc_core.phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, coupling_constants,
                              cycle_map_2r, eq32_delta)
 from ftc_core.profiles import CYCLE_PATTERN, cyclic_profile
-from ftc_core.robot import Robot
+from ftc_core.robot import Robot, wrap_angle
 
 Q_D = np.array([0.09869343, 1.27701618, 0.29378015, np.pi / 2, 0.91031575, 0.61])
 
@@ -105,3 +105,74 @@ def test_predictive_law_learns_the_coupling_gain_under_model_error(paper_params,
     assert abs(gain - 1.0) > 0.01            # the wrong model was measured ...
     r = out.result
     assert r["converged"], r["errors"]      # ... and the landing used it
+
+
+def _after(law, qB, wB):
+    """The law's decision at (q_B, qdot_B) and the predicted state after its first cycle
+    (or its coast of one period)."""
+    segs = law.decide(0.0, qB, wB)
+    drive = [s for s in segs if s.v_max > 0]
+    q1, w1 = law.predict(qB, wB, drive[0].v_max, drive[0].t0) if drive else \
+        law.predict(qB, wB, 0.0)
+    return segs, float(wrap_angle(q1 - law.qB_d)), w1
+
+
+# (q_B - q_B^d along the approach, |qdot_B|) where the law alone leaves the link past the
+# target, on the side it cannot be landed from: coasting on at 0.6 rad/s 0.2 rad before it,
+# a cycle that slows 0.8 rad/s only to w_app, a link just past it moving away
+PAST_TARGET = [(0.20, 0.60), (0.30, 0.80), (-0.11, 0.40), (-0.05, 0.30)]
+
+
+@pytest.mark.parametrize("ahead,speed", PAST_TARGET)
+def test_predictive_law_brakes_into_the_gravity_holds_reach(coupling, ahead, speed):
+    cap = (0.5, 0.1)
+    plain = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+    qB, wB = Q_D[4] - plain.s_a * ahead, plain.s_a * speed
+    segs, e1, _ = _after(plain, qB, wB)
+    assert "landing" not in [s.kind for s in segs] and e1 * plain.s_a > 0   # past it
+    law = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+    law.capture = cap
+    segs, e1, w1 = _after(law, qB, wB)
+    assert [s.kind for s in segs] == ["braking"]
+    tn = law.tuning
+    assert abs(e1) < tn.capture_margin_q * cap[0] and abs(w1) < tn.capture_margin_w * cap[1]
+
+
+def test_where_the_law_has_a_way_in_the_hold_does_not_change_it(coupling):
+    """0.42 rad before the target at 0.6 rad/s the law slows the link to a landable speed
+    short of the target: faster than the hold's ~0.03 rad/s approach, so it stays."""
+    plain = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+    law = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+    law.capture = (0.5, 0.1)
+    qB, wB = Q_D[4] - law.s_a * 0.42, law.s_a * 0.6
+    assert law.decide(0.0, qB, wB) == plain.decide(0.0, qB, wB)
+    assert _after(law, qB, wB)[1] * law.s_a < 0                 # short of the target
+
+
+def test_a_slow_link_far_from_the_target_speeds_up_first(coupling):
+    """0.23 rad/s with 4.95 rad to go (a quantized draw's reversal undershot w_app = 0.4):
+    coasting on takes 21.5 s; one cycle up to w_app and a coast take 13.4 s."""
+    law = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+    far = Q_D[4] + law.s_a * (2 * math.pi - 4.95)
+    segs, _, w1 = _after(law, far, law.s_a * 0.23)
+    assert [s.kind for s in segs] == ["cycle"] and w1 == pytest.approx(law.s_a * law.w_app,
+                                                                       rel=1e-6)
+    # 1 rad to go: one cycle saves less than speed_up_saving_cycles; it coasts on
+    near = Q_D[4] - law.s_a * 1.0
+    segs, _, w1 = _after(law, near, law.s_a * 0.23)
+    assert all(s.v_max == 0 for s in segs[:1]) and w1 == pytest.approx(law.s_a * 0.23)
+
+
+def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_params):
+    """A joint-6 campaign draw (seed 11, #8; a 0.5 kg tool 5 cm off the axis): its second
+    reversal left the link at 0.26 rad/s, 5 rad the long way round; coasting on it landed at
+    ~27 s and was still at 8.7e-5 rad/s at t_f.  Sped up to w_app first, it lands by ~20 s."""
+    from ftc_core.scenario import run_offline
+    out = run_offline(paper_params.updated({
+        "fault.joint": 6, "fault.time": 2.42, "robot.tool_com": [0.05, 0.0, 0.1],
+        "robot.tool_mass": 0.5, "scenario.p_desired": [0.207704, 0.21547, -0.847328]}))
+    r = out.result
+    assert r["converged"], r["errors"]
+    ctl = out.controller
+    # the law knew where the gravity hold would take over
+    assert ctl.law.capture == ctl.gravity_hold.capture_region()

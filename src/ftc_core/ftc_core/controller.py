@@ -468,6 +468,12 @@ class FaultTolerantController:
                 c = idf.coupling()
                 self.law.predict.use_identified(c, idf.beta)
                 self.law.set_coupling(c)
+            gh = self.gravity_hold
+            if isinstance(self.law, PredictiveLaw):
+                # where the hold would take over at a decision (_engage_gravity), so the law
+                # can brake a link into it rather than send it round
+                self.law.capture = gh.capture_region() if gh is not None and gh.available \
+                    and not self.held_replans else None
             self.segments = self.law.decide(t, qB, wB)
             drive = [s for s in self.segments if s.v_max > 0]
             probe = self._probe(t, q, v, qB, wB) if not drive else None

@@ -201,6 +201,10 @@ class GravityHold:
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.capture_q
                 and abs(wB) < tn.capture_w)
 
+    def capture_region(self) -> tuple[float, float]:
+        """(|q_B - q_B^d|, |qdot_B|) below which :meth:`captures` takes over."""
+        return self.tuning.capture_q, self.tuning.capture_w
+
     def keeps(self, qB: float, wB: float) -> bool:
         """Still within reach once engaged."""
         tn = self.tuning

@@ -110,6 +110,10 @@ class PredictiveTuning:
     crawl_fraction: float = 0.5
     # ... and a crawl whose landing is more than this many cycles away speeds up first
     crawl_max_coast_cycles: float = 6.0
+    # so does any link slower than w_app when speeding up to w_app (one cycle) reaches the
+    # target this many cycles sooner: a reversal under a quantized encoder that left the
+    # link at 0.23 rad/s, 4.9 rad the long way round, coasted 19 s and landed at 27 s
+    speed_up_saving_cycles: float = 3.0
     # farther than this many cycles at the current speed: coast on, re-solved every cycle
     near_target_cycles: float = 3.0
     # near the target with no landing found: halve the speed (factor on qdot_B), or slow
@@ -140,6 +144,11 @@ class PredictiveTuning:
     at_rest_velocity: float = 1e-3
     # a cycle is worth driving only if it takes out at least 2 % of the velocity error
     min_improvement: float = 0.98
+    # with a gravity hold to hand the link to (:attr:`PredictiveLaw.capture`), brake it when
+    # one cycle ends inside these fractions of the hold's capture region (the prediction is
+    # off by a fraction of the braking under model error; the next decision re-measures)
+    capture_margin_q: float = 0.8
+    capture_margin_w: float = 0.5
 
 
 class PredictiveLaw(Phase2Law):
@@ -170,6 +179,9 @@ class PredictiveLaw(Phase2Law):
         self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
         self._settle_from: float | None = None   # |qdot_B| before the last braking cycle
         self._settle_gave_up = False
+        # (|q_B - q_B^d|, |qdot_B|) within which a gravity hold takes the link over at a
+        # decision; None without one (set by the controller)
+        self.capture: tuple[float, float] | None = None
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.set_coupling(coupling)
 
@@ -346,6 +358,16 @@ class PredictiveLaw(Phase2Law):
         beta = self.predict.beta
         return beta > 1e-9 and abs(wB) / beta < abs(self._target_ahead(qB, wB) - qB)
 
+    def _speed_up_pays(self, qB: float, wB: float) -> bool:
+        """A link slower than w_app, going the way it can be landed, reaches the target
+        speed_up_saving_cycles sooner after one cycle up to w_app than coasting on."""
+        w = abs(wB)
+        if not 0 < w < self.w_app:
+            return False
+        ahead = abs(self._target_ahead(qB, wB) - qB)
+        T = self.cfg.T
+        return ahead / w - (T + ahead / self.w_app) > self.tuning.speed_up_saving_cycles * T
+
     def _landing_plan(self, t, qB, wB):
         T = self.cfg.T
         tn = self.tuning
@@ -366,7 +388,8 @@ class PredictiveLaw(Phase2Law):
             return None
         tau, v = sol
         if tau > tn.max_coast_cycles * T:  # coast one cycle, re-measure and re-solve
-            if abs(wB) < tn.crawl_fraction * self.w_app and tau > tn.crawl_max_coast_cycles * T:
+            if (abs(wB) < tn.crawl_fraction * self.w_app and tau > tn.crawl_max_coast_cycles * T
+                    or self._speed_up_pays(qB, wB)):
                 return None  # a crawl far from the target: speed up first (shaping)
             return [Phase2Segment(t, T, 0.0, "coast")]
         segs = [Phase2Segment(t, tau, 0.0, "coast")] if tau > 0 else []
@@ -399,6 +422,23 @@ class PredictiveLaw(Phase2Law):
         return segs
 
     def _decide(self, t, qB, wB):
+        segs = self._decide_alone(t, qB, wB)
+        if self.capture is None or self.landed or any(s.kind == "landing" for s in segs) \
+                or not self._ends_past_target(t, qB, wB, segs):
+            return segs
+        return self._brake_to_capture(t, qB, wB) or segs
+
+    def _ends_past_target(self, t, qB, wB, segs) -> bool:
+        """The decision's first cycle (or a coast of one period) leaves the link past q_B^d,
+        on the side from which the coupling cannot land it: what follows is the long way
+        round, or an excursion."""
+        drive = [s for s in segs if s.v_max > 0]
+        q1, _ = (self.predict(qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0)) if drive
+                 else self.predict(qB, wB, 0.0))
+        return float(wrap_angle(q1 - self.qB_d)) * self.s_a > 0
+
+    def _decide_alone(self, t, qB, wB):
+        """The decision with no gravity hold to hand the link to."""
         cfg = self.cfg
         tn = self.tuning
         T = cfg.T
@@ -432,7 +472,7 @@ class PredictiveLaw(Phase2Law):
             # unless the link is too fast for one braking cycle near the target
             ahead = abs(self._target_ahead(qB, wB) - qB)
             if ahead > tn.near_target_cycles * abs(wB) * T:
-                if abs(wB) >= tn.crawl_fraction * self.w_app:
+                if abs(wB) >= tn.crawl_fraction * self.w_app and not self._speed_up_pays(qB, wB):
                     return [Phase2Segment(t, T, 0.0, "coast")]
                 # a crawl far from the target: fall through and speed up toward w_app
             else:
@@ -486,6 +526,28 @@ class PredictiveLaw(Phase2Law):
             if v is not None and v > 0:
                 return [Phase2Segment(t, T, v, "cycle")]
         return [Phase2Segment(t, T, 0.0, "coast")]
+
+    def _brake_to_capture(self, t, qB, wB):
+        """The law alone would leave the link past the target, but one braking cycle ends
+        close and slow enough for the gravity hold, which pushes either way: brake into its
+        reach.  Near q_B^d the coupling changes qdot_B one way only, so a link past the
+        target otherwise goes the long way round -- 22 of the robustness campaign's 25 misses
+        (both seeds, other joints apart) travelled more than a turn in phase 2.  Not
+        sooner: the hold approaches at ~0.03 rad/s, so where the law has a way in of its
+        own it is faster (braked 0.36 rad short, a 1e-6 rad noise draw was still 6.6e-3 rad
+        off at t_f; the law slowing it and landing, 1.5e-5)."""
+        cq, cw = self.capture
+        tn = self.tuning
+        if abs(wB) < cw:
+            return None         # slow: within reach already, or the law's own way in
+        v = self.solve_velocity(qB, wB, 0.0)
+        if v is None or v <= 0:
+            return None
+        q1, w1 = self.predict(qB, wB, v)
+        if abs(float(wrap_angle(q1 - self.qB_d))) < tn.capture_margin_q * cq and \
+                abs(w1) < tn.capture_margin_w * cw:
+            return [Phase2Segment(t, self.cfg.T, v, "braking")]
+        return None
 
     def _settle(self, t, qB, wB):
         """Past settle_at and no landing: brake the free link toward rest, never speed it up.
