@@ -176,3 +176,14 @@ def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_para
     ctl = out.controller
     # the law knew where the gravity hold would take over
     assert ctl.law.capture == ctl.gravity_hold.capture_region()
+
+
+def test_settling_does_not_gamble_on_an_unmeasured_cycle(coupling):
+    """Never worse: a masses-and-COM draw (seed 13) coasted all of phase 2 at 2.3e-3 rad/s
+    (no cycle helped); the first cycle of its phase 2, a braking one at the settle time,
+    left it at 4.3e-2 rad/s.  With no cycle measured the law leaves a link alone that is no
+    faster than phase 2 found it, and brakes one that is faster."""
+    law = PredictiveLaw(coupling, Q_D[4], Phase2Config(), settle_at=0.0)
+    assert law.decide(0.0, Q_D[4] + 1.2, 0.002)[0].v_max == 0.0
+    assert "no cycle driven in phase 2" in law.note
+    assert law.decide(1.0, Q_D[4] + 1.2, 0.003)[0].kind == "braking"

@@ -182,6 +182,8 @@ class PredictiveLaw(Phase2Law):
         # (|q_B - q_B^d|, |qdot_B|) within which a gravity hold takes the link over at a
         # decision; None without one (set by the controller)
         self.capture: tuple[float, float] | None = None
+        self.cycles_driven = 0
+        self._start_speed: float | None = None    # |qdot_B| at the first decision
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.set_coupling(coupling)
 
@@ -401,6 +403,8 @@ class PredictiveLaw(Phase2Law):
         the coupling is not identified on line)."""
         if self._pending is not None:
             self.predict.learn_gain(*self._pending, wB)
+        if self._start_speed is None:
+            self._start_speed = abs(wB)
         segs = self._decide(t, qB, wB)
         if self.deadline is not None and any(
                 s.v_max > 0 and s.t1 > self.deadline + 1e-9 for s in segs):
@@ -414,11 +418,13 @@ class PredictiveLaw(Phase2Law):
                              f"|qdot_B| = {abs(wB):.3g} rad/s)")
         self._pending = None
         drive = [s for s in segs if s.v_max > 0]
-        if drive and self.predict.learns:
-            s = drive[0]
-            tau = max(s.t0 - t, 0.0)
-            self._pending = (self.predict(qB, wB, 0.0, tau)[1],
-                             self.predict(qB, wB, s.v_max, tau)[1])
+        if drive:
+            self.cycles_driven += 1
+            if self.predict.learns:
+                s = drive[0]
+                tau = max(s.t0 - t, 0.0)
+                self._pending = (self.predict(qB, wB, 0.0, tau)[1],
+                                 self.predict(qB, wB, s.v_max, tau)[1])
         return segs
 
     def _decide(self, t, qB, wB):
@@ -561,6 +567,16 @@ class PredictiveLaw(Phase2Law):
             self.note += (f"; a braking cycle sped the free link up ({last:.3g} -> "
                           f"{abs(wB):.3g} rad/s): coasting from t = {t:.2f} s")
         self._settle_from = None
+        if not self.cycles_driven and self._start_speed is not None \
+                and abs(wB) <= self._start_speed:
+            # no cycle driven in this phase 2: how one moves the link is not measured, and
+            # under model error it may speed it up (a masses-and-COM draw, seed 13: braking
+            # from 2.3e-3 rad/s, the first cycle of its phase 2, left it at 4.3e-2); the link
+            # is no faster than phase 2 found it, so it is left as it is
+            if "no cycle driven" not in self.note:
+                self.note += ("; no cycle driven in phase 2 and the link no faster than phase 2 "
+                              "found it: not braked (the cycle's effect is not measured)")
+            return [Phase2Segment(t, T, 0.0, "coast")]
         if abs(wB) >= self.cfg.tol_w and not self._settle_gave_up:
             v = self.solve_velocity(qB, wB, 0.0)
             if v is not None and v > 0:
