@@ -7,6 +7,7 @@ import pytest
 
 from ftc_core.phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, coupling_constants,
                              cycle_map_2r, eq32_delta)
+from ftc_core.phase2.predictor import ContinuousCyclePredictor
 from ftc_core.profiles import CYCLE_PATTERN, cyclic_profile
 from ftc_core.robot import Robot, wrap_angle
 
@@ -187,3 +188,29 @@ def test_settling_does_not_gamble_on_an_unmeasured_cycle(coupling):
     assert law.decide(0.0, Q_D[4] + 1.2, 0.002)[0].v_max == 0.0
     assert "no cycle driven in phase 2" in law.note
     assert law.decide(1.0, Q_D[4] + 1.2, 0.003)[0].kind == "braking"
+
+
+class _Identified(ContinuousCyclePredictor):
+    identified = True     # as after the coupling was identified from the motion
+
+
+def test_cycles_that_sped_a_fast_link_up_are_not_driven_again_at_that_speed(coupling):
+    """Never worse: a joint-6 wrist (seed 13) was sped from 7.3 to 14.6 rad/s by twelve
+    cycles each predicted to slow it (10.5 rad/s at t_f).  After two in a row with the
+    coupling identified, no cycle meant to slow the link is driven from 0.9 of the slowest
+    speed they began at; below that the law drives them again."""
+    cfg = Phase2Config()
+    law = PredictiveLaw(coupling, Q_D[4], cfg, predictor=_Identified(coupling, cfg.T))
+    qB, fast = Q_D[4] + 1.0, -law.s_a * 3.0
+    segs = law.decide(0.0, qB, fast)
+    assert segs[0].v_max > 0 and abs(law.predict(qB, fast, segs[0].v_max)[1]) < abs(fast)
+    assert law.decide(1.1, qB, 1.1 * fast)[0].v_max > 0        # one: still driven
+    assert [s.v_max for s in law.decide(2.2, qB, 1.2 * fast)] == [0.0]
+    assert "2 cycles in a row meant to slow the free link sped it up" in law.note
+    assert law.decide(3.2, qB, 0.85 * fast)[0].v_max > 0       # below 0.9 x 3 rad/s
+    # with the model's coupling (not identified: under COM error the first cycles often do
+    # this, and the identification puts it right) the law goes on
+    law = PredictiveLaw(coupling, Q_D[4], cfg)
+    law.decide(0.0, qB, fast)
+    law.decide(1.1, qB, 1.1 * fast)
+    assert law.decide(2.2, qB, 1.2 * fast)[0].v_max > 0 and "sped" not in law.note

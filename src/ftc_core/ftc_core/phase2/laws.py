@@ -149,6 +149,17 @@ class PredictiveTuning:
     # off by a fraction of the braking under model error; the next decision re-measures)
     capture_margin_q: float = 0.8
     capture_margin_w: float = 0.5
+    # this many cycles in a row, each meant to slow a fast link (faster than the landing
+    # window) with the coupling identified from the motion, that left it contrary_fraction
+    # faster than they found it: the prediction is wrong at that speed, and no cycle meant to
+    # slow the link is driven from contrary_speed_fraction of the slowest of them up (a
+    # joint-6 wrist with an off-axis payload, seed 13: twelve such cycles took 7.3 rad/s to
+    # 14.6).  Counted only with the coupling identified: before that, under COM error, a
+    # first contrary cycle is common and the identification puts it right (a guard on any
+    # one cycle lost 9 recoveries of seed 13, 8 of them COM-error draws)
+    contrary_cycles: int = 2
+    contrary_fraction: float = 0.05
+    contrary_speed_fraction: float = 0.9
 
 
 class PredictiveLaw(Phase2Law):
@@ -184,6 +195,9 @@ class PredictiveLaw(Phase2Law):
         self.capture: tuple[float, float] | None = None
         self.cycles_driven = 0
         self._start_speed: float | None = None    # |qdot_B| at the first decision
+        self._cycle_from: tuple[float, float] | None = None   # (|qdot_B|, predicted) then
+        self._contrary: list[float] = []          # see PredictiveTuning.contrary_cycles
+        self._unbrakable: float | None = None
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.set_coupling(coupling)
 
@@ -405,6 +419,7 @@ class PredictiveLaw(Phase2Law):
             self.predict.learn_gain(*self._pending, wB)
         if self._start_speed is None:
             self._start_speed = abs(wB)
+        self._check_contrary(t, wB)
         segs = self._decide(t, qB, wB)
         if self.deadline is not None and any(
                 s.v_max > 0 and s.t1 > self.deadline + 1e-9 for s in segs):
@@ -419,13 +434,40 @@ class PredictiveLaw(Phase2Law):
         self._pending = None
         drive = [s for s in segs if s.v_max > 0]
         if drive:
+            s = drive[0]
+            tau = max(s.t0 - t, 0.0)
+            w1 = self.predict(qB, wB, s.v_max, tau)[1]
+            if self._unbrakable is not None and abs(w1) < abs(wB) and \
+                    abs(wB) >= self.tuning.contrary_speed_fraction * self._unbrakable:
+                segs, drive = [Phase2Segment(t, self.cfg.T, 0.0, "coast")], []
+        if drive:
             self.cycles_driven += 1
+            if self.predict.identified:
+                self._cycle_from = (abs(wB), abs(w1))
             if self.predict.learns:
-                s = drive[0]
-                tau = max(s.t0 - t, 0.0)
-                self._pending = (self.predict(qB, wB, 0.0, tau)[1],
-                                 self.predict(qB, wB, s.v_max, tau)[1])
+                self._pending = (self.predict(qB, wB, 0.0, tau)[1], w1)
         return segs
+
+    def _check_contrary(self, t: float, wB: float) -> None:
+        """Count the cycles in a row that, meant to slow a fast link, sped it up."""
+        if self._cycle_from is None:
+            return
+        (w0, w_pred), self._cycle_from = self._cycle_from, None
+        tn = self.tuning
+        if not (w_pred < w0 and w0 > tn.landing_window * self.w_app
+                and abs(wB) > (1 + tn.contrary_fraction) * w0):
+            self._contrary = []
+            return
+        self._contrary.append(w0)
+        if len(self._contrary) >= tn.contrary_cycles:
+            w_min = min(self._contrary)
+            if self._unbrakable is None:
+                self.note = (self.note + "; " if self.note else "") + (
+                    f"{len(self._contrary)} cycles in a row meant to slow the free link sped "
+                    f"it up (last {w0:.3g} -> {abs(wB):.3g} rad/s, predicted {w_pred:.3g}) by "
+                    f"t = {t:.2f} s: no cycle meant to slow it from "
+                    f"{tn.contrary_speed_fraction * w_min:.3g} rad/s up")
+            self._unbrakable = min(self._unbrakable or math.inf, w_min)
 
     def _decide(self, t, qB, wB):
         segs = self._decide_alone(t, qB, wB)

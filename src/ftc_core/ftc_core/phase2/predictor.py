@@ -67,6 +67,7 @@ class CyclePredictor:
 
     learns = False
     beta = 0.0   # the free joint's viscous decay it predicts with [1/s] (0: none)
+    identified = False   # predicts with a coupling identified from the motion
 
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0) -> tuple[float, float]:
         raise NotImplementedError
