@@ -12,8 +12,6 @@ TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-c
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
-# Fast DDS over UDP only: its shared memory breaks restarted nodes (README "Restarts")
-export FASTDDS_BUILTIN_TRANSPORTS ?= UDPv4
 
 .PHONY: setup demo test offline bench clean
 setup: $(VENV)/.ftc-setup

@@ -103,7 +103,13 @@ def _cpu(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
+START_S: list[float] = []      # per run: what the start cost beyond the steady rate [s]
+
+
 def lockstep(tmp, steps: int, record: bool, kind: str = "single", extra=None) -> float:
+    """The lockstep run's steady rate [steps/s]: the sim's ``steady_hz`` (from step 10 on;
+    its ``achieved_hz`` counts from step 0, so it holds the start -- matching, the
+    acknowledgement of step 0 -- which START_S keeps apart)."""
     from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
     os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
@@ -114,7 +120,7 @@ def lockstep(tmp, steps: int, record: bool, kind: str = "single", extra=None) ->
                                env=ros_env(dom), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t_f = steps * 0.01
     # the product alone: the monitor reads /diagnostics only (not the 100 Hz streams, which
-    # would cost the 2 cores a 4th consumer); the sim reports its own steps per wall second
+    # would cost the 2 cores a 4th consumer); the sim reports its own rates
     g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record else 2,
                     **(extra or {})}, domain_id=dom, streams=("diag",))
     try:
@@ -124,8 +130,11 @@ def lockstep(tmp, steps: int, record: bool, kind: str = "single", extra=None) ->
         g.mon.spin_until(lambda: int(sim().get("step", 0)) >= 100, 600)
         k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in g.procs.items()}
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
-        rate = float(sim()["achieved_hz"])
-        dk = max(int(sim()["step"]) - k0, 1)
+        # (a monitor that matched the sim's /diagnostics late saw no report before the last)
+        dk = int(sim()["step"]) - k0 or float("nan")
+        k, rate, steady = int(sim()["step"]), float(sim()["achieved_hz"]), float(sim()["steady_hz"])
+        START_S.append(k / rate - k / steady)
+        rate = steady
         NODE_CPU.append({n: (_cpu(p.pid) - n0[n]) / dk * 1e3 for n, p in g.procs.items()})
         if rec:
             REC_CPU.append((_cpu(rec.pid) - c0) / (time.monotonic() - w0))
@@ -167,7 +176,7 @@ def lockstep_with_viz(tmp, steps: int, kind: str) -> float:
         try:
             sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
             g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
-            rate = float(sim()["achieved_hz"])
+            rate = float(sim()["steady_hz"])       # as lockstep(): the start left out
             VIZ_CPU.append((cpu() - c0) / (time.monotonic() - w0))
         finally:
             g.close()
@@ -242,7 +251,8 @@ def main() -> None:
                     help="only realtime 100 Hz under each FTC_RT setting, side by side")
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # as the nodes (runtime.dds_defaults)
+    from ftc_ros.dds_env import dds_defaults
+    dds_defaults(os.environ)                       # as the nodes
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
     from ftc_ros.procs import ros_env
     from ros_graph import fresh_domain_id
@@ -279,7 +289,9 @@ def main() -> None:
                                    extra={"control.wait_for_verdict": True}))
             twos.append(lockstep(tmp, args.steps, False, node_kind))
             print(f"[{node_kind}] ring A->B->C->A {rings[-1]:5.0f} cycles/s; lockstep three "
-                  f"hops {threes[-1]:4.0f} steps/s, two hops {twos[-1]:4.0f} steps/s", flush=True)
+                  f"hops {threes[-1]:4.0f} steps/s, two hops {twos[-1]:4.0f} steps/s (steady, "
+                  f"from step 10; the start cost {START_S[-2]:.2f} / {START_S[-1]:.2f} s more)",
+                  flush=True)
             for label, cpu in (("three hops", NODE_CPU[-2]), ("two hops", NODE_CPU[-1])):
                 print(f"    CPU per step, {label}: " + ", ".join(
                     f"{n} {ms:.2f} ms" for n, ms in cpu.items())

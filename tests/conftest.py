@@ -6,8 +6,10 @@ import random
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# the nodes' transport (ftc_ros.runtime.dds_defaults), for the in-process monitor too
-os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+# the nodes' middleware settings (ftc_ros.dds_env), for the in-process monitor too
+from ftc_ros.dds_env import dds_defaults  # noqa: E402
+
+dds_defaults(os.environ)
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
 os.environ.setdefault("MPLBACKEND", "Agg")
 

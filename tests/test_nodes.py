@@ -213,6 +213,58 @@ def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
     assert "fault.mode" in res.stderr and "Traceback" not in res.stderr
 
 
+def test_start_missing_wants_this_nodes_readers_matched_not_just_the_graph():
+    """Step 0 waits until the sim's own command and verdict readers have matched a writer:
+    the graph lists a writer before then, and what it writes meanwhile is dropped."""
+    from ftc_sim.sim_node import start_missing
+    assert start_missing(2, 2, 2, (1, 1), (1, 1)) == []
+    assert start_missing(2, 2, 2, (1, 1), None) == []             # no supervisor waited for
+    missing = start_missing(2, 2, 2, (1, 0), (1, 1))
+    assert len(missing) == 1 and "/ftc/effort_command" in missing[0] and "none matched" in missing[0]
+    missing = start_missing(2, 2, 2, (1, 1), (0, 0))
+    assert missing == ["a /ftc/supervisor/step publisher (the supervisor)"]
+    missing = start_missing(1, 2, 3, (1, 1), (1, 1))               # a third reader in the graph
+    assert len(missing) == 1 and "1 matched of 3" in missing[0]
+
+
+def test_lockstep_start_offers_a_state_again_fast_then_warns(monkeypatch):
+    """Lockstep: in the first steps an unanswered state is offered again after
+    START_REOFFER_S, logged as the start's matching race, not warned about (a start lost
+    1 s to REOFFER_AFTER_S in half the runs); after START_FAST_REOFFERS of them, or past
+    step START_STEPS, a state waits REOFFER_AFTER_S and the wait is a warning again."""
+    import rclpy
+    from ftc_sim import sim_node
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=lockstep"],
+               domain_id=fresh_domain_id())
+    try:
+        node = sim_node.SimNode()
+        wall = [1000.0]
+        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        offers, infos = [], []
+        orig = node._publish_state
+        monkeypatch.setattr(node, "_publish_state", lambda: (offers.append(node.k), orig()))
+        monkeypatch.setattr(node.get_logger(), "info", lambda m, **kw: infos.append(m))
+        node.started, node.start_acked, node.last_progress = True, True, wall[0]
+        node.t_wall0 = wall[0]
+        for i in range(1, 8 * sim_node.START_FAST_REOFFERS):   # nobody answers, 20 ms ticks
+            wall[0] = 1000.0 + 0.02 * i
+            node._lockstep_watchdog()
+        fast = len(offers)
+        warned_early = node.diag.counts.get("waiting", 0)
+        wall[0] += sim_node.REOFFER_AFTER_S + 0.01
+        node._lockstep_watchdog()
+        monkeypatch.undo()
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    assert fast == sim_node.START_FAST_REOFFERS, offers        # no more than that, then...
+    assert warned_early == 0
+    assert len(offers) == fast + 1                              # ... the 1 s re-offer, warned
+    assert node.diag.counts.get("waiting", 0) == 1
+    assert sum("at the start" in m and "controller command" in m for m in infos) == fast
+
+
 @contextlib.contextmanager
 def _realtime_sim_node(monkeypatch, start_timeout: float):
     """An in-process realtime ftc_sim on a domain of its own, its wall clock the test's

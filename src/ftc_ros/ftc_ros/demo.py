@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     env = ros_env(args.domain_id)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
-                                               "FASTDDS_BUILTIN_TRANSPORTS")})
+                                               "FASTRTPS_DEFAULT_PROFILES_FILE")})
     os.makedirs(args.out, exist_ok=True)
     import rclpy
     from rclpy.executors import ExternalShutdownException

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+from .dds_env import dds_defaults
+
 NODES = (("ftc_sim_node", "ftc_sim"), ("ftc_supervisor_node", "ftc_supervisor"),
          ("ftc_controller_node", "ftc_controller"))
 
@@ -20,7 +22,7 @@ NODES = (("ftc_sim_node", "ftc_sim"), ("ftc_supervisor_node", "ftc_supervisor"),
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")   # see runtime.dds_defaults
+    dds_defaults(env)
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 100))
     prefix = os.path.dirname(os.path.dirname(sys.executable))
     env.setdefault("AMENT_PREFIX_PATH", prefix)

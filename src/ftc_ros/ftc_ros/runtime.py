@@ -15,6 +15,8 @@ from rclpy.signals import SignalHandlerOptions
 from ftc_core.params import ParameterError
 from ftc_core.replan import PlanningError
 
+from .dds_env import dds_defaults
+
 
 DEFAULT_EXECUTOR = "events"
 
@@ -82,15 +84,6 @@ def drop_event_handlers(node, entities=None) -> int:
             n += 1
         ent.event_handlers = []
     return n
-
-
-def dds_defaults(env) -> None:
-    """Loopback discovery, and Fast DDS over UDP only: with its shared-memory transport a
-    process restarted after a crash (SIGKILL) is matched but never receives a sample
-    (eProsima/Fast-DDS#5053, seen here with 2.14) -- fatal for a node that must come back.
-    Both are defaults: a value already in the environment wins."""
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
 
 
 def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = None) -> int:

@@ -61,6 +61,41 @@ START_REPORT_S = 5.0   # lockstep: while step 0 waits, say for what this often
 REOFFER_AFTER_S = 1.0
 # realtime: state 0 is offered this often until the clock starts (readers that match late)
 START_REOFFER_S = 0.1
+# lockstep: in the first steps a sample is lost while one side of a match lags: a reader
+# drops the samples of a writer it has not matched yet, though the writer (whose match count
+# this node and the graph see) has matched it -- a volatile reader never gets them later.
+# Half of the starts lost step 0 or 1 that way and waited REOFFER_AFTER_S (0.5 s of
+# discovery, seen on this 2-core machine).  The first steps are offered again after
+# START_REOFFER_S, at most START_FAST_REOFFERS times in a run (a missing controller still
+# gets the 1 s warnings)
+START_STEPS = 10
+START_FAST_REOFFERS = 10
+
+
+def start_missing(matched_readers: int, expected_readers: int, compatible_readers: int,
+                  command: tuple[int, int], verdict: tuple[int, int] | None) -> list[str]:
+    """What lockstep step 0 still waits for: the expected /joint_states readers, and every
+    other compatible reader the graph shows (a recorder started by hand), matched; and a
+    controller and (``verdict`` not None) a supervisor publishing, *matched* with this
+    node's readers -- ``command`` and ``verdict`` are (publishers in the graph, matched).
+    The graph lists a writer before this node's reader has matched it, and a reader drops
+    the samples of a writer it has not matched (the other side's lag, which this node
+    cannot see, is what START_STEPS covers)."""
+    need = max(expected_readers, compatible_readers)
+    missing = []
+    if matched_readers < need:
+        missing.append(f"{qos.TOPIC_STATE} readers: {matched_readers} matched of {need} "
+                       f"({compatible_readers} in the graph, {expected_readers} expected)")
+    for counts, topic, who in ((command, qos.TOPIC_COMMAND, "the controller"),
+                               (verdict, qos.TOPIC_VERDICT, "the supervisor")):
+        if counts is None:
+            continue
+        in_graph, matched = counts
+        if in_graph < 1:
+            missing.append(f"a {topic} publisher ({who})")
+        elif matched < 1:
+            missing.append(f"{topic}: {in_graph} publisher(s) in the graph, none matched yet")
+    return missing
 
 
 class SimNode(FtcNode):
@@ -79,6 +114,7 @@ class SimNode(FtcNode):
         self.t_reoffered = 0.0
         self.start_acked = False
         self.t_wall_end: float | None = None
+        self.t_wall_steady: float | None = None   # lockstep: when step START_STEPS was reached
         self.braked_step = False
         self.applied_step: int | None = None
         self.last_report: tuple = ("waiting for the controller and the supervisor", None)
@@ -93,6 +129,7 @@ class SimNode(FtcNode):
         self.brake_hold = False
         self.last_cmd_k = -1
         self.last_progress = time.monotonic()
+        self.start_reoffers = 0
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
         self.pub_truth = (None if self.arm.sensor.exact else
                           self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE))
@@ -103,8 +140,8 @@ class SimNode(FtcNode):
                                                      qos.ROBOT_DESCRIPTION)
         with open(self.arm.robot.arm.urdf_path, encoding="utf-8") as fh:
             self.pub_description.publish(String(data=fh.read()))
-        self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
-        self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
+        self.sub_cmd = self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
+        self.sub_verdict = self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
         self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
@@ -168,6 +205,7 @@ class SimNode(FtcNode):
                            "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
                            "brakes": self.arm.brakes_engaged,
                            "achieved_hz": self._achieved_hz(),
+                           "steady_hz": self._achieved_hz(steady=True),
                            "behind_steps": self._behind_steps()},
                           stamp=time_to_msg(self.k * self.h))
 
@@ -182,6 +220,8 @@ class SimNode(FtcNode):
             self.diag.warn("clamped", f"effort beyond the actuator limits on "
                            f"{[self.names[i] for i in clamped]}: clamped")
         self.last_progress = time.monotonic()
+        if self.k == START_STEPS and self.lockstep:
+            self.t_wall_steady = self.last_progress
         if self.k >= self.n_final:
             self.finished = True
             self.t_wall_end = time.monotonic()
@@ -257,23 +297,15 @@ class SimNode(FtcNode):
 
     # ------------------------------------------------------------ lockstep
     def _missing_participants(self) -> list[str]:
-        """What step 0 still waits for: the expected readers, and every other compatible
-        /joint_states reader the graph shows (a recorder started by hand), matched; the
-        controller and the supervisor publishing."""
+        """What step 0 still waits for (see :func:`start_missing`)."""
         need_subs = self.p["sim.expected_subscribers"] or (2 if self.wait_sup else 1)
         readers = self.get_subscriptions_info_by_topic(qos.TOPIC_STATE)
         compatible = len(readers) - len(qos_problems(qos.STATE, JOINT_STATE_TYPE, readers, True))
-        matched = self.pub_state.get_subscription_count()
-        missing = []
-        if matched < max(need_subs, compatible):
-            missing.append(f"{qos.TOPIC_STATE} readers: {matched} matched of "
-                           f"{max(need_subs, compatible)} ({compatible} in the graph, "
-                           f"{need_subs} expected)")
-        if self.count_publishers(qos.TOPIC_COMMAND) < 1:
-            missing.append(f"a {qos.TOPIC_COMMAND} publisher (the controller)")
-        if self.wait_sup and self.count_publishers(qos.TOPIC_VERDICT) < 1:
-            missing.append(f"a {qos.TOPIC_VERDICT} publisher (the supervisor)")
-        return missing
+        return start_missing(
+            self.pub_state.get_subscription_count(), need_subs, compatible,
+            (self.count_publishers(qos.TOPIC_COMMAND), self.sub_cmd.get_publisher_count()),
+            (self.count_publishers(qos.TOPIC_VERDICT), self.sub_verdict.get_publisher_count())
+            if self.wait_sup else None)
 
     def _lockstep_watchdog(self) -> None:
         if not self.started:
@@ -299,23 +331,35 @@ class SimNode(FtcNode):
         if self.finished:
             return
         self._try_step()                # a stray publisher that held the step has left
+        waited = time.monotonic() - self.last_progress
+        fast = self.k < START_STEPS and self.start_reoffers < START_FAST_REOFFERS
+        if waited <= (START_REOFFER_S if fast else REOFFER_AFTER_S):
+            return
         # a lost sample or a restarted participant: offer the current state again
-        if time.monotonic() - self.last_progress > REOFFER_AFTER_S:
-            self.last_progress = time.monotonic()
-            missing = [n for n, ok in ((f"controller command ({self._controller_missing()})",
-                                        self.k in self.cmds),
-                                       ("supervisor verdict",
-                                        not self.wait_sup or self.k in self.verdicts),
-                                       ("a controller answer that knows the verdict's "
-                                        f"{self.verdicts.get(self.k)} failure(s)",
-                                        self._answered(self.k) or self.k not in self.cmds
-                                        or self.k not in self.verdicts),
-                                       (f"every {qos.TOPIC_STATE} reader to acknowledge step 0",
-                                        self.start_acked)) if not ok]
-            self.diag.warn("waiting", f"step {self.k}: still waiting for {', '.join(missing)}; "
-                       "re-publishing the state")
-            self._report(f"waiting for {', '.join(missing)}", self.diag.WARN)
-            self._publish_state()
+        self.last_progress = time.monotonic()
+        missing = ", ".join(self._waiting_for())
+        if fast:
+            # the start's matching race (START_STEPS): not a fault, no warning
+            self.start_reoffers += 1
+            self.get_logger().info(f"step {self.k}: waiting for {missing} at the start (a "
+                                   "writer that matched late): offering the state again")
+        else:
+            self.diag.warn("waiting", f"step {self.k}: still waiting for {missing}; "
+                           "re-publishing the state")
+            self._report(f"waiting for {missing}", self.diag.WARN)
+        self._publish_state()
+
+    def _waiting_for(self) -> list[str]:
+        """What the current lockstep step waits for."""
+        return [n for n, ok in ((f"controller command ({self._controller_missing()})",
+                                 self.k in self.cmds),
+                                ("supervisor verdict", not self.wait_sup or self.k in self.verdicts),
+                                ("a controller answer that knows the verdict's "
+                                 f"{self.verdicts.get(self.k)} failure(s)",
+                                 self._answered(self.k) or self.k not in self.cmds
+                                 or self.k not in self.verdicts),
+                                (f"every {qos.TOPIC_STATE} reader to acknowledge step 0",
+                                 self.start_acked)) if not ok]
 
     def _behind_steps(self) -> int:
         """Realtime: the steps the wall clock has made due that are not run yet (a report
@@ -325,14 +369,18 @@ class SimNode(FtcNode):
             return 0
         return max(0, int((time.monotonic() - self.t_wall0) / self.h) - self.k)
 
-    def _achieved_hz(self) -> float:
-        """Steps per wall second since step 0 (lockstep: the protocol's throughput)."""
-        t0 = self.t_wall0
-        if t0 is None or self.k == 0:
+    def _achieved_hz(self, steady: bool = False) -> float:
+        """Steps per wall second since step 0 (lockstep: the protocol's throughput), or
+        (``steady``, lockstep) since step START_STEPS: the rate without the start (matching,
+        the acknowledgement of step 0), which costs a run a fixed time whatever its length."""
+        t0, k0 = self.t_wall0, 0
+        if steady:
+            t0, k0 = self.t_wall_steady, START_STEPS
+        if t0 is None or self.k <= k0:
             return 0.0
         # (a report after the end -- the heartbeat -- keeps the rate of the run)
         t1 = self.t_wall_end if self.t_wall_end is not None else time.monotonic()
-        return self.k / max(t1 - t0, 1e-9)
+        return (self.k - k0) / max(t1 - t0, 1e-9)
 
     # ------------------------------------------------------------ realtime
     def _realtime_missing(self) -> list[str]:

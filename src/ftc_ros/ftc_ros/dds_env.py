@@ -1,0 +1,25 @@
+"""The middleware environment of every ftc process (no rclpy import: the process starters
+use it before any node exists).
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: DDS never leaves loopback.  With it,
+  rmw_fastrtps (Jazzy) configures the transports itself -- shared memory plus UDP on
+  loopback -- and ignores ``FASTDDS_BUILTIN_TRANSPORTS``.
+* ``FASTRTPS_DEFAULT_PROFILES_FILE``: ftc's Fast DDS profile (``fastdds_profile.xml``: reliable
+  writers heartbeat every 50 ms, not 3 s, so a lockstep start does not wait seconds for the
+  acknowledgement of step 0).
+
+Both are defaults: a value already in the environment wins.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import MutableMapping
+
+PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_profile.xml")
+
+
+def dds_defaults(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", PROFILE)
+    return env
