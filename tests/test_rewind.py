@@ -84,3 +84,17 @@ def test_undo_replays_every_call_since_the_checkpoint_but_the_last():
     assert plain.call("add", 2) == 2 and plain.last_call is None
     with pytest.raises(RuntimeError):
         plain.undo()
+
+
+def test_an_append_log_deep_copies_as_a_list_of_the_same_entries():
+    """A controller's logs of immutable tuples are copied as lists (a checkpoint walked every
+    entry: 0.7 ms of 1.7 ms in phase 2); the copy is independent of the original."""
+    import copy
+    from ftc_core.rewind import AppendLog
+    log = AppendLog([(0.0, 1.0, 2.0, True), (0.01, 1.5, 2.5, False)])
+    dup = copy.deepcopy({"log": log})["log"]
+    assert type(dup) is AppendLog and dup == log and dup is not log
+    assert all(a is b for a, b in zip(dup, log))        # entries shared: they are immutable
+    dup.append((0.02, 0.0, 0.0, True))
+    del dup[:1]
+    assert len(log) == 2 and log[0] == (0.0, 1.0, 2.0, True)

@@ -47,6 +47,11 @@ STALE_STATE_PERIODS = 20
 STALE_STATE_MIN_S = 0.5
 WATCHDOG_S = 0.25
 STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on every change)
+# two-hop lockstep: steps between the controller's checkpoints (ftc_core.rewind).  A copy
+# costs 0.3-0.9 ms in the paper run, on the step that takes it; a step taken back replays
+# the calls since (at most this many, ~0.17 ms each, once per failure, beside a 0.15 s
+# re-plan).  At 50 the copies were 18 us a step on average (26 before AppendLog)
+CHECKPOINT_EVERY = 200
 
 
 class ControllerNode(FtcNode):
@@ -57,7 +62,7 @@ class ControllerNode(FtcNode):
         # otherwise nothing is recorded (no checkpoint copies on the realtime step)
         two_hop = self.lockstep and not p["control.wait_for_verdict"]
         self.rew = Rewindable(build.controller(p, build.model_robot(p)),
-                              checkpoint_every=50 if two_hop else None)
+                              checkpoint_every=CHECKPOINT_EVERY if two_hop else None)
         self.states: StepBuffer[tuple[float, np.ndarray, np.ndarray]] = StepBuffer()
         self.verdicts: StepBuffer[list[Detection]] = StepBuffer()   # step -> known faults
         self.answers: StepBuffer[JointState] = StepBuffer()

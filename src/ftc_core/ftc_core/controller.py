@@ -24,6 +24,7 @@ from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
 from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
                      plan_final_configuration, plan_held_configuration)
+from .rewind import AppendLog
 from .robot import Robot, wrap_angle
 
 
@@ -209,7 +210,7 @@ class FaultTolerantController:
         self.landed_at: float | None = None
         self.replan_result: ReplanResult | None = None
         self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
-        self._history: list[tuple[float, float, float, bool]] = []
+        self._history: AppendLog = AppendLog()    # (t, q_B, w_B, at_rest)
         self._phase1_from: float | None = None   # the time phase 1's profile starts from
         self.phase1_reanchored_at: float | None = None
         self.estimator = joint_state_estimator(robot, cfg.period, cfg.estimator)

@@ -7,10 +7,10 @@ failure first (what the offline runner does).  Its step has already changed its 
 is restored from a checkpoint and the calls recorded since are replayed, all but the last.
 Replaying the same inputs through deterministic code gives the same state, bit for bit.
 
-A deep copy of a controller costs 0.2-0.8 ms (paper scenario), four control steps of work,
-so a checkpoint is taken every ``checkpoint_every`` calls, not every step: the bookkeeping
-costs ~2 % of a step, and taking a step back replays at most that many calls (once per
-failure).  ``checkpoint_every=None`` records nothing (a realtime controller, which never
+A deep copy of a controller costs 0.3-0.9 ms (paper scenario; its logs are AppendLogs,
+copied as lists), two to five control steps of work, so a checkpoint is taken every
+``checkpoint_every`` calls, not every step, and taking a step back replays at most that many
+calls (once per failure).  ``checkpoint_every=None`` records nothing (a realtime controller, which never
 takes a step back, pays no copy).
 """
 
@@ -22,6 +22,15 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 T = TypeVar("T")
+
+
+class AppendLog(list):
+    """A list of immutable entries (tuples of numbers): a deep copy copies the list, not the
+    entries, which deepcopy would walk one by one -- a controller's checkpoint in phase 2
+    spent 0.7 ms of its 1.7 ms on 190 such (t, q, w, at_rest) tuples."""
+
+    def __deepcopy__(self, memo: dict) -> "AppendLog":
+        return type(self)(self)
 
 
 def _frozen(a: Any) -> Any:

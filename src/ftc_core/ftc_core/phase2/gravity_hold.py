@@ -51,6 +51,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from ..rewind import AppendLog
 from ..robot import Robot, wrap_angle
 from .predictor import fit_coast
 
@@ -174,7 +175,7 @@ class GravityHold:
         self.engaged_at: float | None = None
         self.response: float | None = None     # measured / model's; None until measured
         self.failed = ""                        # why the hold gave up, once it has
-        self._probe: tuple[list, list] = ([], [])
+        self._probe: tuple[AppendLog, AppendLog] = (AppendLog(), AppendLog())   # (t, q_B, w_B)
         self._doublet_t0: float | None = None
         self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
@@ -215,7 +216,7 @@ class GravityHold:
         if self.engaged_at is None:
             self.engaged_at = t
             self._doublet_t0 = None
-            self._probe = ([], [])
+            self._probe = (AppendLog(), AppendLog())
             self.integral = 0.0
             self._ramp = (t, 0.0)
             self._dither_t0 = None
