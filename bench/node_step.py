@@ -1,7 +1,9 @@
 """Each node's own work per lockstep step, in process: its callbacks fed the paper run's
 messages (no DDS delivery, no other node), side by side with the ftc_core calls they make.
 
-One node per child process (its own domain, so nothing matches): the sim answers commands
+Each message goes through the node's subscription callback (the publisher guard, then the
+handler), as the executor would call it.  One node per child process (its own domain, so
+nothing matches): the sim answers commands
 and verdicts (its plant steps, its state goes out), the supervisor judges states with their
 commands, the controller answers states and verdicts (and re-plans once).  The main
 thread's CPU per step (``time.thread_time``: the DDS threads left out) of the callbacks is
@@ -57,35 +59,44 @@ def _node(kind: str, steps: int, domain: int, q) -> None:
     rclpy.init(args=["ftc_" + kind, "--ros-args", "--params-file", CONFIG, "-p",
                      f"scenario.t_final:={steps * h}"], domain_id=domain)
     node_cpu = np.zeros(n)
+
+    def callbacks(node):
+        return {s_.topic_name: s_.callback for s_ in node.subscriptions}
     try:
         if kind == "sim":
             from ftc_sim.sim_node import SimNode
             node = SimNode()
             node.started = node.start_acked = True
             node.t_wall0 = time.monotonic()
+            cb = callbacks(node)
+            on_verdict, on_command = cb["/ftc/supervisor/step"], cb["/ftc/effort_command"]
             for k in range(n):
                 c = time.thread_time()
-                node._on_verdict(verdicts[k])
-                node._on_command(cmds[k])
+                on_verdict(verdicts[k])
+                on_command(cmds[k])
                 node_cpu[k] = time.thread_time() - c
             assert node.k == n, node.k
         elif kind == "supervisor":
             from ftc_supervisor.supervisor_node import SupervisorNode
             node = SupervisorNode()
             node._request_replan = lambda: None       # no controller to call
+            cb = callbacks(node)
+            on_state, on_command = cb["/joint_states"], cb["/ftc/effort_command"]
             for k in range(n):
                 c = time.thread_time()
-                node._on_state(states[k])
-                node._on_command(cmds[k])
+                on_state(states[k])
+                on_command(cmds[k])
                 node_cpu[k] = time.thread_time() - c
             assert node.next_k == n, node.next_k
         else:
             from ftc_controller.controller_node import ControllerNode
             node = ControllerNode()
+            cb = callbacks(node)
+            on_state, on_verdict = cb["/joint_states"], cb["/ftc/supervisor/step"]
             for k in range(n):
                 c = time.thread_time()
-                node._on_state(states[k])
-                node._on_verdict(verdicts[k])
+                on_state(states[k])
+                on_verdict(verdicts[k])
                 node_cpu[k] = time.thread_time() - c
             assert len(node.answers) > 0
         node.destroy_node()

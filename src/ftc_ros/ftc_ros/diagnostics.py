@@ -7,7 +7,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from . import qos
-from .mapping import kv
+from .mapping import MessageError, kv
 
 
 def _core(profile):
@@ -100,7 +100,6 @@ class Diagnostics:
 
     def parse(self, from_msg, msg, what: str):
         """from_msg(msg), or None after counting and logging why it was dropped."""
-        from .mapping import MessageError
         try:
             return from_msg(msg)
         except MessageError as exc:

@@ -11,7 +11,7 @@ While the graph shows a publisher of another node, *every* sample on that topic 
 (which of them are the stray's cannot be told), the node reports the stray's node name and
 the topic on /diagnostics at ERROR, and goes on dropping for ``QUARANTINE_S`` after it leaves
 (its samples may still be queued).  The graph is read on every sample -- a publisher count
-(4 us), the endpoint list only when the count changes -- so a stray's first sample already
+(1.3 us), the endpoint list only when the count changes -- so a stray's first sample already
 finds it listed (the middleware lists a writer when it matches it, before any of its data can
 reach a callback), and every ``GRAPH_CHECK_S`` on a timer, so a silent stray is named too.
 
@@ -65,7 +65,10 @@ class PublisherGuard:
 
     def __init__(self, node, diag, allowed: dict[str, Sequence[str]]) -> None:
         from .runtime import wall_timer
+        from rclpy.validate_full_topic_name import validate_full_topic_name
         self.node, self.diag = node, diag
+        for t in allowed:
+            validate_full_topic_name(t)       # absolute and valid: _count needs no expansion
         self.topics = {t: _Topic(tuple(a)) for t, a in allowed.items()}
         wall_timer(node, GRAPH_CHECK_S, self.check_all)
 
@@ -121,10 +124,17 @@ class PublisherGuard:
         self.diag.set_alarm("unexpected_publisher", text)
         self.node.heartbeat()          # named on /diagnostics now, not at the next report
 
+    def _count(self, topic: str) -> int:
+        """node.count_publishers(topic) without its name expansion and validation on every
+        call (7.3 -> 1.3 us): the guarded topics are absolute names, checked once here."""
+        handle = self.node.handle
+        with handle:
+            return handle.get_count_publishers(topic)
+
     def admit(self, topic: str) -> bool:
         """True if a sample on ``topic`` may be used now."""
         st = self.topics[topic]
-        if self.node.count_publishers(topic) != st.n_seen or st.strays or st.unnamed:
+        if self._count(topic) != st.n_seen or st.strays or st.unnamed:
             self._check(topic)
         if self.intruded(topic):
             self.diag.count("unexpected_publisher")

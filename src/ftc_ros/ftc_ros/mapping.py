@@ -45,7 +45,11 @@ def step_of(t: float, period: float) -> int:
     return int(round(t / period))
 
 
-def _ordered(msg_names: Sequence[str], names: Sequence[str]) -> list[int]:
+def _ordered(msg_names: Sequence[str], names: Sequence[str]) -> list[int] | None:
+    """The message's index of each of ``names``; None when the message has exactly
+    ``names`` in that order (every ftc message: nothing to reorder)."""
+    if len(msg_names) == len(names) and all(a == b for a, b in zip(msg_names, names)):
+        return None
     if len(set(msg_names)) != len(msg_names):
         raise MessageError("duplicate_names", f"duplicated joint names {list(msg_names)}")
     index = {n: i for i, n in enumerate(msg_names)}
@@ -62,8 +66,8 @@ def _field(values, order, what: str, n_msg: int) -> np.ndarray:
     if len(values) != n_msg:
         raise MessageError("wrong_length",
                            f"{what} has {len(values)} entries for {n_msg} joint names")
-    a = np.asarray(values, dtype=float)[order]
-    if not np.all(np.isfinite(a)):
+    a = np.array(values, dtype=float) if order is None else np.asarray(values, dtype=float)[order]
+    if not np.isfinite(a).all():
         raise MessageError("non_finite", f"{what} is not finite: {a.tolist()}")
     return a
 
@@ -99,9 +103,9 @@ def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarra
     elif command_step is not None:
         msg.header.frame_id = f"cmd {command_step}"
     msg.name = list(names)
-    msg.position = [float(x) for x in q]
-    msg.velocity = [float(x) for x in v]
-    msg.effort = [float(x) for x in effort]
+    msg.position = np.asarray(q, dtype=float).tolist()
+    msg.velocity = np.asarray(v, dtype=float).tolist()
+    msg.effort = np.asarray(effort, dtype=float).tolist()
     return msg
 
 
@@ -134,7 +138,7 @@ def effort_command_to_msg(t: float, tau: np.ndarray, names: Sequence[str] = JOIN
     if faults_known is not None:
         msg.header.frame_id = f"{FAULTS_KNOWN}{int(faults_known)}"
     msg.name = list(names)
-    msg.effort = [float(x) for x in tau]
+    msg.effort = np.asarray(tau, dtype=float).tolist()
     return msg
 
 
