@@ -10,7 +10,9 @@ and in leaner ones, each measured right after the ring (A -> B -> C -> A) in one
   supervisor reads state, clock, command (8 deliveries a step);
 * ``no clock``: the same without /clock (6 deliveries);
 * ``minimal``: the supervisor reads only the state and the controller only the state (4
-  deliveries: state to two, command and verdict back) -- two hops, nothing else.
+  deliveries: state to two, command and verdict back) -- two hops, nothing else;
+* ``product + a reader``: the product's pattern and a fourth process that takes all four
+  topics raw and drops them (what ftc_record adds before it writes anything: 12 deliveries).
 
 and the product itself (``bench/dds.py``'s lockstep run of the three nodes, two hops), also
 right after a ring.  Each process's CPU per step is read from /proc: what the product's
@@ -51,7 +53,15 @@ role, extra = sys.argv[1], sys.argv[2].split(",") if sys.argv[2] else []
 rclpy.init()
 n = rclpy.create_node("stand_in_" + role)
 tau = np.zeros(6)
-if role == "controller":
+if role == "reader":
+    # a recorder that does nothing: raw takes of what ftc_record records each step
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    rq = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    for typ, topic in ((JointState, qos.TOPIC_STATE), (JointState, qos.TOPIC_COMMAND),
+                       (Header, qos.TOPIC_VERDICT), (Clock, qos.TOPIC_CLOCK)):
+        n.create_subscription(typ, topic, lambda m: None, rq, raw=True)
+    pub = None
+elif role == "controller":
     pub = n.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
     def on_state(m):
         c = effort_command_to_msg(0.0, tau, faults_known=0)
@@ -61,7 +71,8 @@ else:
     pub = n.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
     def on_state(m):
         pub.publish(Header(stamp=m.header.stamp, frame_id="ok"))
-n.create_subscription(JointState, qos.TOPIC_STATE, on_state, qos.READER)
+if pub is not None:
+    n.create_subscription(JointState, qos.TOPIC_STATE, on_state, qos.READER)
 if "clock" in extra:
     n.create_subscription(Clock, qos.TOPIC_CLOCK, lambda m: None, qos.CLOCK)
 if "verdict" in extra:
@@ -80,6 +91,9 @@ PATTERNS = {
     "product": {"clock": True, "controller": "clock,verdict", "supervisor": "clock,command"},
     "no clock": {"clock": False, "controller": "verdict", "supervisor": "command"},
     "minimal": {"clock": False, "controller": "", "supervisor": ""},
+    # the product's pattern and one more reader of all of it (what ftc_record adds)
+    "product + a reader": {"clock": True, "controller": "clock,verdict",
+                           "supervisor": "clock,command", "reader": True},
 }
 
 
@@ -99,8 +113,11 @@ def lockstep_floor(env, pattern: dict, steps: int) -> tuple[float, dict]:
     from ftc_ros import qos
     from ftc_ros.mapping import joint_state_to_msg, time_to_msg
     from ftc_ros.runtime import drop_event_handlers
-    procs = {role: subprocess.Popen([sys.executable, "-c", STAND_IN, role, pattern[role]],
-                                    env=env) for role in ("controller", "supervisor")}
+    roles = ("controller", "supervisor") + (("reader",) if pattern.get("reader") else ())
+    procs = {}
+    for role in roles:
+        procs[role] = subprocess.Popen([sys.executable, "-c", STAND_IN, role,
+                                        pattern[role] if role != "reader" else ""], env=env)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("stand_in_sim", context=ctx)
@@ -116,9 +133,11 @@ def lockstep_floor(env, pattern: dict, steps: int) -> tuple[float, dict]:
     drop_event_handlers(node)
     try:
         deadline = time.monotonic() + 60
-        while (pub.get_subscription_count() < 2 or node.count_publishers(qos.TOPIC_COMMAND) < 1
+        readers = 3 if pattern.get("reader") else 2
+        while (pub.get_subscription_count() < readers
+               or node.count_publishers(qos.TOPIC_COMMAND) < 1
                or node.count_publishers(qos.TOPIC_VERDICT) < 1
-               or (clock is not None and clock.get_subscription_count() < 2)):
+               or (clock is not None and clock.get_subscription_count() < readers)):
             ex.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError("stand-ins did not match")
