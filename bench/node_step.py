@@ -59,46 +59,32 @@ def _node(kind: str, steps: int, domain: int, q) -> None:
     rclpy.init(args=["ftc_" + kind, "--ros-args", "--params-file", CONFIG, "-p",
                      f"scenario.t_final:={steps * h}"], domain_id=domain)
     node_cpu = np.zeros(n)
-
-    def callbacks(node):
-        return {s_.topic_name: s_.callback for s_ in node.subscriptions}
+    # per node: its class, then the two topics it is fed each step and their messages
+    feeds = {"sim": ("ftc_sim.sim_node", "SimNode", ("/ftc/supervisor/step", verdicts),
+                     ("/ftc/effort_command", cmds)),
+             "supervisor": ("ftc_supervisor.supervisor_node", "SupervisorNode",
+                            ("/joint_states", states), ("/ftc/effort_command", cmds)),
+             "controller": ("ftc_controller.controller_node", "ControllerNode",
+                            ("/joint_states", states), ("/ftc/supervisor/step", verdicts))}
+    module, cls, (topic_a, msgs_a), (topic_b, msgs_b) = feeds[kind]
     try:
+        import importlib
+        node = getattr(importlib.import_module(module), cls)()
         if kind == "sim":
-            from ftc_sim.sim_node import SimNode
-            node = SimNode()
-            node.started = node.start_acked = True
+            node.started = node.start_acked = True      # the start handshake is not timed
             node.t_wall0 = time.monotonic()
-            cb = callbacks(node)
-            on_verdict, on_command = cb["/ftc/supervisor/step"], cb["/ftc/effort_command"]
-            for k in range(n):
-                c = time.thread_time()
-                on_verdict(verdicts[k])
-                on_command(cmds[k])
-                node_cpu[k] = time.thread_time() - c
-            assert node.k == n, node.k
         elif kind == "supervisor":
-            from ftc_supervisor.supervisor_node import SupervisorNode
-            node = SupervisorNode()
             node._request_replan = lambda: None       # no controller to call
-            cb = callbacks(node)
-            on_state, on_command = cb["/joint_states"], cb["/ftc/effort_command"]
-            for k in range(n):
-                c = time.thread_time()
-                on_state(states[k])
-                on_command(cmds[k])
-                node_cpu[k] = time.thread_time() - c
-            assert node.next_k == n, node.next_k
-        else:
-            from ftc_controller.controller_node import ControllerNode
-            node = ControllerNode()
-            cb = callbacks(node)
-            on_state, on_verdict = cb["/joint_states"], cb["/ftc/supervisor/step"]
-            for k in range(n):
-                c = time.thread_time()
-                on_state(states[k])
-                on_verdict(verdicts[k])
-                node_cpu[k] = time.thread_time() - c
-            assert len(node.answers) > 0
+        cb = {s_.topic_name: s_.callback for s_ in node.subscriptions}
+        on_a, on_b = cb[topic_a], cb[topic_b]
+        for k in range(n):
+            c = time.thread_time()
+            on_a(msgs_a[k])
+            on_b(msgs_b[k])
+            node_cpu[k] = time.thread_time() - c
+        done = {"sim": lambda: node.k == n, "supervisor": lambda: node.next_k == n,
+                "controller": lambda: len(node.answers) > 0}[kind]
+        assert done(), f"{kind} did not answer every step"
         node.destroy_node()
     finally:
         rclpy.shutdown()

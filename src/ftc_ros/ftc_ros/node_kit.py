@@ -17,9 +17,9 @@ from .mapping import step_of
 from .parameters import declare_all
 from .runtime import wall_timer
 
-# samples a node keeps per stream: as deep as the streams' QoS history, so anything the
+# samples a node keeps per stream: as deep as its readers' QoS history, so anything the
 # middleware can still deliver late has a place to land
-HISTORY = qos.STATE.depth
+HISTORY = qos.READER.depth
 PRUNE_EVERY = 50        # steps between prunes (a scan per step cost 0.1 ms)
 # every node also reports its status on /diagnostics this often (wall clock), as
 # diagnostic_updater does: a reader that matched late, or a run that stopped, still sees it

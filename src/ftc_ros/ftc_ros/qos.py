@@ -1,9 +1,13 @@
 """QoS chosen on purpose, one place for all nodes.
 
-* STATE / COMMAND / VERDICT: reliable, depth 200 -- lockstep must not lose a step.  The
-  writers offer transient_local and the nodes read volatile (READER): a late joiner among the
-  nodes is never handed stale control data, while an observer that asks for transient_local
-  (a recorder, a monitor) gets the last 200 samples of what it matched too late to see.
+* STATE / COMMAND / VERDICT: reliable -- lockstep must not lose a step.  The writers offer
+  transient_local with depth 2000 and the nodes read volatile with depth 200 (READER): a
+  late joiner among the nodes is never handed stale control data, while an observer that
+  asks for transient_local (a recorder, a monitor) gets the last 2000 samples of what it
+  matched too late to see.  2000 steps are 3-4 s of a lockstep run at its steady rate: a
+  recorder started by hand before the nodes was discovered by the sim only ~1 s after its
+  start, and with 200 (0.4 s, once the start no longer took seconds) it lost the first 1.8 s
+  of the run.
 * FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
   still learns of every failure (a second one during the recovery, too).
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).
@@ -13,12 +17,12 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND = STATE
 VERDICT = STATE
-READER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STATE.depth,
+READER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 FAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4,
                    reliability=ReliabilityPolicy.RELIABLE,

@@ -50,7 +50,7 @@ from ftc_ros.runtime import run
 START_SETTLE_S = 0.2
 # ... and step 0's state must have been acknowledged by every matched reader before step 1:
 # a reader whose own side matched late (a hand-started recorder on a loaded machine) would
-# otherwise miss the first steps once they leave the writer's 200-sample history (a 35 s
+# otherwise miss the first steps once they leave the writer's history (qos.STATE; a 35 s
 # hand-started recording lacked its first 0.53 s or 2.25 s in 3 of 7 runs on 2026-12-17,
 # although the sim had matched it before step 0); a reader that never acks holds the start
 # no longer than this

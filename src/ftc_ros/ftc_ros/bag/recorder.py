@@ -22,6 +22,7 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from .. import qos as ftc_qos
 from ..runtime import drop_event_handlers
 from .schema import SchemaError, message_class, qos_yaml, ros2msg_schema, stamp_field, type_hash
 from .writer import BagWriter
@@ -104,7 +105,8 @@ class RecorderNode(Node):
         # request what every publisher can satisfy (as rosbag2 adapts its QoS)
         reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
         latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-        qos = QoSProfile(depth=1000,
+        # at least the control streams' history: a late match is handed all of it at once
+        qos = QoSProfile(depth=max(1000, ftc_qos.STATE.depth),
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         ch = self.writer.channel(topic, type_name, schema, qos_yaml(offered),
