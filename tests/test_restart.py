@@ -3,6 +3,7 @@ no /joint_states.  Each test injects the failure and checks what the system does
 
 from __future__ import annotations
 
+import contextlib
 
 import numpy as np
 import pytest
@@ -289,12 +290,10 @@ def test_realtime_supervisor_waits_for_the_held_command_that_a_state_overtook(tm
     assert judged >= 200
 
 
-def test_a_command_lost_with_a_killed_controller_does_not_deadlock_the_lockstep():
-    """CI: the controller was killed after the sim had its answer to step 1199 but before the
-    supervisor had it; the sim waited for the verdict on 1200, the supervisor for command
-    1199, the restarted controller for the verdict -- forever.  The supervisor waits for a
-    re-send at the sim's first re-offer of the state (a live controller re-sends), and
-    restarts its residual at the second instead of waiting for a writer that is gone."""
+@contextlib.contextmanager
+def _lockstep_supervisor(first: int):
+    """An in-process supervisor fed the arm at rest from step ``first`` on: yields (node,
+    state(k), command(k))."""
     import rclpy
     from ftc_ros.mapping import effort_command_to_msg, joint_state_to_msg
     from ftc_supervisor import supervisor_node
@@ -308,31 +307,72 @@ def test_a_command_lost_with_a_killed_controller_does_not_deadlock_the_lockstep(
         g = node.observer.robot.gravity(q0)      # the arm held at rest: no residual
 
         def state(k):
-            node._on_state(joint_state_to_msg(k * h, q0, np.zeros(6), np.zeros(6)))
+            node._on_state(joint_state_to_msg((first + k) * h, q0, np.zeros(6), np.zeros(6)))
 
         def command(k):
-            node._on_command(effort_command_to_msg(k * h, g, faults_known=0))
+            node._on_command(effort_command_to_msg((first + k) * h, g, faults_known=0))
+        yield node, state, command
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
 
+
+def test_a_command_lost_with_a_killed_controller_does_not_deadlock_the_lockstep():
+    """CI: the controller was killed after the sim had its answer to step 1199 but before the
+    supervisor had it; the sim waited for the verdict on 1200, the supervisor for command
+    1199, the restarted controller for the verdict -- forever.  The supervisor waits for a
+    re-send at the sim's first re-offer of the state (a live controller re-sends), and
+    restarts its residual at the second instead of waiting for a writer that is gone."""
+    from ftc_ros.node_kit import START_STEPS
+    b = 2 * START_STEPS                            # past the start (see the test below)
+    with _lockstep_supervisor(b) as (node, state, command):
         for k in range(3):
             state(k)
             command(k)
         state(3)                                  # command 2 was delivered: judged
-        assert 3 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
+        assert b + 3 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
         state(4)                                  # command 3 never comes
         state(4)                                  # first re-offer: a live writer re-sends
-        assert 4 not in node.verdicts and node.next_k == 4
+        assert b + 4 not in node.verdicts and node.next_k == b + 4
         command(3)                                # ... and is used, the residual kept
-        assert 4 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
+        assert b + 4 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
         command(4)
         state(5)
         state(5)
-        assert 5 in node.verdicts                 # command 4 had come: no re-offer needed
+        assert b + 5 in node.verdicts             # command 4 had come: no re-offer needed
         state(6)                                  # command 5 is lost with its writer
         state(6)
-        assert 6 not in node.verdicts
+        assert b + 6 not in node.verdicts
         state(6)                                  # the second re-offer: given up, judged
-        assert 6 in node.verdicts and node.next_k == 7
+        assert b + 6 in node.verdicts and node.next_k == b + 7
         assert node.diag.counts["lost_command"] == 1
-        node.destroy_node()
-    finally:
-        rclpy.shutdown()
+
+
+def test_in_the_first_steps_a_command_is_waited_for_through_the_fast_re_offers():
+    """The sim offers the first START_STEPS steps again every 0.1 s while a side of a match
+    lags (the controller's writer not yet matched to this node's reader): those re-offers
+    are not a lost controller -- the command that comes after them is used, the residual
+    kept; only REOFFERS_LOST more than the fast ones give it up."""
+    from ftc_ros.node_kit import START_FAST_REOFFERS
+    from ftc_supervisor.supervisor_node import REOFFERS_LOST
+    with _lockstep_supervisor(0) as (node, state, command):
+        state(0)
+        command(0)
+        state(1)
+        assert 1 in node.verdicts
+        state(2)                                  # command 1 lags (its match does)
+        for _ in range(START_FAST_REOFFERS):
+            state(2)                              # ... through every fast re-offer
+        assert 2 not in node.verdicts
+        command(1)
+        assert 2 in node.verdicts and node.diag.counts.get("lost_command", 0) == 0
+        command(2)
+        state(3)
+        for _ in range(START_FAST_REOFFERS + REOFFERS_LOST - 1):
+            state(3)                              # command 2 came: judged at once
+        state(4)                                  # command 3 never comes
+        for _ in range(START_FAST_REOFFERS + REOFFERS_LOST - 1):
+            state(4)
+        assert 4 not in node.verdicts
+        state(4)                                  # given up only now
+        assert 4 in node.verdicts and node.diag.counts["lost_command"] == 1

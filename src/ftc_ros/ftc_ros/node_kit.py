@@ -21,6 +21,15 @@ from .runtime import wall_timer
 # middleware can still deliver late has a place to land
 HISTORY = qos.READER.depth
 PRUNE_EVERY = 50        # steps between prunes (a scan per step cost 0.1 ms)
+# lockstep: in the first steps a sample is lost while one side of a match lags: a reader
+# drops the samples of a writer it has not matched yet, though the writer (whose match count
+# the graph shows) has matched it -- and a volatile reader never gets them later.  Half of
+# the starts lost step 0 or 1 that way and waited for the 1 s re-offer (0.5 s of discovery
+# seen on a 2-core machine).  The sim offers the first START_STEPS steps again after
+# START_REOFFER_S (sim_node), at most START_FAST_REOFFERS times in a run; the supervisor
+# gives a command up as lost only after that many more re-offers in those steps
+START_STEPS = 10
+START_FAST_REOFFERS = 10
 # every node also reports its status on /diagnostics this often (wall clock), as
 # diagnostic_updater does: a reader that matched late, or a run that stopped, still sees it
 HEARTBEAT_S = 1.0

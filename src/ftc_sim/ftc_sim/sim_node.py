@@ -41,7 +41,7 @@ from ftc_ros import qos
 from ftc_ros.diagnostics import qos_problems
 from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
                              verdict_from_msg)
-from ftc_ros.node_kit import INF, FtcNode
+from ftc_ros.node_kit import INF, START_FAST_REOFFERS, START_STEPS, FtcNode
 from ftc_ros.parameters import runtime_validator
 from ftc_ros.runtime import run
 
@@ -59,17 +59,9 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 START_REPORT_S = 5.0   # lockstep: while step 0 waits, say for what this often
 # lockstep: a step that has waited this long is offered again (a lost sample, a restart)
 REOFFER_AFTER_S = 1.0
-# realtime: state 0 is offered this often until the clock starts (readers that match late)
+# realtime: state 0 is offered this often until the clock starts (readers that match late);
+# lockstep: the first steps too (node_kit.START_STEPS)
 START_REOFFER_S = 0.1
-# lockstep: in the first steps a sample is lost while one side of a match lags: a reader
-# drops the samples of a writer it has not matched yet, though the writer (whose match count
-# this node and the graph see) has matched it -- a volatile reader never gets them later.
-# Half of the starts lost step 0 or 1 that way and waited REOFFER_AFTER_S (0.5 s of
-# discovery, seen on this 2-core machine).  The first steps are offered again after
-# START_REOFFER_S, at most START_FAST_REOFFERS times in a run (a missing controller still
-# gets the 1 s warnings)
-START_STEPS = 10
-START_FAST_REOFFERS = 10
 
 
 def start_missing(matched_readers: int, expected_readers: int, compatible_readers: int,

@@ -28,7 +28,8 @@ from ftc_core.detector import Detection, judge
 from ftc_ros import persist, qos
 from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
-from ftc_ros.node_kit import HISTORY, INF, FtcNode, RetryingCall, StepBuffer
+from ftc_ros.node_kit import (HISTORY, INF, START_FAST_REOFFERS, START_STEPS, FtcNode,
+                              RetryingCall, StepBuffer)
 from ftc_ros.runtime import run
 
 # /ftc_controller/replan is retried every REPLAN_RETRY_S while it is not there or answers
@@ -218,7 +219,9 @@ class SupervisorNode(FtcNode):
             # at the first re-offer -- so its writer is gone (a controller killed before
             # delivering it: CI, the restart test deadlocked, the new controller waiting
             # for this verdict)
-            lost = self.reoffers.get(k, 0) >= REOFFERS_LOST
+            # (the start's fast re-offers while a match lags are not a lost controller)
+            lost = self.reoffers.get(k, 0) >= REOFFERS_LOST + (
+                START_FAST_REOFFERS if k < START_STEPS else 0)
             if behind and len(self.states) < HISTORY and not lost:
                 return None
             # never judge a step with a guessed torque (a held or a zero one made false
