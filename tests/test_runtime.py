@@ -153,7 +153,7 @@ def test_the_exit_timer_needs_no_gil_and_can_be_cancelled(cancel):
 
 def test_dds_defaults_set_loopback_and_ftcs_fast_dds_profile_but_keep_the_users():
     """Every process gets LOCALHOST discovery and ftc's Fast DDS profile (reliable writers
-    heartbeat every 50 ms: a lockstep start waited up to 3 s for the acknowledgement of
+    heartbeat every 100 ms: a lockstep start waited up to 3 s for the acknowledgement of
     step 0 at Fast DDS's default); a value the environment already has wins."""
     import xml.etree.ElementTree as ET
     from ftc_ros.dds_env import PROFILE, dds_defaults
@@ -165,7 +165,7 @@ def test_dds_defaults_set_loopback_and_ftcs_fast_dds_profile_but_keep_the_users(
     writer = ET.parse(PROFILE).getroot().find("f:data_writer", ns)
     assert writer.get("is_default_profile") == "true"
     hb = writer.find("f:times/f:heartbeatPeriod", ns)
-    assert (int(hb.find("f:sec", ns).text), int(hb.find("f:nanosec", ns).text)) == (0, 50_000_000)
+    assert (int(hb.find("f:sec", ns).text), int(hb.find("f:nanosec", ns).text)) == (0, 100_000_000)
     assert dds_defaults({"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"})[
         "FASTRTPS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
     assert ros_env(7)["FASTRTPS_DEFAULT_PROFILES_FILE"]        # the started nodes get it too

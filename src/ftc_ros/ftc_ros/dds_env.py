@@ -5,7 +5,7 @@ use it before any node exists).
   rmw_fastrtps (Jazzy) configures the transports itself -- shared memory plus UDP on
   loopback -- and ignores ``FASTDDS_BUILTIN_TRANSPORTS``.
 * ``FASTRTPS_DEFAULT_PROFILES_FILE``: ftc's Fast DDS profile (``fastdds_profile.xml``: reliable
-  writers heartbeat every 50 ms, not 3 s, so a lockstep start does not wait seconds for the
+  writers heartbeat every 100 ms, not 3 s, so a lockstep start does not wait seconds for the
   acknowledgement of step 0).
 
 Both are defaults: a value already in the environment wins.
