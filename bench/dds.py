@@ -106,36 +106,42 @@ def _cpu(pid: int) -> float:
 START_S: list[float] = []      # per run: what the start cost beyond the steady rate [s]
 
 
-def lockstep(tmp, steps: int, record: bool, kind: str = "single", extra=None) -> float:
+def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None) -> float:
     """The lockstep run's steady rate [steps/s]: the sim's ``steady_hz`` (from step 10 on;
     its ``achieved_hz`` counts from step 0, so it holds the start -- matching, the
-    acknowledgement of step 0 -- which START_S keeps apart)."""
+    acknowledgement of step 0 -- which START_S keeps apart).  ``record``: "" none,
+    "process" ftc_record in a process of its own, "sim" the recorder in the sim's process
+    (sim.record)."""
     from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
     os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
     dom = fresh_domain_id()
     rec = None
-    if record:
-        rec = subprocess.Popen([executable("ftc_record"), "-o", os.path.join(tmp, f"b{dom}.mcap")],
+    bag = os.path.join(tmp, f"b{dom}.mcap")
+    if record == "process":
+        rec = subprocess.Popen([executable("ftc_record"), "-o", bag],
                                env=ros_env(dom), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    elif record == "sim":
+        extra = {**(extra or {}), "sim.record": bag}
     t_f = steps * 0.01
     # the product alone: the monitor reads /diagnostics only (not the 100 Hz streams, which
     # would cost the 2 cores a 4th consumer); the sim reports its own rates
-    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record else 2,
+    g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record == "process" else 2,
                     **(extra or {})}, domain_id=dom, streams=("diag",))
     try:
         sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
         c0, w0 = (_cpu(rec.pid), time.monotonic()) if rec else (0.0, 0.0)
         # each node's CPU per step, from step 100 on (start-up and imports left out)
         g.mon.spin_until(lambda: int(sim().get("step", 0)) >= 100, 600)
-        k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in g.procs.items()}
+        procs = {**g.procs, **({"ftc_record": rec} if rec else {})}
+        k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in procs.items()}
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
         # (a monitor that matched the sim's /diagnostics late saw no report before the last)
         dk = int(sim()["step"]) - k0 or float("nan")
         k, rate, steady = int(sim()["step"]), float(sim()["achieved_hz"]), float(sim()["steady_hz"])
         START_S.append(k / rate - k / steady)
         rate = steady
-        NODE_CPU.append({n: (_cpu(p.pid) - n0[n]) / dk * 1e3 for n, p in g.procs.items()})
+        NODE_CPU.append({n: (_cpu(p.pid) - n0[n]) / dk * 1e3 for n, p in procs.items()})
         if rec:
             REC_CPU.append((_cpu(rec.pid) - c0) / (time.monotonic() - w0))
     finally:
@@ -224,12 +230,21 @@ def realtime(tmp, period: float, seconds: float) -> dict:
 def paired_costs(n: int, without, with_, kind: str, what: str) -> list[float]:
     """n alternating (without, with) lockstep rates: the machine's drift cancels in the
     median; returns each pair's cost in percent."""
-    costs = []
+    return compared_costs(n, without, {what: with_}, kind)[what]
+
+
+def compared_costs(n: int, without, variants: dict, kind: str) -> dict[str, list[float]]:
+    """n rounds of the lockstep run without, then with each variant, alternating; each
+    variant's cost against the run without of its own round [%]."""
+    costs: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(n):
-        a, b = without(), with_()
-        costs.append(100 * (1 - b / a))
-        print(f"[{kind:6}] lockstep {a:5.0f} steps/s, with {what} {b:5.0f} steps/s -> "
-              f"costs {costs[-1]:.1f}%", flush=True)
+        a = without()
+        line = f"[{kind:6}] lockstep {a:5.0f} steps/s"
+        for name, with_ in variants.items():
+            b = with_()
+            costs[name].append(100 * (1 - b / a))
+            line += f"; with {name} {b:5.0f} steps/s -> costs {costs[name][-1]:.1f}%"
+        print(line, flush=True)
     return costs
 
 
@@ -285,9 +300,9 @@ def main() -> None:
         rings, threes, twos = [], [], []
         for _ in range(args.only_hops):
             rings.append(ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3))
-            threes.append(lockstep(tmp, args.steps, False, node_kind,
+            threes.append(lockstep(tmp, args.steps, "", node_kind,
                                    extra={"control.wait_for_verdict": True}))
-            twos.append(lockstep(tmp, args.steps, False, node_kind))
+            twos.append(lockstep(tmp, args.steps, "", node_kind))
             print(f"[{node_kind}] ring A->B->C->A {rings[-1]:5.0f} cycles/s; lockstep three "
                   f"hops {threes[-1]:4.0f} steps/s, two hops {twos[-1]:4.0f} steps/s (steady, "
                   f"from step 10; the start cost {START_S[-2]:.2f} / {START_S[-1]:.2f} s more)",
@@ -304,26 +319,41 @@ def main() -> None:
     if args.only_record or args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"
         if args.only_record:
-            what, cpu = "ftc_record", REC_CPU
-            costs = paired_costs(args.pairs, lambda: lockstep(tmp, args.steps, False, node_kind),
-                                 lambda: lockstep(tmp, args.steps, True, node_kind),
-                                 node_kind, "ftc_record")
-        else:
-            what, cpu = "ftc_viz", VIZ_CPU
-            costs = paired_costs(args.pairs, lambda: lockstep(tmp, args.steps, False, node_kind),
-                                 lambda: lockstep_with_viz(tmp, args.steps, node_kind),
-                                 node_kind, "ftc_viz + a Foxglove client")
-        print(f"{what} cost, median of {args.pairs} pairs: {np.median(costs):.1f}% (goal <= 5%); "
-              f"{what} itself used {np.median(cpu) * 100:.1f}% of one core (median)")
+            # the recorder composed into the sim (sim.record) and ftc_record in a process
+            # of its own, each against the run without, in the same rounds
+            costs = compared_costs(
+                args.pairs, lambda: lockstep(tmp, args.steps, "", node_kind),
+                {"sim.record": lambda: lockstep(tmp, args.steps, "sim", node_kind),
+                 "ftc_record": lambda: lockstep(tmp, args.steps, "process", node_kind)},
+                node_kind)
+            for name, c in costs.items():
+                print(f"{name} cost, median of {args.pairs} rounds: {np.median(c):.1f}% "
+                      f"(goal <= 5%; each round: {', '.join(f'{x:.1f}' for x in c)})")
+            print(f"ftc_record itself used {np.median(REC_CPU) * 100:.1f}% of one core (median)")
+            # the sim's own CPU per step (/proc), less noisy than the rates: what the
+            # composed recorder adds to the process on the step's path
+            sim_ms = [float(np.median([c["ftc_sim"] for c in NODE_CPU[i::3]])) for i in range(3)]
+            all_ms = [float(np.median([sum(c.values()) for c in NODE_CPU[i::3]])) for i in range(3)]
+            print(f"ftc_sim CPU per step (median): without {sim_ms[0]:.3f} ms, with sim.record "
+                  f"{sim_ms[1]:.3f} ms ({sim_ms[1] - sim_ms[0]:+.3f}), with ftc_record "
+                  f"{sim_ms[2]:.3f} ms; every process's together: {all_ms[0]:.3f} ms, "
+                  f"{all_ms[1]:.3f} ms ({all_ms[1] - all_ms[0]:+.3f}), {all_ms[2]:.3f} ms "
+                  f"({all_ms[2] - all_ms[0]:+.3f})")
+            return
+        costs = paired_costs(args.pairs, lambda: lockstep(tmp, args.steps, "", node_kind),
+                             lambda: lockstep_with_viz(tmp, args.steps, node_kind),
+                             node_kind, "ftc_viz + a Foxglove client")
+        print(f"ftc_viz cost, median of {args.pairs} pairs: {np.median(costs):.1f}% (goal <= 5%); "
+              f"ftc_viz itself used {np.median(VIZ_CPU) * 100:.1f}% of one core (median)")
         return
     # (executor, rclpy's per-endpoint QoS event handlers kept?): rclpy's defaults first
     for kind, qos_events in (("single", True), ("single", False), ("events", False)):
         os.environ["FTC_QOS_EVENTS"] = "1" if qos_events else "0"
         pong = ring(ros_env(fresh_domain_id()), args.pings, kind, hops=2)
         ring3 = ring(ros_env(fresh_domain_id()), args.pings, kind, hops=3)
-        ls3 = lockstep(tmp, args.steps, record=False, kind=kind,
+        ls3 = lockstep(tmp, args.steps, record="", kind=kind,
                        extra={"control.wait_for_verdict": True})
-        ls = lockstep(tmp, args.steps, record=False, kind=kind)
+        ls = lockstep(tmp, args.steps, record="", kind=kind)
         name = f"{kind}{' +qos-events' if qos_events else ''}"
         rows[name] = (ring3, ls)
         print(f"[{name:18}] rclpy ping-pong (2 processes) {pong:6.0f} round trips/s, ring "
@@ -335,8 +365,8 @@ def main() -> None:
           + ", ".join(f"{k} {v[1] / base:.2f}x" for k, v in rows.items() if k != "single +qos-events"))
     os.environ["FTC_QOS_EVENTS"] = "0"
     kind = node_kind
-    costs = paired_costs(3, lambda: lockstep(tmp, args.steps, False, kind),
-                         lambda: lockstep(tmp, args.steps, True, kind), kind, "ftc_record")
+    costs = paired_costs(3, lambda: lockstep(tmp, args.steps, "", kind),
+                         lambda: lockstep(tmp, args.steps, "process", kind), kind, "ftc_record")
     print(f"recorder cost, median of 3 pairs: {np.median(costs):.1f}% (goal <= 5%)")
     os.environ["FTC_EXECUTOR"] = kind
     for period in (0.01, 0.001):

@@ -11,6 +11,9 @@ printed next to the core's own per-step calls timed in the same process on the s
 (the plant step; the observer and isolator; the controller step), so the difference is what
 the adapter costs: message mapping, the publisher guard, bookkeeping, the publish itself.
 
+``sim.record``: the sim with the recorder composed into its process (its own messages and
+the ones it takes written to the bag; the ones it does not take subscribed, idle here).
+
 Usage: python bench/node_step.py [--steps 3500] [--repeat 3]
 """
 
@@ -56,8 +59,17 @@ def _node(kind: str, steps: int, domain: int, q) -> None:
     cmds = [effort_command_to_msg(tr.t[k], tr.tau_cmd[k], names=names, faults_known=len(faults(k)))
             for k in range(n)]
     verdicts = [verdict_to_msg(tr.t[k], faults(k), names=names) for k in range(n)]
+    record = kind == "sim.record"       # the sim with the recorder composed into it
+    if record:
+        import tempfile
+        from rclpy.serialization import serialize_message
+        kind = "sim"
+        bag = os.path.join(tempfile.mkdtemp(prefix="ftc_node_step_"), "run.mcap")
+        # its subscriptions are raw (the recorder keeps the bytes)
+        verdicts, cmds = ([serialize_message(m) for m in ms] for ms in (verdicts, cmds))
     rclpy.init(args=["ftc_" + kind, "--ros-args", "--params-file", CONFIG, "-p",
-                     f"scenario.t_final:={steps * h}"], domain_id=domain)
+                     f"scenario.t_final:={steps * h}"]
+               + (["-p", f"sim.record:={bag}"] if record else []), domain_id=domain)
     node_cpu = np.zeros(n)
     # per node: its class, then the two topics it is fed each step and their messages
     feeds = {"sim": ("ftc_sim.sim_node", "SimNode", ("/ftc/supervisor/step", verdicts),
@@ -85,11 +97,14 @@ def _node(kind: str, steps: int, domain: int, q) -> None:
         done = {"sim": lambda: node.k == n, "supervisor": lambda: node.next_k == n,
                 "controller": lambda: len(node.answers) > 0}[kind]
         assert done(), f"{kind} did not answer every step"
+        for other in getattr(node, "companions", ()):
+            other.close()
+            other.destroy_node()
         node.destroy_node()
     finally:
         rclpy.shutdown()
     core = _core(kind, p, out)
-    q.put((kind, node_cpu, core))
+    q.put(("sim.record" if record else kind, node_cpu, core))
 
 
 def _core(kind: str, p, out) -> np.ndarray:
@@ -136,7 +151,7 @@ def main() -> None:
     ctx = mp.get_context("spawn")
     best: dict[str, tuple] = {}
     for _ in range(args.repeat):
-        for kind in ("sim", "supervisor", "controller"):
+        for kind in ("sim", "sim.record", "supervisor", "controller"):
             q = ctx.Queue()
             proc = ctx.Process(target=_node, args=(kind, args.steps, fresh_domain_id(), q))
             proc.start()

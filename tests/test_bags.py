@@ -47,10 +47,51 @@ def recorded(tmp_path_factory):
     return bag, g
 
 
-def test_independent_reader_accepts_the_bag(recorded):
+@pytest.fixture(scope="module")
+def recorded_in_sim(tmp_path_factory):
+    """The same run recorded by the recorder composed into the sim (sim.record)."""
+    tmp = tmp_path_factory.mktemp("bag_in_sim")
+    bag = tmp / "run.mcap"
+    g = Graph(tmp, {"scenario.t_final": T_F, "sim.record": str(bag)}, domain_id=fresh_domain_id())
+    try:
+        assert g.mon.spin_until(lambda: g.mon.last_time() >= T_F - 1e-9, 120), g.logs()
+    finally:
+        g.close()
+    assert g.procs["ftc_sim"].returncode == 0, g.logs()
+    return bag, g
+
+
+@pytest.fixture(params=["ftc_record", "sim.record"])
+def any_bag(request):
+    return request.getfixturevalue("recorded" if request.param == "ftc_record"
+                                   else "recorded_in_sim")
+
+
+def test_a_bag_recorded_in_the_sim_holds_what_ftc_record_holds(recorded, recorded_in_sim):
+    """The same lockstep run twice: the composed recorder wrote every topic ftc_record
+    wrote, and the step's topics (what the sim published or took) equal its, message for
+    message (decoded: rclpy's serializer leaves the CDR's alignment padding as it finds the
+    buffer, so the bytes of two equal messages may differ there)."""
+    from rclpy.serialization import deserialize_message
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.schema import message_class
+    a, b = (read_bag(str(r[0])) for r in (recorded, recorded_in_sim))
+    assert set(a.topics()) == set(b.topics())
+    for topic in ("/joint_states", "/ftc/effort_command", "/ftc/supervisor/step", "/clock"):
+        cls = message_class(a.type_of(a.topics()[topic].id))
+        # (a re-offered state, a re-answer: what DDS delivered; the last per stamp)
+        # (the answer to t_f's state can come after the recorders have stopped: left out)
+        by_stamp = [{m.publish_time: deserialize_message(m.data, cls) for m in bag.messages
+                     if m.channel_id == bag.topics()[topic].id
+                     and m.publish_time < round(T_F * 1e9)} for bag in (a, b)]
+        assert len(by_stamp[0]) == int(round(T_F / 0.01))
+        assert by_stamp[0] == by_stamp[1], topic
+
+
+def test_independent_reader_accepts_the_bag(any_bag):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    bag, _ = recorded
+    bag, _ = any_bag
     with open(bag, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         header = reader.get_header()
@@ -80,8 +121,8 @@ def test_independent_reader_accepts_the_bag(recorded):
         assert len(stamps) == int(round(T_F / 0.01)) + 1
 
 
-def test_report_of_bag_equals_offline(recorded, tmp_path):
-    bag, _ = recorded
+def test_report_of_bag_equals_offline(any_bag, tmp_path):
+    bag, _ = any_bag
     res = subprocess.run([executable("ftc_report"), str(bag), "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
@@ -354,8 +395,8 @@ def _tf_matches_fk(bag) -> int:
     return checked
 
 
-def test_the_bag_carries_the_arm_tf_equal_to_fk_of_the_states(recorded):
-    bag, _ = recorded
+def test_the_bag_carries_the_arm_tf_equal_to_fk_of_the_states(any_bag):
+    bag, _ = any_bag
     assert _tf_matches_fk(bag) == int(round(T_F / 0.01)) + 1
     desc = [d for t, _, d in _decoded(bag, ["/robot_description"])]
     from ftc_core.description import resolve

@@ -213,6 +213,18 @@ def test_node_bad_parameter_exits_2_without_traceback(tmp_path):
     assert "fault.mode" in res.stderr and "Traceback" not in res.stderr
 
 
+def test_sim_record_into_a_missing_directory_exits_2_without_traceback(tmp_path):
+    import subprocess
+    from ftc_ros.procs import executable, ros_args, ros_env
+    from ros_graph import fresh_domain_id
+    bag = tmp_path / "no" / "run.mcap"
+    res = subprocess.run([executable("ftc_sim_node")] + ros_args(CONFIG, {"sim.record": str(bag)}),
+                         env=ros_env(fresh_domain_id()), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert "sim.record: no such directory" in res.stderr and "Traceback" not in res.stderr
+    assert not bag.parent.exists()
+
+
 def test_start_missing_wants_this_nodes_readers_matched_not_just_the_graph():
     """Step 0 waits until the sim's own command and verdict readers have matched a writer:
     the graph lists a writer before then, and what it writes meanwhile is dropped."""

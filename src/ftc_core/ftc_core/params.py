@@ -162,6 +162,9 @@ SPECS: tuple[ParamSpec, ...] = (
               "waits for no one) [s]", _nonneg),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
+    ParamSpec("sim.record", "string", "",
+              "record the run to this .mcap file from inside ftc_sim's process (what "
+              "ftc_record writes, without a fourth process on the step's path; '': no bag)"),
     ParamSpec("sim.noise_position", "double", 0.0, "sensor noise std on q [rad]", _nonneg),
     ParamSpec("sim.noise_velocity", "double", 0.0, "sensor noise std on qdot [rad/s]", _nonneg),
     ParamSpec("sim.noise_seed", "int", 0, "seed of the sensor noise"),

@@ -28,7 +28,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit [s]")
-    ap.add_argument("--record", metavar="FILE.mcap", help="also record the run with ftc_record")
+    ap.add_argument("--record", metavar="FILE.mcap", help="also record the run to an MCAP bag")
+    ap.add_argument("--recorder", choices=("sim", "process"), default="sim",
+                    help="with --record: the recorder composed into ftc_sim's process "
+                    "(sim.record, default: no fourth process on the step's path) or ftc_record "
+                    "in a process of its own")
     args = ap.parse_args(argv)
     from ftc_core.params import ParameterError, load, parse_set
     try:
@@ -46,10 +50,13 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     mon = Monitor(names=build.joint_names(p))
     # the sim starts only when this monitor (and the recorder) are matched, so no sample is lost
-    overrides.setdefault("sim.expected_subscribers", 4 if args.record else 3)
+    own_process = bool(args.record) and args.recorder == "process"
+    overrides.setdefault("sim.expected_subscribers", 4 if own_process else 3)
+    if args.record and not own_process:
+        overrides["sim.record"] = os.path.abspath(args.record)
     print(f"ftc_demo: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} (loopback only); logs in {args.out}/")
     procs = {}
-    if args.record:
+    if own_process:
         rec_log = open(os.path.join(args.out, "ftc_record.log"), "w")
         procs["ftc_record"] = subprocess.Popen(
             [executable("ftc_record"), "-o", args.record, "--params-file", args.params_file]

@@ -141,8 +141,20 @@ class PublisherGuard:
             return False
         return True
 
-    def subscription(self, msg_type, topic: str, callback: Callable, qos_profile):
-        """create_subscription whose callback sees only admitted samples."""
+    def subscription(self, msg_type, topic: str, callback: Callable, qos_profile,
+                     tap: Callable[[bytes], None] | None = None):
+        """create_subscription whose callback sees only admitted samples.  ``tap``: called
+        with every sample's bytes first, admitted or not (a recorder in the process: it
+        keeps what was on the topic, as ftc_record would)."""
+        if tap is not None:
+            from rclpy.serialization import deserialize_message
+
+            def tapped(data):
+                tap(data)
+                if self.admit(topic):
+                    callback(deserialize_message(data, msg_type))
+            return self.node.create_subscription(msg_type, topic, tapped, qos_profile, raw=True)
+
         def guarded(msg):
             if self.admit(topic):
                 callback(msg)

@@ -67,9 +67,10 @@ class FtcNode(Node):
         self.guard = PublisherGuard(self, self.diag, {t: allowed[t] for t in reads})
         wall_timer(self, HEARTBEAT_S, self.heartbeat)
 
-    def subscribe(self, msg_type, topic: str, callback, qos_profile):
-        """A subscription that takes samples only from the topic's allowed publisher."""
-        return self.guard.subscription(msg_type, topic, callback, qos_profile)
+    def subscribe(self, msg_type, topic: str, callback, qos_profile, tap=None):
+        """A subscription that takes samples only from the topic's allowed publisher
+        (``tap``: see ftc_ros.guard.Guard.subscription)."""
+        return self.guard.subscription(msg_type, topic, callback, qos_profile, tap)
 
     def heartbeat(self) -> None:
         """Publish the node's status on /diagnostics (each node says what its status is)."""

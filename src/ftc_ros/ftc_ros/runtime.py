@@ -111,8 +111,9 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             code = 2
         else:
             if not stop.is_set():
-                drop_event_handlers(node)
-                executor.add_node(node)
+                for n in (node, *companions(node)):
+                    drop_event_handlers(n)
+                    executor.add_node(n)
                 from . import rt
                 for line in rt.apply():        # FTC_RT: off unless asked for
                     node.get_logger().info(f"realtime: {line}")
@@ -124,13 +125,14 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             raise
     finally:
         if node is not None:
-            close = getattr(node, "close", None)
-            try:
-                if close:
-                    close()          # the node's own work (a bag's summary): no time limit
-            except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
-                pass
-            _rclpy_teardown(executor, node, code)
+            for n in (node, *companions(node)):
+                close = getattr(n, "close", None)
+                try:
+                    if close:
+                        close()      # the node's own work (a bag's summary): no time limit
+                except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
+                    pass
+            _rclpy_teardown(executor, [node, *companions(node)], code)
         if rclpy.ok():
             rclpy.shutdown()
     return code
@@ -141,7 +143,13 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
 TEARDOWN_GRACE_S = 5.0
 
 
-def _rclpy_teardown(executor, node, code: int) -> None:
+def companions(node) -> list:
+    """The nodes ``node`` hosts in its process (``companions``: a recorder composed into the
+    sim), spun by the same executor, closed after it."""
+    return list(getattr(node, "companions", ()))
+
+
+def _rclpy_teardown(executor, nodes: list, code: int) -> None:
     """Destroy the node and shut rclpy down, bounded by TEARDOWN_GRACE_S.  rclpy's
     destroy_node has hung here after a clean stop (CI, all three nodes once each, inside
     destroy_when_not_in_use, holding the GIL): then ``ExitTimer`` dumps the stacks to stderr
@@ -151,9 +159,11 @@ def _rclpy_teardown(executor, node, code: int) -> None:
     try:
         # the executor first: an EventsExecutor destroyed after its node aborts
         # ("Destroying callback manager with callbacks remaining")
-        executor.remove_node(node)
+        for node in nodes:
+            executor.remove_node(node)
         executor.shutdown()
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
     except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
         pass
     try:

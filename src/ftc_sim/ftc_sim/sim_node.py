@@ -21,6 +21,10 @@ controller's safe stop after a second failure.
 The plant, its faults, its sensors (``sim.noise_*``) and its brakes are ftc_core's
 SimulatedArm, the same object the offline runner steps.  With noisy sensors /joint_states
 carries the measurement and /ftc/sim/ground_truth the true state.
+
+sim.record = FILE.mcap: ftc_record's recorder runs in this process (runtime.companions);
+the step's topics are handed to it (the bytes published, the bytes taken), the rest it
+subscribes itself.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import time
 
 import numpy as np
 from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
@@ -90,6 +95,19 @@ def start_missing(matched_readers: int, expected_readers: int, compatible_reader
     return missing
 
 
+def composed_recorder(p):
+    """ftc_record's node for ``sim.record``, to run in the sim's process: the same bag, with
+    the run's parameters in it; a path that cannot be written is a configuration error."""
+    import os
+    from ftc_ros.bag.recorder import RecorderNode
+    path = p["sim.record"]
+    out_dir = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(out_dir):
+        raise ValueError(f"sim.record: no such directory {out_dir}")
+    return RecorderNode(path, [], dict(p), tapped=(
+        qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLOCK, qos.TOPIC_COMMAND, qos.TOPIC_VERDICT))
+
+
 class SimNode(FtcNode):
     def __init__(self) -> None:
         super().__init__("ftc_sim", RUNTIME_CHANGEABLE)
@@ -132,8 +150,16 @@ class SimNode(FtcNode):
                                                      qos.ROBOT_DESCRIPTION)
         with open(self.arm.robot.arm.urdf_path, encoding="utf-8") as fh:
             self.pub_description.publish(String(data=fh.read()))
-        self.sub_cmd = self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
-        self.sub_verdict = self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
+        # sim.record: the recorder composed into this process (runtime.companions), before
+        # the first state goes out; its readers of the step's topics are in-process ones
+        self.companions = [] if not p["sim.record"] else [composed_recorder(p)]
+        self.rec = self.companions[0] if self.companions else None
+        tap = (lambda topic: None) if self.rec is None else (
+            lambda topic: partial(self.rec.tap, topic))
+        self.sub_cmd = self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command,
+                                      qos.READER, tap(qos.TOPIC_COMMAND))
+        self.sub_verdict = self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict,
+                                          qos.READER, tap(qos.TOPIC_VERDICT))
         self.create_service(SetBool, qos.SERVICE_BRAKES, self._on_brakes)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
@@ -177,14 +203,25 @@ class SimNode(FtcNode):
         # the ground truth before the state: an observer that stops at the last state (a
         # report judged on the true state at t_f) has the truth of it too
         if self.pub_truth is not None:
-            self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort,
-                                                      names=self.names))
-        self.pub_state.publish(joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
-                                                  braked=self.braked_step,
-                                                  command_step=self.applied_step))
+            self._send(self.pub_truth, joint_state_to_msg(m.t, self.arm.q, self.arm.v,
+                                                          m.effort, names=self.names))
+        self._send(self.pub_state, joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
+                                                      braked=self.braked_step,
+                                                      command_step=self.applied_step))
         # /clock after it: the controller and the supervisor wait for the state (lockstep's
         # critical path), /clock is ROS time for the nodes and observers
-        self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
+        self._send(self.pub_clock, Clock(clock=time_to_msg(m.t)))
+        if self.rec is not None:
+            self.rec.flush()        # while the controller and the supervisor answer
+
+    def _send(self, pub, msg) -> None:
+        """Publish; with sim.record serialized once, the same bytes to DDS and the bag."""
+        if self.rec is None:
+            pub.publish(msg)
+            return
+        data = serialize_message(msg)
+        pub.publish(data)
+        self.rec.tap(pub.topic_name, data)
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
@@ -320,6 +357,8 @@ class SimNode(FtcNode):
                 self._publish_state()
                 self._report("started")
             return
+        if self.rec is not None:
+            self.rec.flush()
         if self.finished:
             return
         self._try_step()                # a stray publisher that held the step has left

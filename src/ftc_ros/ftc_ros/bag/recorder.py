@@ -61,12 +61,19 @@ def stamp_ns(data: bytes) -> int | None:
 
 
 class RecorderNode(Node):
+    """``tapped``: topics the hosting node hands over itself (:meth:`tap`) instead of this
+    node subscribing them -- composed into ftc_sim, the step's own messages, which the sim
+    publishes or takes anyway, cost a write and no delivery."""
+
     def __init__(self, path: str, topics: list[str], params: dict | None = None,
-                 chunk_size: int = 256 * 1024) -> None:
+                 chunk_size: int = 256 * 1024, tapped: tuple[str, ...] = ()) -> None:
         super().__init__("ftc_record")
         self.path = path
         self.explicit = topics
         known = {t: v for t, v in known_topics().items() if wanted(t, topics)}
+        unknown = [t for t in tapped if t not in known]
+        if unknown:
+            raise ValueError(f"cannot tap {unknown}: not among the recorded ftc topics")
         for topic, (type_name, _) in known.items():
             try:
                 ros2msg_schema(type_name)
@@ -78,8 +85,18 @@ class RecorderNode(Node):
             self.writer.add_metadata("ftc_params", {"params": json.dumps(params)})
         self.subs: dict[str, object] = {}
         self.count = 0
+        self._taps: dict[str, tuple] = {}        # topic -> (channel, has_stamp)
+        self._pending: list[tuple] = []          # tapped samples not written yet
         for topic, (type_name, offered) in known.items():
-            self._subscribe(topic, type_name, [offered])
+            if topic in tapped:
+                self._taps[topic] = (self._channel(topic, type_name, [offered]),
+                                     stamp_field(type_name))
+                self.subs[topic] = "tapped"      # (discovery leaves it alone)
+            else:
+                self._subscribe(topic, type_name, [offered])
+        if self._taps:
+            self.get_logger().info(f"recording {', '.join(self._taps)} (handed over by the "
+                                   "node this recorder is composed into)")
         self.create_timer(0.2, self._discover)
         self._discover()
         self.get_logger().info(f"recording to {path}: "
@@ -98,9 +115,25 @@ class RecorderNode(Node):
                 self.get_logger().error(f"not recording {topic}: {exc}")
                 self.subs[topic] = None
 
+    def _channel(self, topic: str, type_name: str, offered: list):
+        return self.writer.channel(topic, type_name, ros2msg_schema(type_name),
+                                   qos_yaml(offered), type_hash(type_name))
+
+    def tap(self, topic: str, data: bytes) -> None:
+        """A sample of a tapped topic, taken now (its log time); written by :meth:`flush`,
+        which the host calls off its critical path."""
+        self._pending.append((topic, time.time_ns(), data))
+
+    def flush(self) -> None:
+        pending, self._pending = self._pending, []
+        for topic, now, data in pending:
+            ch, has_stamp = self._taps[topic]
+            pub = stamp_ns(data) if has_stamp else None
+            self.writer.write(ch, now, data, pub if pub is not None else now)
+        self.count += len(pending)
+
     def _subscribe(self, topic: str, type_name: str, offered: list) -> None:
         cls = message_class(type_name)
-        schema = ros2msg_schema(type_name)
         has_stamp = stamp_field(type_name)
         # request what every publisher can satisfy (as rosbag2 adapts its QoS)
         reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
@@ -109,8 +142,7 @@ class RecorderNode(Node):
         qos = QoSProfile(depth=max(1000, ftc_qos.STATE.depth),
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-        ch = self.writer.channel(topic, type_name, schema, qos_yaml(offered),
-                                 type_hash(type_name))
+        ch = self._channel(topic, type_name, offered)
 
         def cb(data, ch=ch, has_stamp=has_stamp):
             now = time.time_ns()
@@ -124,6 +156,7 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {topic} [{type_name}]")
 
     def close(self) -> None:
+        self.flush()
         self.writer.close()
         self.get_logger().info(f"wrote {self.count} messages to {self.path}")
         states = self.subs.get("/joint_states")
