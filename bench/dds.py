@@ -6,7 +6,9 @@
    state to the controller and the supervisor in parallel, their answers back), and its
    ratio to the ring (goal >= 0.7);
 3. the recorder's cost on the lockstep run (goal <= 5 % slower);
-4. realtime mode at 100 Hz and 1 kHz: late steps and inter-arrival jitter percentiles.
+4. realtime mode at 100 Hz and 1 kHz: late steps and inter-arrival jitter percentiles;
+5. (--only-path) where a lockstep step goes: the sim's part and the answers' round trips,
+   from the log times of a run recorded from inside the sim (sim.record).
 
 Usage: python bench/dds.py [--steps 1000] [--rt-seconds 10]
 """
@@ -104,9 +106,11 @@ def _cpu(pid: int) -> float:
 
 
 START_S: list[float] = []      # per run: what the start cost beyond the steady rate [s]
+LAST_BAG: list[str] = []      # the bags of the runs recorded from inside the sim
 
 
-def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None) -> float:
+def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None,
+             which=None) -> float:
     """The lockstep run's steady rate [steps/s]: the sim's ``steady_hz`` (from step 10 on;
     its ``achieved_hz`` counts from step 0, so it holds the start -- matching, the
     acknowledgement of step 0 -- which START_S keeps apart).  ``record``: "" none,
@@ -123,11 +127,13 @@ def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None
                                env=ros_env(dom), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     elif record == "sim":
         extra = {**(extra or {}), "sim.record": bag}
+        LAST_BAG.append(bag)
     t_f = steps * 0.01
     # the product alone: the monitor reads /diagnostics only (not the 100 Hz streams, which
     # would cost the 2 cores a 4th consumer); the sim reports its own rates
     g = Graph(tmp, {"scenario.t_final": t_f, "sim.expected_subscribers": 3 if record == "process" else 2,
-                    **(extra or {})}, domain_id=dom, streams=("diag",))
+                    **(extra or {})}, domain_id=dom, streams=("diag",),
+              **({"which": which} if which else {}))
     try:
         sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
         c0, w0 = (_cpu(rec.pid), time.monotonic()) if rec else (0.0, 0.0)
@@ -197,10 +203,15 @@ def lockstep_with_viz(tmp, steps: int, kind: str) -> float:
 
 
 def realtime(tmp, period: float, seconds: float) -> dict:
-    from ros_graph import Graph
+    from ros_graph import Graph, fresh_domain_id
+    dom = fresh_domain_id()
+    # recorded from inside the sim: the bag's log times of /joint_states are when the sim's
+    # publish() returned, so the jitter the sim makes is told apart from the delivery's
+    bag = os.path.join(tmp, f"rt{dom}.mcap")
     g = Graph(tmp, {"sim.mode": "realtime", "control.period": period, "sim.dt": min(0.001, period),
-                    "scenario.t_final": seconds + 5, "fault.joint": 0,
+                    "scenario.t_final": seconds + 5, "fault.joint": 0, "sim.record": bag,
                     "sim.wait_for_supervisor": False},      # (no supervisor in this graph)
+              domain_id=dom,
               which=(("ftc_sim_node", "ftc_sim"), ("ftc_controller_node", "ftc_controller")))
     arrivals = []
     orig = g.mon.on_state
@@ -222,9 +233,46 @@ def realtime(tmp, period: float, seconds: float) -> dict:
     finally:
         g.close()
     d = np.diff(arrivals) * 1e3
+    from ftc_ros.bag.reader import read_bag
+    b = read_bag(bag)
+    sent = np.array([m.log_time for m in b.messages
+                     if m.channel_id == b.topics()["/joint_states"].id])[50:]   # (the start)
+    ds = np.diff(sent) / 1e6
     return {"rate": len(arrivals) / seconds, "p50": np.percentile(d, 50), "p99": np.percentile(d, 99),
             "max": d.max(), "late": sim.get("late_steps"), "stale": sim.get("stale_steps"),
-            "step": sim.get("step")}
+            "step": sim.get("step"), "sim_p99": np.percentile(ds, 99), "sim_max": ds.max()}
+
+
+def step_breakdown(path: str, verdicts: bool = True) -> dict[str, float]:
+    """Where a lockstep step goes, from a ``sim.record`` bag: its log times are the sim's
+    own clock (a tapped state: when its publish() returned; a command or a verdict: when
+    the sim's callback got it).  Medians over the steps after the start [us]: the step; the
+    sim's part (the later answer in -> the next state out: the plant, the mapping, the
+    publish); the controller's and the supervisor's round trips (state out -> answer in:
+    two deliveries and the node's work); how often the command is the later answer."""
+    from ftc_ros.bag.reader import read_bag
+    bag = read_bag(path)
+    topics = bag.topics()
+
+    def times(topic: str, last: bool) -> dict[int, int]:
+        out: dict[int, int] = {}
+        for m in bag.messages:
+            if m.channel_id == topics[topic].id and (last or m.publish_time not in out):
+                out[m.publish_time] = m.log_time      # (a re-offer: the first; a re-answer: the last)
+        return out
+    state, cmd = times("/joint_states", False), times("/ftc/effort_command", True)
+    # (no supervisor: the command is the only answer)
+    verdict = times("/ftc/supervisor/step", True) if verdicts else {k: 0 for k in cmd}
+    ks = sorted(state)
+    h = ks[1] - ks[0]
+    ks = [k for k in ks[20:] if k in cmd and k in verdict and k + h in state]
+    us = lambda xs: float(np.median(xs)) / 1e3  # noqa: E731
+    return {"step": us([state[k + h] - state[k] for k in ks]),
+            "sim": us([state[k + h] - max(cmd[k], verdict[k]) for k in ks]),
+            "controller": us([cmd[k] - state[k] for k in ks]),
+            "supervisor": us([verdict[k] - state[k] for k in ks]),
+            "later": us([max(cmd[k], verdict[k]) - state[k] for k in ks]),
+            "command_last": float(np.mean([cmd[k] > verdict[k] for k in ks]))}
 
 
 def paired_costs(n: int, without, with_, kind: str, what: str) -> list[float]:
@@ -260,6 +308,9 @@ def main() -> None:
     ap.add_argument("--only-hops", type=int, default=0, metavar="N",
                     help="only the lockstep protocol (three hops vs two) against the "
                     "three-process ring, N alternating rounds")
+    ap.add_argument("--only-path", type=int, default=0, metavar="N",
+                    help="only where a lockstep step goes (a run recorded from inside the "
+                    "sim, its log times), after a ring, N alternating rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
     ap.add_argument("--only-rt", action="store_true",
@@ -280,7 +331,8 @@ def main() -> None:
         os.environ["FTC_QOS_EVENTS"] = "0"
         os.environ["FTC_EXECUTOR"] = node_kind
         settings = (("default", ""), ("gc", "gc"), ("mlock", "mlock"), ("fifo", "fifo"),
-                    ("cpu:1", "cpu:1"), ("fifo,gc,mlock", "fifo,gc,mlock"),
+                    ("cpu:1", "cpu:1"), ("latency", "latency"),
+                    ("fifo,gc,mlock", "fifo,gc,mlock"), ("fifo,gc,latency", "fifo,gc,latency"),
                     ("default again", ""))
         if args.rt_only:
             settings = tuple((s_, s_) for s_ in args.rt_only)
@@ -291,7 +343,8 @@ def main() -> None:
             late = float(r["late"] or 0)
             print(f"FTC_RT={label:14} 100 Hz {args.rt_seconds:.0f} s: late steps "
                   f"{late:.0f} ({100 * late / n:.2f} %), inter-arrival p50 {r['p50']:.2f} ms "
-                  f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms", flush=True)
+                  f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms (as the sim published: p99 "
+                  f"{r['sim_p99']:.2f} ms, max {r['sim_max']:.1f} ms)", flush=True)
         os.environ["FTC_RT"] = ""
         return
     if args.only_hops:
@@ -315,6 +368,43 @@ def main() -> None:
         print(f"medians of {args.only_hops}: ring {r3:.0f} cycles/s; lockstep three hops "
               f"{l3:.0f} steps/s ({l3 / r3:.2f} of the ring), two hops {l2:.0f} steps/s "
               f"({l2 / r3:.2f} of the ring, goal >= 0.70; {l2 / l3:.2f}x three hops)")
+        return
+    if args.only_path:
+        # a ring, then a lockstep run recorded from inside the sim, alternating
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        rows = []
+        for _ in range(args.only_path):
+            r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
+            rate = lockstep(tmp, args.steps, "sim", node_kind)
+            b = step_breakdown(LAST_BAG[-1])
+            hop = 1e6 / r3 / 3
+            rows.append((r3, rate, b, hop))
+            # the same without the supervisor's process (nothing else answers the state on
+            # the other core): what sharing two cores among three nodes costs the controller
+            rate2 = lockstep(tmp, args.steps, "sim", node_kind,
+                             extra={"sim.wait_for_supervisor": False,
+                                    "sim.expected_subscribers": 1},
+                             which=(("ftc_sim_node", "ftc_sim"),
+                                    ("ftc_controller_node", "ftc_controller")))
+            b2 = step_breakdown(LAST_BAG[-1], verdicts=False)
+            rows[-1] += (rate2, b2)
+            print(f"[{node_kind}] ring {r3:5.0f} cycles/s (a hop {hop:4.0f} us); lockstep "
+                  f"{rate:4.0f} steps/s ({rate / r3:.2f} of the ring); a step {b['step']:5.0f} us "
+                  f"= the sim's part {b['sim']:4.0f} (the later answer in -> the next state out) "
+                  f"+ the later answer {b['later']:5.0f} (controller round trip "
+                  f"{b['controller']:5.0f}, supervisor {b['supervisor']:5.0f}; the command the "
+                  f"later one in {b['command_last']:.0%} of steps); two hops of the ring "
+                  f"{2 * hop:4.0f} us; without the supervisor: {rate2:4.0f} steps/s "
+                  f"({rate2 / r3:.2f}), a step {b2['step']:5.0f} us, the sim's part "
+                  f"{b2['sim']:4.0f}, the controller round trip {b2['controller']:5.0f}", flush=True)
+        med = lambda i, key=None: float(np.median([r[i] if key is None else r[i][key] for r in rows]))  # noqa: E731
+        print(f"medians of {args.only_path}: ring {med(0):.0f} cycles/s, lockstep {med(1):.0f} "
+              f"steps/s ({med(1) / med(0):.2f} of the ring, goal >= 0.70); a step "
+              f"{med(2, 'step'):.0f} us: the sim {med(2, 'sim'):.0f}, the later answer "
+              f"{med(2, 'later'):.0f} (controller {med(2, 'controller'):.0f}, supervisor "
+              f"{med(2, 'supervisor'):.0f}); two hops of the ring {2 * med(3):.0f} us; "
+              f"without the supervisor {med(4):.0f} steps/s ({med(4) / med(0):.2f}), the "
+              f"controller round trip {med(5, 'controller'):.0f} us")
         return
     if args.only_record or args.only_viz:
         os.environ["FTC_QOS_EVENTS"] = "0"

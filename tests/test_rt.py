@@ -35,6 +35,25 @@ def test_apply_reports_what_it_did_in_a_child_process():
     assert gc.isenabled()
 
 
+def test_latency_holds_cpu_dma_latency_while_the_process_lives():
+    """In a child: the request is read back as the machine's current limit while held (the
+    file reads the aggregate of all requests), or refused with a reason where not allowed."""
+    code = ("import os; from ftc_ros import rt; print(rt.apply('latency')[0]); "
+            "fd = os.open(rt.CPU_DMA_LATENCY, os.O_RDONLY); "
+            "print(int.from_bytes(os.read(fd, 4), 'little', signed=True))")
+    out = subprocess.run([os.sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "FTC_RT": ""})
+    if not os.access(rt.CPU_DMA_LATENCY, os.W_OK):
+        assert "latency: not applied" in out.stdout, out.stdout + out.stderr
+        return
+    assert out.returncode == 0, out.stderr
+    line, value = out.stdout.strip().splitlines()
+    assert "held at 0 us" in line and value == "0"
+    with pytest.raises(ValueError, match="is not an integer"):
+        rt.parse("latency:low")
+    assert rt.parse("latency:20") == {"latency": 20}
+
+
 def test_a_bad_ftc_rt_stops_a_node_with_exit_2(tmp_path):
     from ftc_ros.procs import executable, ros_args, ros_env
     from ros_graph import CONFIG, fresh_domain_id

@@ -1,6 +1,6 @@
 """Real-time settings for a node process, off by default: ``FTC_RT`` names the ones to apply.
 
-``FTC_RT=fifo[:PRIO],gc,mlock,cpu:N`` (any subset, comma separated):
+``FTC_RT=fifo[:PRIO],gc,mlock,cpu:N,latency[:US]`` (any subset, comma separated):
 
 * ``fifo`` -- ``SCHED_FIFO`` at PRIO (default 50) on every thread of the process: the kernel
   runs the node before every normal process when it wakes (needs root or CAP_SYS_NICE / an
@@ -8,7 +8,13 @@
 * ``gc`` -- ``gc.freeze()`` then ``gc.disable()``: no collection pause inside the loop (the
   objects alive at start are never scanned again; cyclic garbage made later is not freed);
 * ``mlock`` -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page swapped out;
-* ``cpu:N`` -- pin the process to CPU N (``sched_setaffinity``).
+* ``cpu:N`` -- pin the process to CPU N (``sched_setaffinity``);
+* ``latency[:US]`` -- hold ``/dev/cpu_dma_latency`` at US microseconds (default 0) while the
+  process lives, as cyclictest does: the kernel's idle governor then keeps every CPU out of
+  idle states slower to leave than that (US = 0: it polls instead of halting, e.g. the
+  ``haltpoll`` governor of a KVM / Firecracker guest, which halts the vCPU and leaves a
+  wake-up to the host).  Machine-wide while held, and idle CPUs then spin: for a dedicated
+  machine (needs root).
 
 What each one did (or why it could not) is returned as text for the node's log and
 /diagnostics; a setting the machine refuses is reported, never fatal.
@@ -21,6 +27,9 @@ import gc
 import os
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+# the open request (PM QoS holds it while the file is open: closed, it is withdrawn)
+_latency_fd: int | None = None
 
 
 def parse(spec: str) -> dict[str, int | None]:
@@ -30,8 +39,9 @@ def parse(spec: str) -> dict[str, int | None]:
         if not item:
             continue
         name, _, arg = item.partition(":")
-        if name not in ("fifo", "gc", "mlock", "cpu"):
-            raise ValueError(f"FTC_RT: unknown setting {name!r} (fifo[:PRIO], gc, mlock, cpu:N)")
+        if name not in ("fifo", "gc", "mlock", "cpu", "latency"):
+            raise ValueError(f"FTC_RT: unknown setting {name!r} (fifo[:PRIO], gc, mlock, "
+                             "cpu:N, latency[:US])")
         if name == "cpu" and not arg:
             raise ValueError("FTC_RT: cpu needs a CPU number, cpu:N")
         try:
@@ -65,9 +75,28 @@ def apply(spec: str | None = None) -> list[str]:
                 if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
                     raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
                 done.append("memory locked (mlockall)")
+            elif name == "latency":
+                done.append(hold_latency(0 if arg is None else arg))
             else:
                 os.sched_setaffinity(0, {arg})
                 done.append(f"pinned to CPU {arg}")
         except (OSError, ValueError) as exc:
             done.append(f"{name}: not applied ({exc})")
     return done
+
+
+def hold_latency(us: int, path: str = CPU_DMA_LATENCY) -> str:
+    """Ask PM QoS for a CPU wake-up latency of at most ``us`` for the rest of the process."""
+    global _latency_fd
+    if us < 0:
+        raise ValueError("must be >= 0 microseconds")
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.write(fd, int(us).to_bytes(4, "little", signed=True))
+    except OSError:
+        os.close(fd)
+        raise
+    if _latency_fd is not None:
+        os.close(_latency_fd)
+    _latency_fd = fd
+    return f"{path} held at {us} us (idle CPUs poll, machine-wide, while this process lives)"
