@@ -98,12 +98,11 @@ def start_missing(matched_readers: int, expected_readers: int, compatible_reader
 def composed_recorder(p):
     """ftc_record's node for ``sim.record``, to run in the sim's process: the same bag, with
     the run's parameters in it; a path that cannot be written is a configuration error."""
-    import os
-    from ftc_ros.bag.recorder import RecorderNode
+    from ftc_ros.bag.recorder import RecorderNode, output_problem
     path = p["sim.record"]
-    out_dir = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(out_dir):
-        raise ValueError(f"sim.record: no such directory {out_dir}")
+    problem = output_problem(path)
+    if problem:
+        raise ValueError(f"sim.record: {problem}")
     return RecorderNode(path, [], dict(p), tapped=(
         qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLOCK, qos.TOPIC_COMMAND, qos.TOPIC_VERDICT))
 

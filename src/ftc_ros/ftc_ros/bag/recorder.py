@@ -51,6 +51,12 @@ def wanted(topic: str, explicit: list[str]) -> bool:
     return topic in DEFAULT_TOPICS or topic.startswith(DEFAULT_PREFIXES)
 
 
+def output_problem(path: str) -> str | None:
+    """Why a bag cannot be written at ``path`` (its directory missing), or None."""
+    out_dir = os.path.dirname(os.path.abspath(path))
+    return None if os.path.isdir(out_dir) else f"no such directory {out_dir}"
+
+
 def stamp_ns(data: bytes) -> int | None:
     """The leading builtin_interfaces/Time of a CDR message (little or big endian)."""
     if len(data) < 12:
@@ -127,10 +133,13 @@ class RecorderNode(Node):
     def flush(self) -> None:
         pending, self._pending = self._pending, []
         for topic, now, data in pending:
-            ch, has_stamp = self._taps[topic]
-            pub = stamp_ns(data) if has_stamp else None
-            self.writer.write(ch, now, data, pub if pub is not None else now)
-        self.count += len(pending)
+            self._write(*self._taps[topic], now, data)
+
+    def _write(self, ch, has_stamp: bool, now: int, data: bytes) -> None:
+        """One message: logged at ``now``, published at its own stamp where it has one."""
+        pub = stamp_ns(data) if has_stamp else None
+        self.writer.write(ch, now, data, pub if pub is not None else now)
+        self.count += 1
 
     def _subscribe(self, topic: str, type_name: str, offered: list) -> None:
         cls = message_class(type_name)
@@ -145,10 +154,7 @@ class RecorderNode(Node):
         ch = self._channel(topic, type_name, offered)
 
         def cb(data, ch=ch, has_stamp=has_stamp):
-            now = time.time_ns()
-            pub = stamp_ns(data) if has_stamp else None
-            self.writer.write(ch, now, bytes(data), pub if pub is not None else now)
-            self.count += 1
+            self._write(ch, has_stamp, time.time_ns(), bytes(data))
 
         sub = self.create_subscription(cls, topic, cb, qos, raw=True)
         drop_event_handlers(self, [sub])     # its QoS is adapted to the publishers above
@@ -190,9 +196,9 @@ def main(argv: list[str] | None = None) -> int:
         if params is None:
             return 2
         params = dict(params)
-    out_dir = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(out_dir):
-        print(f"ftc_record: error: no such directory {out_dir}", file=sys.stderr)
+    problem = output_problem(args.output)
+    if problem:
+        print(f"ftc_record: error: {problem}", file=sys.stderr)
         return 2
     if args.chunk_size < 1024:
         print("ftc_record: error: --chunk-size must be >= 1024", file=sys.stderr)
