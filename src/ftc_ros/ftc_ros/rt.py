@@ -8,7 +8,7 @@
 * ``gc`` -- ``gc.freeze()`` then ``gc.disable()``: no collection pause inside the loop (the
   objects alive at start are never scanned again; cyclic garbage made later is not freed);
 * ``mlock`` -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page swapped out;
-* ``cpu:N`` -- pin the process to CPU N (``sched_setaffinity``);
+* ``cpu:N`` -- pin the process (every thread) to CPU N (``sched_setaffinity``);
 * ``latency[:US]`` -- hold ``/dev/cpu_dma_latency`` at US microseconds (default 0) while the
   process lives, as cyclictest does: the kernel's idle governor then keeps every CPU out of
   idle states slower to leave than that (US = 0: it polls instead of halting, e.g. the
@@ -51,6 +51,13 @@ def parse(spec: str) -> dict[str, int | None]:
     return out
 
 
+def _threads() -> list[int]:
+    """Every thread of this process: the middleware's receive and event threads were made
+    at rclpy.init, before the settings are applied, and a policy or an affinity is per
+    thread (only threads made later inherit the caller's)."""
+    return [int(t) for t in os.listdir("/proc/self/task")]
+
+
 def apply(spec: str | None = None) -> list[str]:
     """Apply FTC_RT (or ``spec``); one line per setting saying what happened."""
     spec = os.environ.get("FTC_RT", "") if spec is None else spec
@@ -59,9 +66,7 @@ def apply(spec: str | None = None) -> list[str]:
         try:
             if name == "fifo":
                 prio = 50 if arg is None else arg
-                # every thread of the process: the middleware's receive threads were made
-                # at rclpy.init, before this, and a policy is per thread
-                tids = [int(t) for t in os.listdir("/proc/self/task")]
+                tids = _threads()
                 for tid in tids:
                     os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
                 done.append(f"SCHED_FIFO priority {prio} on {len(tids)} threads")
@@ -78,8 +83,10 @@ def apply(spec: str | None = None) -> list[str]:
             elif name == "latency":
                 done.append(hold_latency(0 if arg is None else arg))
             else:
-                os.sched_setaffinity(0, {arg})
-                done.append(f"pinned to CPU {arg}")
+                tids = _threads()
+                for tid in tids:
+                    os.sched_setaffinity(tid, {arg})
+                done.append(f"pinned to CPU {arg} ({len(tids)} threads)")
         except (OSError, ValueError) as exc:
             done.append(f"{name}: not applied ({exc})")
     return done
@@ -100,3 +107,13 @@ def hold_latency(us: int, path: str = CPU_DMA_LATENCY) -> str:
         os.close(_latency_fd)
     _latency_fd = fd
     return f"{path} held at {us} us (idle CPUs poll, machine-wide, while this process lives)"
+
+
+def release_latency() -> bool:
+    """Withdraw the request :func:`hold_latency` made (True if one was held)."""
+    global _latency_fd
+    if _latency_fd is None:
+        return False
+    os.close(_latency_fd)
+    _latency_fd = None
+    return True
