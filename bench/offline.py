@@ -5,7 +5,10 @@ closed loop (plant, detector, controller), the plant alone replaying the same co
 where the time goes; the dopri5 trajectory's distance to the 1 ms RK4 one.  Best of
 ``--repeat`` runs each (the machine is noisy), alternating.
 
-Usage: python bench/offline.py [--repeat 3]
+With ``--coulomb``: a robustness-campaign draw with Coulomb friction on the free joint,
+dopri5 throughout against the stiff step where the friction's knee is stiff (sim.stiff).
+
+Usage: python bench/offline.py [--repeat 3] [--coulomb]
 """
 
 from __future__ import annotations
@@ -43,10 +46,49 @@ def plant_alone(p, taus) -> tuple[float, int]:
     return time.perf_counter() - w, plant.evaluations
 
 
+SPEC = os.path.join(os.path.dirname(__file__), "..", "config", "campaigns", "robustness.yaml")
+
+
+def coulomb_draw():
+    """The robustness campaign's first Coulomb-friction draw (seed 11): the link sticks."""
+    from ftc_core.campaign.spec import load_spec
+    s = next(s for s in load_spec(SPEC).scenarios() if "coulomb" in s.variation)
+    return load(s.base).updated(s.overrides)
+
+
+def coulomb(repeat: int) -> None:
+    """The Coulomb draw under dopri5 throughout and with the stiff step (sim.stiff), best of
+    ``repeat`` alternating; the two runs' distance and outcome."""
+    p = coulomb_draw()
+    wall = {False: [], True: []}
+    outs = {}
+    for _ in range(repeat):
+        for stiff in (False, True):
+            w = time.perf_counter()
+            outs[stiff] = run_offline(p.updated({"sim.stiff": stiff}))
+            wall[stiff].append(time.perf_counter() - w)
+    a, b = outs[False], outs[True]
+    t_f = p["scenario.t_final"]
+    d = np.max(np.abs(a.traj.q - b.traj.q))
+    dv = np.max(np.abs(a.traj.v - b.traj.v))
+    for stiff, out in outs.items():
+        r = out.result
+        print(f"coulomb draw, {'stiff step' if stiff else 'dopri5 only'}: {min(wall[stiff]):5.2f} s "
+              f"({t_f / min(wall[stiff]):4.1f}x real time); converged {r['converged']}, landed at "
+              f"{r['phase2'].get('landed_at')} s")
+    print(f"coulomb draw: the stiff step {min(wall[False]) / min(wall[True]):.1f}x faster; "
+          f"max |q_stiff - q_dopri5| {d:.1e} rad, |qdot| {dv:.1e} rad/s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--coulomb", action="store_true",
+                    help="only a Coulomb-friction draw: dopri5 throughout vs the stiff step")
     args = ap.parse_args()
+    if args.coulomb:
+        coulomb(args.repeat)
+        return
     base = load(CONFIG)
     t_f = base["scenario.t_final"]
     full = {k: [] for k in INTEGRATORS}

@@ -94,10 +94,7 @@ def test_the_watch_counts_what_the_link_withstood_while_held():
 COULOMB = {"fault.time": 2.17, "robot.viscous": [0, 0, 0, 0, 3.4e-05, 0],
            "robot.coulomb": [0, 0, 0, 0, 0.0188, 0],
            "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.03, 0.001],
-           "scenario.p_desired": [0.603572, 0.131888, -0.404263],
-           # 12 s instead of 35 (the stiff friction knee costs ~1 s of CPU per second), no
-           # settle time (6 s before so short an end would stop it before it began)
-           "scenario.t_final": 12.0, "phase2.settle_time": 0.0}
+           "scenario.p_desired": [0.603572, 0.131888, -0.404263]}    # the whole 35 s
 
 
 def test_a_link_held_by_coulomb_friction_is_recovered_by_a_replan_around_it(paper_params):

@@ -140,6 +140,47 @@ def test_dopri5_cuts_the_interval_at_a_fault_onset():
     assert np.max(np.abs(late - ref)) > 1e-5
 
 
+def _friction_run(coulomb: float, stiff: bool, tol: float, steps: int = 60):
+    """Joint 5 failing free-swinging at 0.1 s against Coulomb friction (gravity pulls it
+    with 0.011 N m here: 0.005 lets it swing through the knee at each reversal, 0.05 holds
+    it stuck) while joint 1 is pushed to and fro; (q, qdot) every 10 ms."""
+    from ftc_core.plant import Fault
+    r = Robot(RobotConfig(viscous=[0, 0, 0, 0, 5e-5, 0], coulomb=[0, 0, 0, 0, coulomb, 0]))
+    q0 = np.array([0.1, -0.4, 0.3, 0.2, 0.5, 0.1])
+    plant = Plant(r, q0, faults=[Fault(4, 0.1, "free_swinging")], integrator="dopri5",
+                  tolerance=tol, stiff=stiff)
+    tau0 = r.gravity(q0)
+    out = []
+    for k in range(steps):
+        plant.step(tau0 + np.array([0.5, 0, 0, 0, 0, 0]) * math.sin(0.3 * k), 0.01)
+        out.append(np.concatenate((plant.q, plant.v)))
+    return np.array(out), plant
+
+
+@pytest.mark.parametrize("coulomb", [0.005, 0.05], ids=["swinging", "stuck"])
+def test_a_stiff_coulomb_knee_is_stepped_implicitly_as_accurately_as_dopri5(coulomb):
+    """Where the knee is stiff, the extrapolated linearly implicit Euler step: as close to a
+    1e-12 dopri5 reference as dopri5 at the same tolerance, in a fraction of the model
+    evaluations (dopri5's steps there are cut by stability, not accuracy)."""
+    ref, _ = _friction_run(coulomb, False, 1e-12)
+    old, p_old = _friction_run(coulomb, False, 1e-9)
+    new, p_new = _friction_run(coulomb, True, 1e-9)
+    assert p_new.stiff_steps > 0 and p_old.stiff_steps == 0
+    for got in (old, new):
+        _close(got, ref)
+    # swinging (up to 11 rad/s): fewer evaluations; stuck: dopri5 needs ~160 times as many
+    assert p_new.evaluations < (p_old.evaluations / 2 if coulomb < 0.01
+                                else p_old.evaluations / 50)
+
+
+def test_the_stiff_step_is_off_without_coulomb_friction():
+    """Viscous friction alone (or none) is never stiff here: dopri5 as before, bit for bit."""
+    for cfg in (RobotConfig(), RobotConfig(viscous=[0, 0, 0, 0, 1e-4, 0])):
+        assert not Plant(Robot(cfg), np.zeros(6), integrator="dopri5", stiff=True).stiff
+    assert not Plant(Robot(RobotConfig(coulomb=[0, 0, 0, 0, 0.01, 0])), np.zeros(6),
+                     integrator="rk4", stiff=True).stiff
+
+
 def test_integrator_parameters_are_checked():
     from ftc_core.params import ParameterError, load
     import os

@@ -80,13 +80,13 @@ class SimulatedArm:
 
     def __init__(self, robot: Robot, q0: np.ndarray, dt: float, period: float,
                  faults: list[Fault] | None = None, sensor: SensorModel | None = None,
-                 integrator: str = "rk4", tolerance: float = 1e-9) -> None:
+                 integrator: str = "rk4", tolerance: float = 1e-9, stiff: bool = True) -> None:
         if period <= 0:
             raise ValueError("control.period must be > 0")
         self.robot = robot
         self.period = period
         self.plant = Plant(robot, q0, dt=dt, faults=faults, integrator=integrator,
-                           tolerance=tolerance)
+                           tolerance=tolerance, stiff=stiff)
         self.sensor = sensor or SensorModel()
         self.k = 0
         self._measured: Measurement | None = None

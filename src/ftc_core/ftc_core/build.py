@@ -157,4 +157,4 @@ def simulated_arm(p: Params, robot: Robot | None = None) -> SimulatedArm:
     return SimulatedArm(robot or plant_robot(p), np.array(p["scenario.q0"]),
                         dt=p["sim.dt"], period=p["control.period"], faults=plant_faults(p),
                         sensor=sensor_model(p), integrator=p["sim.integrator"],
-                        tolerance=p["sim.tolerance"])
+                        tolerance=p["sim.tolerance"], stiff=p["sim.stiff"])

@@ -9,6 +9,12 @@ evaluations instead of RK4's 40 at 1 ms) and stays within 4e-9 rad of the 1 ms R
 With Coulomb friction on the free joint (smoothed with a 1 mrad/s knee: stiff) it takes
 small steps where the link sticks, and is right where RK4 at 1 ms is not: a stuck link read
 5e-3 rad/s of numerical chatter under RK4 at 1 ms, 2e-4 at 0.1 ms, 6e-10 under dopri5.
+Those small steps are stability, not accuracy: the knee makes the stuck link's velocity
+decay ~1e4 times faster than anything else moves, and an explicit method must resolve
+that.  So where the knee makes the dynamics stiff (``stiff``, default on) the step is the
+linearly implicit Euler method extrapolated (:func:`_lie_extrapolated`, a W-method as
+SEULEX), error-controlled to the same tolerance; elsewhere, and always without Coulomb
+friction, dopri5 as before.
 A third, ``mujoco``, is MuJoCo's RK4 at ``sim.dt`` (compiled; ``mujoco_plant``).
 """
 
@@ -20,7 +26,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .robot import Robot
+from .robot import COULOMB_KNEE as KNEE, Robot
 
 FAULT_MODES = ("none", "free_swinging", "locked", "torque_loss")
 INTEGRATORS = ("rk4", "dopri5", "mujoco")
@@ -53,7 +59,7 @@ class Plant:
 
     def __init__(self, robot: Robot, q0: np.ndarray, dt: float = 1e-3,
                  faults: list[Fault] | None = None, integrator: str = "rk4",
-                 tolerance: float = 1e-9) -> None:
+                 tolerance: float = 1e-9, stiff: bool = True) -> None:
         if dt <= 0:
             raise ValueError("sim.dt must be > 0")
         if integrator not in INTEGRATORS:
@@ -66,6 +72,10 @@ class Plant:
         self.integrator = integrator
         self.tolerance = tolerance
         self._h: float | None = None          # dopri5: the last step size that passed
+        # dopri5: extrapolated linearly implicit Euler steps where a Coulomb knee is stiff
+        self.stiff = bool(stiff) and integrator == "dopri5" and bool(robot.coulomb.any())
+        self.stiff_steps = 0                  # the steps taken that way
+        self._H: float | None = None          # their last step size (dopri5's is apart)
         self.evaluations = 0                  # model evaluations (forward dynamics) so far
         self.q = np.array(q0, dtype=float)
         self.v = np.zeros(robot.nv)
@@ -183,6 +193,16 @@ class Plant:
             return np.concatenate((v, aba(model, data, y[:n], v, tau + friction(v))))
         return f
 
+    def _stiffness(self, y: np.ndarray, minv_diag: np.ndarray) -> tuple[float, np.ndarray]:
+        """(lambda, D): the fastest decay rate the friction puts into the velocities,
+        max_j D_jj (M^-1)_jj with D = -d(friction)/d(qdot) (diagonal).  ``minv_diag``: the
+        diagonal of M^-1 at the interval's start (the arm moves little within one; a
+        mass matrix and its inverse every step were a third of a crawling run's steps)."""
+        robot, n = self.robot, self.robot.nv
+        with np.errstate(over="ignore"):          # (cosh of a fast joint: inf, D = viscous)
+            D = robot.viscous + robot.coulomb / (KNEE * np.cosh(y[n:] / KNEE) ** 2)
+        return float(np.max(D * minv_diag)), D
+
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
         """Integrate to t_stop with the actuators' torque of now held (one smooth piece)."""
         tau, locked = self._prepare(tau_cmd)
@@ -195,8 +215,36 @@ class Plant:
         self.evaluations += 1
         done = 0.0
         tol = self.tolerance
+        stiff = self.stiff and not locked
+        if stiff:
+            minv_diag = np.diag(np.linalg.inv(self.robot.mass_matrix(self.q)))
         while span - done > 1e-15:
             h = min(h, span - done)
+            if stiff:
+                lam, D = self._stiffness(y, minv_diag)
+                # dopri5 is stable to h ~ 3.3 / lambda: more than a few steps for the rest
+                # of the interval, and the implicit step is the cheaper one
+                if lam * (span - done) > STIFF_RATIO:
+                    M = self.robot.mass_matrix(y[:n])
+                    # (its own step size: where dopri5's was cut to stability it says
+                    # nothing of the accuracy this step can have)
+                    H = min(self._H or span, span - done)
+                    while True:
+                        y_new, col, evals = _lie_extrapolated(f, y, k1, H, M, D, tol)
+                        self.evaluations += evals
+                        if y_new is not None or H < 1e-12 * span:
+                            break
+                        H *= 0.5                    # no column converged: a shorter step
+                    self._H = H
+                    if y_new is not None:
+                        done += H
+                        y = y_new
+                        k1 = f(y)
+                        self.evaluations += 1
+                        self.stiff_steps += 1
+                        # converged early: a longer step next; late: a shorter one
+                        self._H = H * (2.0 if col <= 3 else 1.0 if col <= 6 else 0.7)
+                        continue
             y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
             self.evaluations += 6
             scale = tol + tol * np.maximum(np.abs(y), np.abs(y_new))
@@ -212,6 +260,46 @@ class Plant:
                 h *= max(0.2, 0.9 * err ** -0.2)
         self.q, self.v = y[:n].copy(), y[n:].copy()
         self.t = t_stop
+
+
+STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the step is implicit
+LIE_COLUMNS = 8      # the extrapolation tableau's columns at most (the order reached)
+
+
+def _lie_extrapolated(f, y: np.ndarray, f0: np.ndarray, H: float, M: np.ndarray,
+                      D: np.ndarray, tol: float) -> tuple[np.ndarray | None, int, int]:
+    """One step of H: the linearly implicit Euler method (I - hJ)(y_i+1 - y_i) = h f(y_i) on
+    j = 1, 2, ... substeps, extrapolated to order j (Aitken-Neville in h, the harmonic
+    sequence; Hairer & Wanner, Solving ODEs II, IV.9: SEULEX without its order control).
+
+    J is the friction's part of the Jacobian only, [[0, I], [0, -M^-1 D]] at the step's start
+    (a W-method: any J keeps the order; this one holds the stiff decay, so the steps need
+    not resolve it).  (I - hJ) x = r is then (M + h D) x_v = M r_v, x_q = r_q + h x_v.
+    Returns (y_new, the column it converged at, evaluations) once two columns agree to
+    ``tol`` (the norm of dopri5's), or (None, LIE_COLUMNS, evaluations)."""
+    n = M.shape[0]
+    T: list[list[np.ndarray]] = []
+    evals = 0
+    for j in range(1, LIE_COLUMNS + 1):
+        h = H / j
+        P = np.linalg.solve(M + h * np.diag(D), M)
+        yi, fi = y, f0
+        for i in range(j):
+            if i:
+                fi = f(yi)
+                evals += 1
+            r = h * fi
+            xv = P @ r[n:]
+            yi = yi + np.concatenate((r[:n] + h * xv, xv))
+        row = [yi]
+        for k in range(1, j):
+            row.append(row[k - 1] + (row[k - 1] - T[j - 2][k - 1]) / (j / (j - k) - 1))
+        T.append(row)
+        if j >= 2:
+            x = (row[-1] - row[-2]) / (tol + tol * np.maximum(np.abs(y), np.abs(row[-1])))
+            if math.sqrt(x @ x / n / 2) <= 1.0:
+                return row[-1], j, evals
+    return None, LIE_COLUMNS, evals
 
 
 # Dormand-Prince 5(4) (Hairer, Norsett & Wanner, Solving ODEs I, table 5.2)

@@ -22,6 +22,9 @@ from .description import DescriptionError, load_arm
 GRAVITY = 9.81
 
 
+# the smooth Coulomb law's knee: tanh(qdot / knee) [rad/s] (the plant's stiffness)
+COULOMB_KNEE = 1e-3
+
 @dataclasses.dataclass(frozen=True)
 class RobotConfig:
     """What differs between arms built from the same URDF.
@@ -226,7 +229,7 @@ class Robot:
         """Friction torque acting on the joints (smooth Coulomb, 1 mrad/s knee)."""
         if not self.has_friction:
             return 0.0
-        return -self.viscous * v - self.coulomb * np.tanh(v / 1e-3)
+        return -self.viscous * v - self.coulomb * np.tanh(v / COULOMB_KNEE)
 
     def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
         return float(0.5 * v @ self.mass_matrix(q) @ v)
