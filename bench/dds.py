@@ -109,13 +109,23 @@ START_S: list[float] = []      # per run: what the start cost beyond the steady 
 LAST_BAG: list[str] = []      # the bags of the runs recorded from inside the sim
 
 
+def pin_process(pid: int, cpus: set[int]) -> None:
+    """Pin every thread of a process (its middleware threads too) to ``cpus``."""
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except OSError:         # (a thread that has just ended)
+            pass
+
+
 def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None,
-             which=None) -> float:
+             which=None, placement: dict | None = None) -> float:
     """The lockstep run's steady rate [steps/s]: the sim's ``steady_hz`` (from step 10 on;
     its ``achieved_hz`` counts from step 0, so it holds the start -- matching, the
     acknowledgement of step 0 -- which START_S keeps apart).  ``record``: "" none,
     "process" ftc_record in a process of its own, "sim" the recorder in the sim's process
-    (sim.record)."""
+    (sim.record).  ``placement``: node -> CPUs its process is pinned to (at start and
+    again once running, for the threads made after)."""
     from ftc_ros.procs import executable, ros_env
     from ros_graph import Graph, fresh_domain_id
     os.environ["FTC_EXECUTOR"] = kind          # the nodes' executor (ftc_ros.runtime)
@@ -137,8 +147,12 @@ def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None
     try:
         sim = lambda: g.mon.diag.get("ftc_sim", {})  # noqa: E731
         c0, w0 = (_cpu(rec.pid), time.monotonic()) if rec else (0.0, 0.0)
+        for name, cpus in (placement or {}).items():
+            pin_process(g.procs[name].pid, cpus)
         # each node's CPU per step, from step 100 on (start-up and imports left out)
         g.mon.spin_until(lambda: int(sim().get("step", 0)) >= 100, 600)
+        for name, cpus in (placement or {}).items():
+            pin_process(g.procs[name].pid, cpus)
         procs = {**g.procs, **({"ftc_record": rec} if rec else {})}
         k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in procs.items()}
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
@@ -311,6 +325,12 @@ def main() -> None:
     ap.add_argument("--only-path", type=int, default=0, metavar="N",
                     help="only where a lockstep step goes (a run recorded from inside the "
                     "sim, its log times), after a ring, N alternating rounds")
+    ap.add_argument("--only-latency", type=int, default=0, metavar="N",
+                    help="only the lockstep rate and the ring with and without "
+                    "/dev/cpu_dma_latency held at 0 (FTC_RT=latency), N alternating rounds")
+    ap.add_argument("--only-placement", type=int, default=0, metavar="N",
+                    help="only the lockstep rate with the sim and the supervisor on CPU 0 and "
+                    "the controller on CPU 1 against no pinning, after a ring, N rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
     ap.add_argument("--only-rt", action="store_true",
@@ -368,6 +388,57 @@ def main() -> None:
         print(f"medians of {args.only_hops}: ring {r3:.0f} cycles/s; lockstep three hops "
               f"{l3:.0f} steps/s ({l3 / r3:.2f} of the ring), two hops {l2:.0f} steps/s "
               f"({l2 / r3:.2f} of the ring, goal >= 0.70; {l2 / l3:.2f}x three hops)")
+        return
+    if args.only_latency:
+        # the same ring and lockstep run with idle CPUs halting (the default) and polling
+        # (the request held by this process: it is machine-wide, so the ring and all the
+        # nodes see it), alternating which goes first
+        from ftc_ros import rt
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        got = {"default": [], "latency": []}
+        for i in range(args.only_latency):
+            for setting in (("default", "latency") if i % 2 == 0 else ("latency", "default")):
+                if setting == "latency":
+                    rt.hold_latency(0)
+                try:
+                    r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
+                    rate = lockstep(tmp, args.steps, "", node_kind)
+                finally:
+                    rt.release_latency()
+                got[setting].append((r3, rate))
+                print(f"[{node_kind}] {setting:7}: ring {r3:5.0f} cycles/s, lockstep "
+                      f"{rate:4.0f} steps/s ({rate / r3:.2f} of the ring)", flush=True)
+        for setting, rows in got.items():
+            r3, ls = (float(np.median([r[j] for r in rows])) for j in (0, 1))
+            ratios = ", ".join(f"{b / a:.2f}" for a, b in rows)
+            print(f"medians of {args.only_latency}, {setting}: ring {r3:.0f} cycles/s, lockstep "
+                  f"{ls:.0f} steps/s ({ls / r3:.2f} of the ring, goal >= 0.70; rounds {ratios})")
+        gain = [b[1] / a[1] for a, b in zip(got["default"], got["latency"])]
+        print(f"lockstep with latency held vs default, per round: "
+              + ", ".join(f"{x:.2f}x" for x in gain) + f" (median {np.median(gain):.2f}x)")
+        return
+    if args.only_placement:
+        # the critical path is the sim's step and the controller's answer in series; the
+        # supervisor judges while the sim waits: give the controller a core of its own
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        split = {"ftc_sim": {0}, "ftc_supervisor": {0}, "ftc_controller": {1}}
+        rows = []
+        for i in range(args.only_placement):
+            r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
+            got = {}
+            for name in (("free", "split") if i % 2 == 0 else ("split", "free")):
+                got[name] = lockstep(tmp, args.steps, "", node_kind,
+                                     placement=split if name == "split" else None)
+            rows.append((r3, got["free"], got["split"]))
+            print(f"[{node_kind}] ring {r3:5.0f} cycles/s; lockstep unpinned {got['free']:4.0f} "
+                  f"steps/s ({got['free'] / r3:.2f} of the ring), sim + supervisor on CPU 0 and "
+                  f"the controller on CPU 1 {got['split']:4.0f} ({got['split'] / r3:.2f}; "
+                  f"{got['split'] / got['free']:.2f}x)", flush=True)
+        gain = [c / b for _, b, c in rows]
+        print(f"medians of {args.only_placement}: unpinned "
+              f"{np.median([b / a for a, b, _ in rows]):.2f} of the ring, pinned "
+              f"{np.median([c / a for a, _, c in rows]):.2f} (goal >= 0.70); pinned vs unpinned "
+              f"{np.median(gain):.2f}x ({min(gain):.2f}-{max(gain):.2f})")
         return
     if args.only_path:
         # a ring, then a lockstep run recorded from inside the sim, alternating
