@@ -8,7 +8,9 @@ where the time goes; the dopri5 trajectory's distance to the 1 ms RK4 one.  Best
 With ``--coulomb``: a robustness-campaign draw with Coulomb friction on the free joint,
 dopri5 throughout against the stiff step where the friction's knee is stiff (sim.stiff).
 
-Usage: python bench/offline.py [--repeat 3] [--coulomb]
+With ``--floor``: the model calls a step makes, timed alone, beside the full run.
+
+Usage: python bench/offline.py [--repeat 3] [--coulomb] [--floor]
 """
 
 from __future__ import annotations
@@ -80,12 +82,61 @@ def coulomb(repeat: int) -> None:
           f"max |q_stiff - q_dopri5| {d:.1e} rad, |qdot| {dv:.1e} rad/s")
 
 
+def floor(repeat: int) -> None:
+    """What 100x leaves for the code around the model (budget 100 us a 10 ms step): the
+    Pinocchio and MuJoCo calls one closed-loop step makes (the PFL's M and n, the held
+    prediction's four aba, the observers' Coriolis and gravity terms, the plant's two 5 ms
+    mj_step) with nothing around them, beside the full run and 100 numpy operations on
+    6-vectors; best of ``repeat``."""
+    import pinocchio as pin
+    p = load(CONFIG).updated(INTEGRATORS["mujoco 5 ms"])
+    r = build.model_robot(p)
+    m, d = r.model, r.data
+    engine = build.simulated_arm(p).plant._engine
+    q, v = np.array(p["scenario.q0"]), np.full(6, 0.01)
+    tau, z = r.gravity(q), np.zeros(6)
+    n = int(round(p["scenario.t_final"] / p["control.period"]))
+
+    def calls():
+        for _ in range(n):
+            pin.crba(m, d, q)
+            pin.rnea(m, d, q, v, z)
+            for _ in range(4):
+                pin.aba(m, d, q, v, tau)
+            pin.computeCoriolisMatrix(m, d, q, v)
+            pin.computeGeneralizedGravity(m, d, q)
+            engine.hold(q, v, tau, p["control.period"], 2)
+
+    def ops():
+        for _ in range(n * 100):
+            z + z
+
+    def full():
+        run_offline(p)
+    for name, f in (("the full run (mujoco 5 ms)", full), ("its model calls alone", calls),
+                    ("100 numpy operations a step", ops)):
+        best = min(_timed(f) for _ in range(repeat))
+        print(f"{name:28}: {best / n * 1e6:6.1f} us a step ({p['scenario.t_final'] / best:5.0f}x "
+              "real time if that were all)")
+
+
+def _timed(f) -> float:
+    w = time.perf_counter()
+    f()
+    return time.perf_counter() - w
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--coulomb", action="store_true",
                     help="only a Coulomb-friction draw: dopri5 throughout vs the stiff step")
+    ap.add_argument("--floor", action="store_true",
+                    help="only what 100x leaves for the code around the model calls")
     args = ap.parse_args()
+    if args.floor:
+        floor(args.repeat)
+        return
     if args.coulomb:
         coulomb(args.repeat)
         return
