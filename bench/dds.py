@@ -394,6 +394,9 @@ def main() -> None:
         # (the request held by this process: it is machine-wide, so the ring and all the
         # nodes see it), alternating which goes first
         from ftc_ros import rt
+        if not os.access(rt.CPU_DMA_LATENCY, os.W_OK):
+            print(f"--only-latency: {rt.CPU_DMA_LATENCY} is not writable here (needs root)")
+            return
         os.environ["FTC_QOS_EVENTS"] = "0"
         got = {"default": [], "latency": []}
         for i in range(args.only_latency):
