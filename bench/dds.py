@@ -319,18 +319,17 @@ def main() -> None:
     ap.add_argument("--only-record", action="store_true", help="only the ftc_record cost")
     ap.add_argument("--pairs", type=int, default=5,
                     help="--only-record / --only-viz: alternating pairs (the median is printed)")
-    ap.add_argument("--only-hops", type=int, default=0, metavar="N",
-                    help="only the lockstep protocol (three hops vs two) against the "
-                    "three-process ring, N alternating rounds")
-    ap.add_argument("--only-path", type=int, default=0, metavar="N",
-                    help="only where a lockstep step goes (a run recorded from inside the "
-                    "sim, its log times), after a ring, N alternating rounds")
-    ap.add_argument("--only-latency", type=int, default=0, metavar="N",
-                    help="only the lockstep rate and the ring with and without "
-                    "/dev/cpu_dma_latency held at 0 (FTC_RT=latency), N alternating rounds")
-    ap.add_argument("--only-placement", type=int, default=0, metavar="N",
-                    help="only the lockstep rate with the sim and the supervisor on CPU 0 and "
-                    "the controller on CPU 1 against no pinning, after a ring, N rounds")
+    # the measurements run alone, each in N rounds
+    for flag, text in (
+            ("--only-hops", "the lockstep protocol (three hops vs two) against the "
+             "three-process ring, alternating"),
+            ("--only-path", "where a lockstep step goes (a run recorded from inside the sim, "
+             "its log times), after a ring"),
+            ("--only-latency", "the lockstep rate and the ring with and without "
+             "/dev/cpu_dma_latency held at 0 (FTC_RT=latency), alternating"),
+            ("--only-placement", "the lockstep rate with the sim and the supervisor on CPU 0 "
+             "and the controller on CPU 1 against no pinning, after a ring")):
+        ap.add_argument(flag, type=int, default=0, metavar="N", help=f"only {text}; N rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
     ap.add_argument("--only-rt", action="store_true",
