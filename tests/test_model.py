@@ -173,6 +173,27 @@ def test_a_stiff_coulomb_knee_is_stepped_implicitly_as_accurately_as_dopri5(coul
                                 else p_old.evaluations / 50)
 
 
+def test_where_both_would_do_the_plant_takes_the_method_cheaper_lately():
+    """Near dopri5's stability limit the dynamics may be stuck (the implicit step crosses
+    a period in one) or fast anyway (a UR10 with friction on every joint slipping through its
+    knees: ~0.1 ms a step either way, where the implicit one costs more a step): each method
+    is tried once, then the one that advanced more per evaluation lately, the other every
+    PROBE_EVERY-th time so its rate stays current."""
+    from ftc_core.plant import PROBE_EVERY
+    plant = Plant(Robot(RobotConfig(coulomb=[0, 0, 0, 0, 0.01, 0])), np.zeros(6),
+                  integrator="dopri5")
+    assert plant._prefer_implicit()                        # nothing measured: implicit first
+    plant._rate_lie = 1e-4
+    assert not plant._prefer_implicit()                    # then dopri5 once
+    plant._rate_dop = 1e-5                                 # the implicit step 10x cheaper
+    picks = [plant._prefer_implicit() for _ in range(3 * PROBE_EVERY)]
+    assert picks.count(False) == 3 and all(picks[i] != ((i + 1) % PROBE_EVERY == 0)
+                                           for i in range(len(picks)))
+    plant._rate_dop = 1e-3                                 # dopri5 cheaper: the reverse
+    picks = [plant._prefer_implicit() for _ in range(2 * PROBE_EVERY)]
+    assert picks.count(True) == 2
+
+
 def test_the_stiff_step_is_off_without_coulomb_friction():
     """Viscous friction alone (or none) is never stiff here: dopri5 as before, bit for bit."""
     for cfg in (RobotConfig(), RobotConfig(viscous=[0, 0, 0, 0, 1e-4, 0])):

@@ -150,9 +150,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("sim.stiff", "bool", True,
               "sim.integrator dopri5 with Coulomb friction: where the friction's knee makes "
               "the dynamics stiff (dopri5 would need more than a few steps a period to stay "
-              "stable), the step is the linearly implicit Euler method extrapolated (a "
-              "W-method, as SEULEX), error-controlled to sim.tolerance; false: dopri5 "
-              "throughout"),
+              "stable), the step may be the linearly implicit Euler method extrapolated (a "
+              "W-method, as SEULEX), error-controlled to sim.tolerance: whichever of the two "
+              "advanced more per evaluation lately; false: dopri5 throughout"),
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),
     ParamSpec("sim.wait_for_supervisor", "bool", True,

@@ -76,6 +76,10 @@ class Plant:
         self.stiff = bool(stiff) and integrator == "dopri5" and bool(robot.coulomb.any())
         self.stiff_steps = 0                  # the steps taken that way
         self._H: float | None = None          # their last step size (dopri5's is apart)
+        # where dopri5 is near its stability limit: simulated seconds per evaluation lately
+        self._rate_lie: float | None = None
+        self._rate_dop: float | None = None
+        self._choices = 0
         self.evaluations = 0                  # model evaluations (forward dynamics) so far
         self.q = np.array(q0, dtype=float)
         self.v = np.zeros(robot.nv)
@@ -203,6 +207,16 @@ class Plant:
             D = robot.viscous + robot.coulomb / (KNEE * np.cosh(y[n:] / KNEE) ** 2)
         return float(np.max(D * minv_diag)), D
 
+    def _prefer_implicit(self) -> bool:
+        """Where dopri5 is near its stability limit: the method that lately advanced the
+        most simulated time per model evaluation, the other tried every PROBE_EVERY-th time
+        (its rate is then current; a rejected or failed step advances nothing)."""
+        lie, dop = self._rate_lie, self._rate_dop
+        if lie is None or dop is None:
+            return lie is None                      # each tried once first
+        self._choices += 1
+        return (lie >= dop) != (self._choices % PROBE_EVERY == 0)
+
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
         """Integrate to t_stop with the actuators' torque of now held (one smooth piece)."""
         tau, locked = self._prepare(tau_cmd)
@@ -220,36 +234,49 @@ class Plant:
             minv_diag = np.diag(np.linalg.inv(self.robot.mass_matrix(self.q)))
         while span - done > 1e-15:
             h = min(h, span - done)
+            measured = False                        # this dopri5 step's cost is compared
             if stiff:
                 lam, D = self._stiffness(y, minv_diag)
-                # dopri5 is stable to h ~ 3.3 / lambda: more than a few steps for the rest
-                # of the interval, and the implicit step is the cheaper one
+                # dopri5 is stable to h ~ 3.3 / lambda: more than a few of its steps for the
+                # rest of the interval may be cut by stability, not accuracy -- a stuck link,
+                # which the implicit step crosses in one -- or the dynamics may be that fast
+                # anyway (a UR10 with friction on every joint slipping through its knees:
+                # either method ~0.1 ms a step), so the cheaper one lately is taken
                 if lam * (span - done) > STIFF_RATIO:
-                    M = self.robot.mass_matrix(y[:n])
-                    # (its own step size: where dopri5's was cut to stability it says
-                    # nothing of the accuracy this step can have)
-                    H = min(self._H or span, span - done)
-                    while True:
-                        y_new, col, evals = _lie_extrapolated(f, y, k1, H, M, D, tol)
-                        self.evaluations += evals
-                        if y_new is not None or H < 1e-12 * span:
-                            break
-                        H *= 0.5                    # no column converged: a shorter step
-                    self._H = H
-                    if y_new is not None:
-                        done += H
-                        y = y_new
-                        k1 = f(y)
-                        self.evaluations += 1
-                        self.stiff_steps += 1
-                        # converged early: a longer step next; late: a shorter one
-                        self._H = H * (2.0 if col <= 3 else 1.0 if col <= 6 else 0.7)
-                        continue
+                    measured = True
+                    if self._prefer_implicit():
+                        M = self.robot.mass_matrix(y[:n])
+                        # (its own step size: where dopri5's was cut to stability it says
+                        # nothing of the accuracy this step can have)
+                        H = min(self._H or span, span - done)
+                        cost = 1                    # (the next step's f(y), below)
+                        while True:
+                            y_new, col, evals = _lie_extrapolated(f, y, k1, H, M, D, tol)
+                            self.evaluations += evals
+                            cost += evals + LIE_COLUMN * col + LIE_SUBSTEP * col * (col + 1) / 2
+                            if y_new is not None or H < 1e-12 * span:
+                                break
+                            H *= 0.5                # no column converged: a shorter step
+                        self._H = H
+                        if y_new is not None:
+                            done += H
+                            y = y_new
+                            k1 = f(y)
+                            self.evaluations += 1
+                            self.stiff_steps += 1
+                            # converged early: a longer step next; late: a shorter one
+                            self._H = H * (2.0 if col <= 3 else 1.0 if col <= 6 else 0.7)
+                        self._rate_lie = _rate(self._rate_lie, H if y_new is not None else 0.0,
+                                               cost)
+                        if y_new is not None:
+                            continue
             y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
             self.evaluations += 6
             scale = tol + tol * np.maximum(np.abs(y), np.abs(y_new))
             x = err_vec / scale
             err = math.sqrt(x @ x / x.shape[0])    # (IEEE sqrt: np.sqrt's bits)
+            if measured:
+                self._rate_dop = _rate(self._rate_dop, h if err <= 1.0 else 0.0, DOPRI5_STEP)
             if err <= 1.0:
                 done += h
                 y, k1 = y_new, k7                   # first same as last
@@ -262,7 +289,19 @@ class Plant:
         self.t = t_stop
 
 
-STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the step is implicit
+STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the implicit step may do
+PROBE_EVERY = 20     # there, the method that has been slower lately is tried this often
+# what a step costs, in model evaluations (one f(y) ~10 us, timed on the PUMA): a dopri5
+# step 10 (its six and their combination); an extrapolation column 4 (its solve, its
+# error norm, its extrapolations), each of its linearly implicit substeps 0.7 besides its
+# evaluation (a column-7 step then 69, a failed 8-column one 85: as timed, 70 and 85)
+DOPRI5_STEP, LIE_COLUMN, LIE_SUBSTEP = 10.0, 4.0, 0.7
+
+
+def _rate(old: float | None, advanced: float, cost: float) -> float:
+    """Simulated seconds per model evaluation, a running mean over the last few steps."""
+    now = advanced / cost
+    return now if old is None else 0.7 * old + 0.3 * now
 LIE_COLUMNS = 8      # the extrapolation tableau's columns at most (the order reached)
 
 
