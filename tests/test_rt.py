@@ -21,6 +21,13 @@ def test_parse_names_each_setting_and_refuses_unknown_ones():
             rt.parse(bad)
 
 
+def _in_child(code: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in a child Python (FTC_RT unset), so this process keeps its scheduler,
+    GC, memory and PM QoS requests."""
+    return subprocess.run([os.sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, "FTC_RT": ""})
+
+
 def test_apply_reports_what_it_did_in_a_child_process():
     """In a child, so the test process keeps its scheduler, GC and memory."""
     # a thread started before (as rclpy.init starts the middleware's) is pinned too
@@ -29,8 +36,7 @@ def test_apply_reports_what_it_did_in_a_child_process():
             "print('|'.join(rt.apply('gc,cpu:0'))); "
             "print(gc.isenabled(), sorted(os.sched_getaffinity(0)), "
             "sorted(os.sched_getaffinity(th.native_id))); ev.set()")
-    out = subprocess.run([os.sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=60, env={**os.environ, "FTC_RT": ""})
+    out = _in_child(code)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     assert "gc frozen" in lines[0] and "pinned to CPU 0" in lines[0]
@@ -48,8 +54,7 @@ def test_latency_holds_cpu_dma_latency_while_the_process_lives():
             "    finally: os.close(fd)\n"
             "before = limit(); print(rt.apply('latency')[0]); print(limit())\n"
             "print(rt.release_latency(), limit() == before, rt.release_latency())")
-    out = subprocess.run([os.sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=60, env={**os.environ, "FTC_RT": ""})
+    out = _in_child(code)
     if not os.access(rt.CPU_DMA_LATENCY, os.W_OK):
         assert "latency: not applied" in out.stdout, out.stdout + out.stderr
         return

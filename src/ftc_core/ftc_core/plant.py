@@ -217,6 +217,33 @@ class Plant:
         self._choices += 1
         return (lie >= dop) != (self._choices % PROBE_EVERY == 0)
 
+    def _implicit_step(self, f, y: np.ndarray, f0: np.ndarray, D: np.ndarray, rest: float,
+                       span: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """One extrapolated linearly implicit Euler step of at most ``rest``: (y_new,
+        f(y_new), its length), or None where no step length down to 1e-12 of the interval
+        converged (dopri5 then takes the step).  Keeps the step size and the method's rate."""
+        M = self.robot.mass_matrix(y[:self.robot.nv])
+        # (its own step size: where dopri5's was cut to stability it says nothing of the
+        # accuracy this step can have)
+        H = min(self._H or span, rest)
+        cost = 1.0                                  # (the next step's f(y), below)
+        while True:
+            y_new, col, evals = _lie_extrapolated(f, y, f0, H, M, D, self.tolerance)
+            self.evaluations += evals
+            cost += evals + LIE_COLUMN * col + LIE_SUBSTEP * col * (col + 1) / 2
+            if y_new is not None or H < 1e-12 * span:
+                break
+            H *= 0.5                                # no column converged: a shorter step
+        self._H = H
+        self._rate_lie = _rate(self._rate_lie, H if y_new is not None else 0.0, cost)
+        if y_new is None:
+            return None
+        self.evaluations += 1
+        self.stiff_steps += 1
+        # converged early: a longer step next; late: a shorter one
+        self._H = H * (2.0 if col <= 3 else 1.0 if col <= 6 else 0.7)
+        return y_new, f(y_new), H
+
     def _dopri5_to(self, tau_cmd: np.ndarray, t_stop: float) -> None:
         """Integrate to t_stop with the actuators' torque of now held (one smooth piece)."""
         tau, locked = self._prepare(tau_cmd)
@@ -245,36 +272,14 @@ class Plant:
                 if lam * (span - done) > STIFF_RATIO:
                     measured = True
                     if self._prefer_implicit():
-                        M = self.robot.mass_matrix(y[:n])
-                        # (its own step size: where dopri5's was cut to stability it says
-                        # nothing of the accuracy this step can have)
-                        H = min(self._H or span, span - done)
-                        cost = 1                    # (the next step's f(y), below)
-                        while True:
-                            y_new, col, evals = _lie_extrapolated(f, y, k1, H, M, D, tol)
-                            self.evaluations += evals
-                            cost += evals + LIE_COLUMN * col + LIE_SUBSTEP * col * (col + 1) / 2
-                            if y_new is not None or H < 1e-12 * span:
-                                break
-                            H *= 0.5                # no column converged: a shorter step
-                        self._H = H
-                        if y_new is not None:
+                        got = self._implicit_step(f, y, k1, D, span - done, span)
+                        if got is not None:
+                            y, k1, H = got
                             done += H
-                            y = y_new
-                            k1 = f(y)
-                            self.evaluations += 1
-                            self.stiff_steps += 1
-                            # converged early: a longer step next; late: a shorter one
-                            self._H = H * (2.0 if col <= 3 else 1.0 if col <= 6 else 0.7)
-                        self._rate_lie = _rate(self._rate_lie, H if y_new is not None else 0.0,
-                                               cost)
-                        if y_new is not None:
                             continue
             y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
             self.evaluations += 6
-            scale = tol + tol * np.maximum(np.abs(y), np.abs(y_new))
-            x = err_vec / scale
-            err = math.sqrt(x @ x / x.shape[0])    # (IEEE sqrt: np.sqrt's bits)
+            err = _error_norm(err_vec, y, y_new, tol)
             if measured:
                 self._rate_dop = _rate(self._rate_dop, h if err <= 1.0 else 0.0, DOPRI5_STEP)
             if err <= 1.0:
@@ -287,6 +292,12 @@ class Plant:
                 h *= max(0.2, 0.9 * err ** -0.2)
         self.q, self.v = y[:n].copy(), y[n:].copy()
         self.t = t_stop
+
+
+def _error_norm(err: np.ndarray, y: np.ndarray, y_new: np.ndarray, tol: float) -> float:
+    """The RMS of a step's error estimate, each component over tol (1 + its size)."""
+    x = err / (tol + tol * np.maximum(np.abs(y), np.abs(y_new)))
+    return math.sqrt(x @ x / x.shape[0])          # (IEEE sqrt: np.sqrt's bits)
 
 
 STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the implicit step may do
@@ -315,7 +326,7 @@ def _lie_extrapolated(f, y: np.ndarray, f0: np.ndarray, H: float, M: np.ndarray,
     (a W-method: any J keeps the order; this one holds the stiff decay, so the steps need
     not resolve it).  (I - hJ) x = r is then (M + h D) x_v = M r_v, x_q = r_q + h x_v.
     Returns (y_new, the column it converged at, evaluations) once two columns agree to
-    ``tol`` (the norm of dopri5's), or (None, LIE_COLUMNS, evaluations)."""
+    ``tol`` (:func:`_error_norm`, dopri5's), or (None, LIE_COLUMNS, evaluations)."""
     n = M.shape[0]
     T: list[list[np.ndarray]] = []
     evals = 0
@@ -334,10 +345,8 @@ def _lie_extrapolated(f, y: np.ndarray, f0: np.ndarray, H: float, M: np.ndarray,
         for k in range(1, j):
             row.append(row[k - 1] + (row[k - 1] - T[j - 2][k - 1]) / (j / (j - k) - 1))
         T.append(row)
-        if j >= 2:
-            x = (row[-1] - row[-2]) / (tol + tol * np.maximum(np.abs(y), np.abs(row[-1])))
-            if math.sqrt(x @ x / n / 2) <= 1.0:
-                return row[-1], j, evals
+        if j >= 2 and _error_norm(row[-1] - row[-2], y, row[-1], tol) <= 1.0:
+            return row[-1], j, evals
     return None, LIE_COLUMNS, evals
 
 
