@@ -8,7 +8,9 @@
 3. the recorder's cost on the lockstep run (goal <= 5 % slower);
 4. realtime mode at 100 Hz and 1 kHz: late steps and inter-arrival jitter percentiles;
 5. (--only-path) where a lockstep step goes: the sim's part and the answers' round trips,
-   from the log times of a run recorded from inside the sim (sim.record).
+   from the log times of a run recorded from inside the sim (sim.record);
+6. (--only-tick) realtime 100 Hz beside the machine's floor (a bare rclpy timer
+   publishing), the step integrated at the tick against when its command arrives.
 
 Usage: python bench/dds.py [--steps 1000] [--rt-seconds 10]
 """
@@ -44,6 +46,63 @@ try:
 except Exception:  # noqa: BLE001 - terminated by the bench (any shutdown error is fine)
     pass
 """
+
+
+TICKER = r"""
+import sys, time, rclpy
+from ftc_ros import qos
+from ftc_ros.mapping import joint_state_to_msg
+from ftc_ros.runtime import drop_event_handlers, make_executor, spin
+from sensor_msgs.msg import JointState
+rclpy.init()
+n = rclpy.create_node("bench_ticker")
+pub = n.create_publisher(JointState, sys.argv[2], qos.STATE)
+z = [0.0] * 6
+n.create_timer(float(sys.argv[3]), lambda: pub.publish(joint_state_to_msg(time.monotonic(), z, z, z)))
+drop_event_handlers(n)
+ex = make_executor(sys.argv[1]); ex.add_node(n)
+try:
+    spin(ex)
+except Exception:  # noqa: BLE001 - terminated by the bench
+    pass
+"""
+
+
+def rt_floor(env, period: float, seconds: float, kind: str) -> dict:
+    """The realtime floor of this machine: a process whose rclpy timer (executor ``kind``,
+    the nodes' QoS) publishes a JointState every ``period`` and does nothing else, received
+    here as the realtime bench receives the sim's states.  Inter-arrival percentiles [ms]."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from ftc_ros import qos
+    topic = "/bench/tick"
+    proc = subprocess.Popen([sys.executable, "-c", TICKER, kind, topic, str(period)], env=env)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("bench_tick_rx", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)      # (as the realtime bench's monitor)
+    ex.add_node(node)
+    arrivals: list[float] = []
+    node.create_subscription(JointState, topic, lambda _: arrivals.append(time.perf_counter()),
+                             qos.STATE)
+    try:
+        t_end = time.monotonic() + 60
+        while len(arrivals) < 50 and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        arrivals.clear()
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    d = np.diff(arrivals) * 1e3
+    return {"p50": np.percentile(d, 50), "p99": np.percentile(d, 99), "max": d.max(),
+            "late_pc": 100 * float(np.mean(d > 1.5e3 * period))}
 
 
 def ring(env, n_round: int, kind: str = "single", hops: int = 2) -> float:
@@ -216,7 +275,7 @@ def lockstep_with_viz(tmp, steps: int, kind: str) -> float:
     return rate
 
 
-def realtime(tmp, period: float, seconds: float) -> dict:
+def realtime(tmp, period: float, seconds: float, extra: dict | None = None) -> dict:
     from ros_graph import Graph, fresh_domain_id
     dom = fresh_domain_id()
     # recorded from inside the sim: the bag's log times of /joint_states are when the sim's
@@ -224,7 +283,8 @@ def realtime(tmp, period: float, seconds: float) -> dict:
     bag = os.path.join(tmp, f"rt{dom}.mcap")
     g = Graph(tmp, {"sim.mode": "realtime", "control.period": period, "sim.dt": min(0.001, period),
                     "scenario.t_final": seconds + 5, "fault.joint": 0, "sim.record": bag,
-                    "sim.wait_for_supervisor": False},      # (no supervisor in this graph)
+                    "sim.wait_for_supervisor": False,      # (no supervisor in this graph)
+                    **(extra or {})},
               domain_id=dom,
               which=(("ftc_sim_node", "ftc_sim"), ("ftc_controller_node", "ftc_controller")))
     arrivals = []
@@ -254,7 +314,9 @@ def realtime(tmp, period: float, seconds: float) -> dict:
     ds = np.diff(sent) / 1e6
     return {"rate": len(arrivals) / seconds, "p50": np.percentile(d, 50), "p99": np.percentile(d, 99),
             "max": d.max(), "late": sim.get("late_steps"), "stale": sim.get("stale_steps"),
-            "step": sim.get("step"), "sim_p99": np.percentile(ds, 99), "sim_max": ds.max()}
+            "step": sim.get("step"), "sim_p99": np.percentile(ds, 99), "sim_max": ds.max(),
+            "delay_p50": float(sim.get("state_delay_p50_ms", "nan")),
+            "delay_p99": float(sim.get("state_delay_p99_ms", "nan"))}
 
 
 def step_breakdown(path: str, verdicts: bool = True) -> dict[str, float]:
@@ -332,6 +394,10 @@ def main() -> None:
         ap.add_argument(flag, type=int, default=0, metavar="N", help=f"only {text}; N rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
+    ap.add_argument("--only-tick", type=int, default=0, metavar="N",
+                    help="only realtime 100 Hz: the machine's floor (a bare rclpy timer "
+                    "publishing), then the sim with the step integrated at the tick and when "
+                    "its command arrives (sim.early_step); N rounds of --rt-seconds each")
     ap.add_argument("--only-rt", action="store_true",
                     help="only realtime 100 Hz under each FTC_RT setting, side by side")
     args = ap.parse_args()
@@ -365,6 +431,39 @@ def main() -> None:
                   f"p99 {r['p99']:.2f} ms max {r['max']:.1f} ms (as the sim published: p99 "
                   f"{r['sim_p99']:.2f} ms, max {r['sim_max']:.1f} ms)", flush=True)
         os.environ["FTC_RT"] = ""
+        return
+    if args.only_tick:
+        # what a realtime tick does, side by side with the machine's floor: the step
+        # integrated at the tick (the behaviour before sim.early_step) and when its command
+        # arrives
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        variants = {"at the tick": {"sim.early_step": False},
+                    "early": {"sim.early_step": True}}
+        got: dict[str, list[dict]] = {name: [] for name in ("floor", *variants)}
+        names = list(variants)
+        for i in range(args.only_tick):
+            r = rt_floor(ros_env(fresh_domain_id()), 0.01, args.rt_seconds, node_kind)
+            got["floor"].append(r)
+            print(f"{'floor (a bare timer)':18} 100 Hz {args.rt_seconds:.0f} s: gaps > 15 ms "
+                  f"{r['late_pc']:.2f} %, inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms",
+                  flush=True)
+            for name in (names if i % 2 == 0 else names[::-1]):    # each goes first in turn
+                r = realtime(tmp, 0.01, args.rt_seconds, variants[name])
+                r["late_pc"] = 100 * float(r["late"] or 0) / (float(r["step"] or 0) or 1)
+                got[name].append(r)
+                print(f"{name:18} 100 Hz {args.rt_seconds:.0f} s: late steps {r['late_pc']:.2f} %, "
+                      f"inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms (as the sim "
+                      f"published: p99 {r['sim_p99']:.2f} ms, max {r['sim_max']:.1f} ms); the "
+                      f"state out after its time p50 {r['delay_p50']:.2f} p99 {r['delay_p99']:.2f} ms "
+                      "(the sim's own, last 10 s)", flush=True)
+        for name, rs in got.items():
+            med = {key: float(np.median([r.get(key, np.nan) for r in rs]))
+                   for key in ("late_pc", "p99", "sim_p99", "delay_p50", "delay_p99")}
+            over = np.median([r["p99"] - f["p99"] for r, f in zip(rs, got["floor"])])
+            print(f"medians of {args.only_tick}, {name:18}: late steps {med['late_pc']:.2f} %, p99 "
+                  f"{med['p99']:.2f} ms (as published {med['sim_p99']:.2f} ms; {over:+.2f} ms over "
+                  f"the floor of its round); state out after its time p50 {med['delay_p50']:.2f} "
+                  f"p99 {med['delay_p99']:.2f} ms; goal <= 0.1 %, <= 11 ms")
         return
     if args.only_hops:
         # the lockstep protocol against its floor, alternating (the machine drifts)

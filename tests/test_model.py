@@ -212,3 +212,37 @@ def test_integrator_parameters_are_checked():
     assert load(cfg).updated({"sim.integrator": "dopri5", "sim.dt": 0.003})["sim.dt"] == 0.003
     with pytest.raises(ValueError):
         Plant(Robot(), np.zeros(6), integrator="euler")
+
+
+@pytest.mark.parametrize("overrides", [
+    {"sim.integrator": "dopri5"}, {"sim.integrator": "rk4"}, {"sim.integrator": "mujoco"},
+    # the stiff step's chooser and the sensor's noise draws carry over from step to step
+    {"robot.coulomb": [0, 0, 0, 0, 0.5, 0], "sim.noise_position": 1e-4,
+     "sim.noise_velocity": 1e-3}], ids=["dopri5", "rk4", "mujoco", "coulomb+noise"])
+def test_an_arm_ahead_is_the_arm_stepped_and_leaves_it_as_it_was(overrides):
+    """SimulatedArm.ahead (the realtime sim integrates a step when its command arrives):
+    bit for bit what stepping the arm itself gives, reading included, over 200 steps that
+    start and stop the free link; the arm it was taken from does not move."""
+    import os
+    if overrides.get("sim.integrator") == "mujoco":
+        pytest.importorskip("mujoco")
+    from ftc_core import build
+    from ftc_core.params import load
+    p = load(os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+             ).updated({"fault.time": 0.5, **overrides})
+    a, b = build.simulated_arm(p), build.simulated_arm(p)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        tau = rng.normal(0, 5, 6)
+        before = (a.k, a.q.copy(), a.v.copy(), a.measure())
+        b.measure()                  # (each state is read once, as the sim publishes it)
+        ahead, clamped = a.ahead(tau, brakes=False)
+        assert (a.k, a.measure()) == (before[0], before[3])
+        assert np.array_equal(a.q, before[1]) and np.array_equal(a.v, before[2])
+        assert clamped == b.step(tau)
+        m, mb = ahead.measure(), b.measure()
+        assert ahead.k == b.k and np.array_equal(ahead.q, b.q) and np.array_equal(ahead.v, b.v)
+        assert all(np.array_equal(x, y) for x, y in ((m.q, mb.q), (m.v, mb.v), (m.effort, mb.effort)))
+        a = ahead
+    braked, _ = a.ahead(np.zeros(6), brakes=True)
+    assert braked.brakes_engaged and not a.brakes_engaged

@@ -155,6 +155,10 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
     # reported 19.6 missing, 14 late; the rest was still to be caught up)
     assert late + int(sim["behind_steps"]) >= missing - 2, (missing, sim)
     assert sim["mode"] == "realtime" and "stale_steps" in sim
+    # the steps integrated when their command came in (sim.early_step) are taken by the
+    # ticks; how late each tick's state went out is reported
+    assert 0 < int(sim["early_steps"]) <= k, sim
+    assert 0 <= float(sim["state_delay_p50_ms"]) <= float(sim["state_delay_p99_ms"]), sim
 
 
 @pytest.mark.realtime
@@ -255,7 +259,7 @@ def test_lockstep_start_offers_a_state_again_fast_then_warns(monkeypatch):
         monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
         offers, infos = [], []
         orig = node._publish_state
-        monkeypatch.setattr(node, "_publish_state", lambda: (offers.append(node.k), orig()))
+        monkeypatch.setattr(node, "_publish_state", lambda *a: (offers.append(node.k), orig(*a)))
         monkeypatch.setattr(node.get_logger(), "info", lambda m, **kw: infos.append(m))
         node.started, node.start_acked, node.last_progress = True, True, wall[0]
         node.t_wall0 = wall[0]
@@ -278,14 +282,15 @@ def test_lockstep_start_offers_a_state_again_fast_then_warns(monkeypatch):
 
 
 @contextlib.contextmanager
-def _realtime_sim_node(monkeypatch, start_timeout: float):
+def _realtime_sim_node(monkeypatch, start_timeout: float, *params: str):
     """An in-process realtime ftc_sim on a domain of its own, its wall clock the test's
-    (``wall[0]``)."""
+    (``wall[0]``); ``params``: more ``name:=value``."""
     import rclpy
     from ftc_sim import sim_node
     from ros_graph import fresh_domain_id
     rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
-                     "-p", f"sim.start_timeout:={start_timeout}"], domain_id=fresh_domain_id())
+                     "-p", f"sim.start_timeout:={start_timeout}"]
+               + [a for p in params for a in ("-p", p)], domain_id=fresh_domain_id())
     try:
         node = sim_node.SimNode()
         wall = [1000.0]
@@ -331,6 +336,61 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
         assert node.late_steps == 33 and node.stale_steps == 33
 
 
+def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:
+    """A scripted realtime run of an in-process sim: 60 ticks; the controller's answer 4 ms
+    after each state, but none to some states, two to others (the second before the tick),
+    some 2 ms after the state and so stale at the tick (sim.command_timeout 7 ms), none at
+    all for 70 ms, the brake service on and off, a second failure set at run time.
+    Returns what the sim published (topic, message), its early steps and its last step."""
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
+    from std_srvs.srv import SetBool
+    from ftc_ros.mapping import effort_command_to_msg
+    with _realtime_sim_node(monkeypatch, 0.0, f"sim.early_step:={str(early).lower()}",
+                            "sim.noise_position:=1e-4", "sim.noise_velocity:=1e-3",
+                            "fault.time:=0.2", "sim.command_timeout:=0.007") as (node, wall):
+        sent = []        # (the bytes' CDR padding is not set: compared as messages)
+        monkeypatch.setattr(node, "_send", lambda pub, data: sent.append(
+            (pub.topic_name, deserialize_message(data, pub.msg_type))))
+
+        def answer(k: int, again: int = 0) -> None:
+            tau = np.random.default_rng(100 * k + again).normal(0, 3, node.robot.nv)
+            node._on_command(effort_command_to_msg(k * node.h, tau, names=node.names))
+        node._realtime_tick()                                   # the clock starts, state 0 out
+        for k in range(1, 61):
+            wall[0] = 1000.0 + 0.01 * (k - 1) + (0.002 if k % 13 == 0 else 0.004)
+            if k % 7 != 3 and not 30 <= k < 37:
+                answer(k - 1)
+            if k % 11 == 5:
+                wall[0] += 0.001
+                answer(k - 1, again=1)                          # replaces the first
+            if k in (24, 28):                                   # (k = 26: stale, braked)
+                node._on_brakes(SetBool.Request(data=k == 24), SetBool.Response())
+            if k == 40:                       # joint_2 fails too, at 0.43 s
+                assert node.set_parameters([Parameter("fault.second_joint", value=2),
+                                            Parameter("fault.second_time", value=0.43)]
+                                           )[0].successful
+            wall[0] = 1000.0 + 0.01 * k
+            node._realtime_tick()
+        return sent, node.early_steps, node.k
+
+
+def test_realtime_early_step_publishes_what_the_tick_would_have(monkeypatch):
+    """sim.early_step integrates a step when its command arrives and the tick only publishes
+    it (the integration, mapping and serializing after the 10 ms sleep were 0.4-0.7 ms, p99
+    up to 2.7 ms, between the tick and the state): the same bytes go out as when the tick
+    integrates, through replaced answers, a stale command, the brakes, noisy sensors, a fault
+    onset and a fault set at run time; the tick took most steps from the early ones.  (Every published field
+    compared exactly.)"""
+    at_tick, none, k_tick = _realtime_run(monkeypatch, early=False)
+    early, used, k_early = _realtime_run(monkeypatch, early=True)
+    assert none == 0 and k_tick == k_early == 60
+    assert len(at_tick) == len(early) > 3 * 60
+    assert at_tick == early
+    # (no early step where no answer came, where it went stale, after the brake service)
+    assert 40 <= used < 60, used
+
+
 def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
     """Realtime: the clock does not start while nothing has answered state 0 (CI: a clock
     started at once ran a whole 3 s run on the brakes while discovery was still matching the
@@ -339,7 +399,7 @@ def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
     with _realtime_sim_node(monkeypatch, 0.5) as (node, wall):
         offers = []
         orig = node._publish_state
-        monkeypatch.setattr(node, "_publish_state", lambda: (offers.append(node.k), orig()))
+        monkeypatch.setattr(node, "_publish_state", lambda *a: (offers.append(node.k), orig(*a)))
         warnings = []
         monkeypatch.setattr(node.get_logger(), "warning", lambda m, **kw: warnings.append(m))
         for i in range(45):                                   # 0.45 s: nobody answers

@@ -8,6 +8,7 @@ t = k * period; ``step(tau)`` holds tau for one period (zero-order hold).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -144,3 +145,15 @@ class SimulatedArm:
         self.plant.step(tau, self.period)
         self.k += 1
         return clamped
+
+    def ahead(self, tau: np.ndarray, brakes: bool) -> tuple["SimulatedArm", list[int]]:
+        """A copy of this arm one period on under tau with the brakes as given, its next
+        reading taken: bit for bit what ``brakes_engaged = brakes; step(tau); measure()``
+        makes of this arm, which is left as it was.  A realtime plant integrates a step when
+        its command arrives and publishes it at the tick; if the command is replaced before
+        the tick the copy is dropped (the robot, the model, is shared)."""
+        arm = copy.deepcopy(self)
+        arm.brakes_engaged = brakes
+        clamped = arm.step(tau)
+        arm.measure()
+        return arm, clamped

@@ -97,6 +97,11 @@ class MujocoEngine:
         self._timestep = float(self.model.opt.timestep)
         mujoco.mj_setConst(self.model, self.data)   # the derived constants of the new masses
 
+    def __deepcopy__(self, memo) -> "MujocoEngine":
+        # nothing carries over between calls (the data is set from q, v and tau in each):
+        # a copy of the plant shares the engine, as it shares the Robot
+        return self
+
     def accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics (what pin.aba gives, friction included)."""
         d = self.data

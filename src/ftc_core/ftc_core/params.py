@@ -166,6 +166,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "(and, with sim.wait_for_supervisor, the supervisor has judged it), or this "
               "long after the first offer of state 0 regardless (0: at once, a plant that "
               "waits for no one) [s]", _nonneg),
+    ParamSpec("sim.early_step", "bool", True,
+              "realtime: integrate a step when its command arrives and publish the state at "
+              "the tick (a command that replaces it before the tick is integrated again); "
+              "false: integrate at the tick, which puts the integration's time and its "
+              "spread between the tick and the state"),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
     ParamSpec("sim.record", "string", "",

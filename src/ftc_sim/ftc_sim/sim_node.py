@@ -14,6 +14,8 @@ sim.wait_for_supervisor, the supervisor has judged it) or sim.start_timeout has 
 then a wall timer at control.period; the last command is held; a command
 older than sim.command_timeout is lost and the brakes engage (the arm is held where it is,
 the industrial answer to a lost controller) until commands resume; late steps are counted.
+With sim.early_step the step is integrated when its command arrives and the tick only
+publishes it.
 A missing controller (no publisher of /ftc/effort_command) is said so on /diagnostics in
 both modes.  /ftc_sim/brakes (std_srvs/SetBool) engages the brakes until released: the
 controller's safe stop after a second failure.
@@ -29,6 +31,8 @@ subscribes itself.
 
 from __future__ import annotations
 
+from collections import deque
+import dataclasses
 from functools import partial
 import time
 
@@ -41,6 +45,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import SetBool
 
 from ftc_core import build
+from ftc_core.arm import SimulatedArm
 from ftc_core.params import RUNTIME_CHANGEABLE
 from ftc_ros import qos
 from ftc_ros.diagnostics import qos_problems
@@ -137,6 +142,12 @@ class SimNode(FtcNode):
         self.clamped = 0
         self.brake_hold = False
         self.last_cmd_k = -1
+        # realtime, sim.early_step: the next step integrated when its command came in
+        self.early: EarlyStep | None = None
+        self.early_steps = 0        # ... and taken by the tick
+        # realtime: how long after its time on the clock each tick's state was out [s]
+        self.state_delays: deque[float] = deque(maxlen=STATE_DELAY_WINDOW)
+        self.t_state_out = 0.0
         self.last_progress = time.monotonic()
         self.start_reoffers = 0
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE, qos.STATE)
@@ -163,7 +174,7 @@ class SimNode(FtcNode):
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         else:
-            self.create_timer(self.h, self._realtime_tick)
+            self.tick_timer = self.create_timer(self.h, self._realtime_tick)
         self.get_logger().info(
             f"ftc_sim: {p['sim.mode']}, {self.n_final} steps of {self.h * 1e3:.0f} ms, fault "
             f"{self.arm.faults[0].mode} on {self.arm.robot.joint_names[p['fault.joint'] - 1]} at {p['fault.time']} s"
@@ -177,6 +188,7 @@ class SimNode(FtcNode):
         return self.arm.k
 
     def _on_params(self, new) -> None:
+        self.early = None            # (integrated with the faults before)
         self.arm.faults = build.plant_faults(new)
         self.get_logger().info(f"faults set at run time: {self.arm.faults}")
 
@@ -197,30 +209,36 @@ class SimNode(FtcNode):
                 f"controller missing: {n} {qos.TOPIC_COMMAND} publisher(s) matched, none answers")
 
     # -------------------------------------------------------------- helpers
-    def _publish_state(self) -> None:
-        m = self.arm.measure()        # a re-offer publishes the same reading again
+    def _state_out(self, arm: SimulatedArm, braked: bool, command_step: int | None) -> list:
+        """The state messages of ``arm``'s reading, serialized, in the order they go out:
+        (publisher, bytes)."""
+        m = arm.measure()        # a re-offer publishes the same reading again
+        out = []
         # the ground truth before the state: an observer that stops at the last state (a
         # report judged on the true state at t_f) has the truth of it too
         if self.pub_truth is not None:
-            self._send(self.pub_truth, joint_state_to_msg(m.t, self.arm.q, self.arm.v,
-                                                          m.effort, names=self.names))
-        self._send(self.pub_state, joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
-                                                      braked=self.braked_step,
-                                                      command_step=self.applied_step))
+            out.append((self.pub_truth, serialize_message(joint_state_to_msg(
+                m.t, arm.q, arm.v, m.effort, names=self.names))))
+        out.append((self.pub_state, serialize_message(joint_state_to_msg(
+            m.t, m.q, m.v, m.effort, names=self.names, braked=braked,
+            command_step=command_step))))
+        return out
+
+    def _publish_state(self, out: list | None = None) -> None:
+        """Publish the state (``out``: its messages made beforehand, by an early step)."""
+        for pub, data in out or self._state_out(self.arm, self.braked_step, self.applied_step):
+            self._send(pub, data)
         # /clock after it: the controller and the supervisor wait for the state (lockstep's
         # critical path), /clock is ROS time for the nodes and observers
-        self._send(self.pub_clock, Clock(clock=time_to_msg(m.t)))
+        self._send(self.pub_clock, serialize_message(Clock(clock=time_to_msg(self.arm.t))))
         if self.rec is not None:
             self.rec.flush()        # while the controller and the supervisor answer
 
-    def _send(self, pub, msg) -> None:
-        """Publish; with sim.record serialized once, the same bytes to DDS and the bag."""
-        if self.rec is None:
-            pub.publish(msg)
-            return
-        data = serialize_message(msg)
+    def _send(self, pub, data: bytes) -> None:
+        """Publish serialized bytes; with sim.record the same bytes to the bag."""
         pub.publish(data)
-        self.rec.tap(pub.topic_name, data)
+        if self.rec is not None:
+            self.rec.tap(pub.topic_name, data)
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
@@ -230,19 +248,26 @@ class SimNode(FtcNode):
         self.diag.publish(self.diag.OK if level is None else level, message,
                           {"mode": self.p["sim.mode"], "step": self.k, "t": self.k * self.h,
                            "finished": self.finished, "late_steps": self.late_steps,
-                           "stale_steps": self.stale_steps, "clamped_commands": self.clamped,
+                           "stale_steps": self.stale_steps, "early_steps": self.early_steps,
+                           "clamped_commands": self.clamped,
                            "brakes": self.arm.brakes_engaged,
                            "achieved_hz": self._achieved_hz(),
                            "steady_hz": self._achieved_hz(steady=True),
-                           "behind_steps": self._behind_steps()},
+                           "behind_steps": self._behind_steps(),
+                           **self._state_delay()},
                           stamp=time_to_msg(self.k * self.h))
 
-    def _advance(self, tau: np.ndarray, command_step: int | None) -> None:
+    def _advance(self, tau: np.ndarray, command_step: int | None,
+                 early: "EarlyStep | None" = None) -> None:
         """One step holding tau, the command that answered state ``command_step`` (None:
-        no command); the next state says which (and whether the brakes were on)."""
+        no command); the next state says which (and whether the brakes were on).  ``early``:
+        this step already integrated (the same tau and brakes), its arm taken as it is."""
         self.braked_step = self.arm.brakes_engaged     # the step to the next state is braked
         self.applied_step = command_step
-        clamped = self.arm.step(tau)
+        if early is None:
+            clamped = self.arm.step(tau)
+        else:
+            self.arm, clamped = early.arm, early.clamped
         if clamped:
             self.clamped += 1
             self.diag.warn("clamped", f"effort beyond the actuator limits on "
@@ -253,7 +278,8 @@ class SimNode(FtcNode):
         if self.k >= self.n_final:
             self.finished = True
             self.t_wall_end = time.monotonic()
-        self._publish_state()
+        self._publish_state(None if early is None else early.out)
+        self.t_state_out = time.monotonic()
         if self.finished:
             self._report(f"finished at t = {self.k * self.h:.3f} s")
             self.get_logger().info(f"run finished at t = {self.k * self.h:.3f} s")
@@ -278,6 +304,22 @@ class SimNode(FtcNode):
             return
         self.last_cmd_k = k
         self.last_cmd, self.last_cmd_wall = tau, time.monotonic()
+        self._step_early()
+
+    def _step_early(self) -> None:
+        """sim.early_step: integrate the next step under the command just in, so that the
+        tick only publishes it.  The tick takes it if it holds the same command with the
+        same brakes (no newer command, none timed out, no stray publisher)."""
+        self.early = None
+        if (not self.p["sim.early_step"] or not self.started or self.finished
+                or self.guard.intruded(qos.TOPIC_COMMAND)):
+            return
+        tau, brakes, command_step = self.last_cmd, self.brake_hold, self.last_cmd_k
+        arm, clamped = self.arm.ahead(tau, brakes)
+        # the state's messages made now too: mapping and serializing them after the 10 ms
+        # sleep took 0.3 ms (p99 2 ms; 50 us in a loop), between the tick and the state
+        self.early = EarlyStep(self.k, tau, brakes, arm, clamped,
+                               self._state_out(arm, brakes, command_step))
 
     def _on_verdict(self, msg: Header) -> None:
         got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
@@ -391,6 +433,14 @@ class SimNode(FtcNode):
                                 (f"every {qos.TOPIC_STATE} reader to acknowledge step 0",
                                  self.start_acked)) if not ok]
 
+    def _state_delay(self) -> dict[str, float]:
+        """Realtime: the median and p99 of how long after its tick's time on the timer each
+        tick's state was out (the wake-up, the step's work, the publish), last 1000 ticks."""
+        if not self.state_delays:
+            return {}
+        p50, p99 = np.percentile(self.state_delays, (50, 99)) * 1e3
+        return {"state_delay_p50_ms": round(float(p50), 3), "state_delay_p99_ms": round(float(p99), 3)}
+
     def _behind_steps(self) -> int:
         """Realtime: the steps the wall clock has made due that are not run yet (a report
         in the middle of a stall: they are run, and counted late, by the next ticks), so
@@ -462,6 +512,9 @@ class SimNode(FtcNode):
 
     def _realtime_tick(self) -> None:
         now = time.monotonic()
+        # this tick's time on the timer: the callback runs later by the wake-up
+        until = self.tick_timer.time_until_next_call()
+        t_tick = now if until is None else now + until * 1e-9 - self.h
         if not self.started:
             self._realtime_start(now)
             return
@@ -493,18 +546,46 @@ class SimNode(FtcNode):
         # at most MAX_CATCHUP steps a tick: a plant that integrates slower than real time (a
         # flailing arm under dopri5) made one tick catch up for seconds, and the node missed
         # SIGINT (killed after 10 s); what is not run now is run late by the next ticks
-        for _ in range(MAX_CATCHUP):
+        for i in range(MAX_CATCHUP):
             if self.k >= n_due or self.finished:
                 break
             if late:
                 self.late_steps += 1
             if not fresh:
                 self.stale_steps += 1
-            self._advance(tau, self.last_cmd_k if fresh else None)
+            early, self.early = self.early, None
+            command_step = self.last_cmd_k if fresh else None
+            if early is not None and early.fits(self.k, tau, self.arm.brakes_engaged):
+                self.early_steps += 1
+            else:
+                early = None
+            self._advance(tau, command_step, early)
+            if i == 0:
+                self.state_delays.append(self.t_state_out - t_tick)
         if stale_why is not None:
             # after the catch-up: a report of achieved_hz must carry the late steps behind it
             self._report(f"stale command ({stale_why}): brakes engaged", self.diag.WARN)
 
+
+@dataclasses.dataclass(frozen=True)
+class EarlyStep:
+    """A realtime step integrated when its command came in (sim.early_step)."""
+
+    k: int                  # the step it starts from
+    tau: np.ndarray         # the command held (the object: a newer command is another)
+    brakes: bool
+    arm: SimulatedArm       # the arm one step on, its reading taken
+    clamped: list[int]
+    out: list               # the next state's messages: (publisher, bytes)
+
+    def fits(self, k: int, tau: np.ndarray, brakes: bool) -> bool:
+        """Whether the tick's step from k is this one (the same command object: it answered
+        the same state)."""
+        return k == self.k and tau is self.tau and brakes == self.brakes
+
+
+# ticks the reported state delay is taken over (10 s at 10 ms)
+STATE_DELAY_WINDOW = 1000
 
 # steps one realtime tick runs at most (0.1 s of sim time at 10 ms)
 MAX_CATCHUP = 10
