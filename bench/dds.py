@@ -58,7 +58,22 @@ rclpy.init()
 n = rclpy.create_node("bench_ticker")
 pub = n.create_publisher(JointState, sys.argv[2], qos.STATE)
 z = [0.0] * 6
-n.create_timer(float(sys.argv[3]), lambda: pub.publish(joint_state_to_msg(time.monotonic(), z, z, z)))
+h = float(sys.argv[3])
+delays = []
+
+
+def tick():
+    # as the sim's state_delay: from this tick's time on the timer to the message out
+    now = time.monotonic()
+    t_tick = now + timer.time_until_next_call() * 1e-9 - h
+    pub.publish(joint_state_to_msg(now, z, z, z))
+    delays.append(time.monotonic() - t_tick)
+    if len(delays) % 100 == 0:
+        with open(sys.argv[4], "w") as fh:
+            fh.write(" ".join(f"{d:.6f}" for d in delays[-1000:]))
+
+
+timer = n.create_timer(h, tick)
 drop_event_handlers(n)
 ex = make_executor(sys.argv[1]); ex.add_node(n)
 try:
@@ -68,16 +83,20 @@ except Exception:  # noqa: BLE001 - terminated by the bench
 """
 
 
-def rt_floor(env, period: float, seconds: float, kind: str) -> dict:
+def rt_floor(tmp, env, period: float, seconds: float, kind: str) -> dict:
     """The realtime floor of this machine: a process whose rclpy timer (executor ``kind``,
     the nodes' QoS) publishes a JointState every ``period`` and does nothing else, received
-    here as the realtime bench receives the sim's states.  Inter-arrival percentiles [ms]."""
+    here as the realtime bench receives the sim's states.  Inter-arrival percentiles [ms],
+    and the ticker's delay from its tick's time on the timer to the message out (as the
+    sim's state_delay)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
     from ftc_ros import qos
     topic = "/bench/tick"
-    proc = subprocess.Popen([sys.executable, "-c", TICKER, kind, topic, str(period)], env=env)
+    delays_file = os.path.join(tmp, f"tick_delays_{env['ROS_DOMAIN_ID']}.txt")
+    proc = subprocess.Popen([sys.executable, "-c", TICKER, kind, topic, str(period), delays_file],
+                            env=env)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("bench_tick_rx", context=ctx)
@@ -101,8 +120,10 @@ def rt_floor(env, period: float, seconds: float, kind: str) -> dict:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     d = np.diff(arrivals) * 1e3
+    delays = np.loadtxt(delays_file) * 1e3       # the ticker's last 10 s
     return {"p50": np.percentile(d, 50), "p99": np.percentile(d, 99), "max": d.max(),
-            "late_pc": 100 * float(np.mean(d > 1.5e3 * period))}
+            "late_pc": 100 * float(np.mean(d > 1.5e3 * period)),
+            "delay_p50": np.percentile(delays, 50), "delay_p99": np.percentile(delays, 99)}
 
 
 def ring(env, n_round: int, kind: str = "single", hops: int = 2) -> float:
@@ -442,11 +463,12 @@ def main() -> None:
         got: dict[str, list[dict]] = {name: [] for name in ("floor", *variants)}
         names = list(variants)
         for i in range(args.only_tick):
-            r = rt_floor(ros_env(fresh_domain_id()), 0.01, args.rt_seconds, node_kind)
+            r = rt_floor(tmp, ros_env(fresh_domain_id()), 0.01, args.rt_seconds, node_kind)
             got["floor"].append(r)
             print(f"{'floor (a bare timer)':18} 100 Hz {args.rt_seconds:.0f} s: gaps > 15 ms "
-                  f"{r['late_pc']:.2f} %, inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms",
-                  flush=True)
+                  f"{r['late_pc']:.2f} %, inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms; "
+                  f"the message out after its tick's time p50 {r['delay_p50']:.2f} p99 "
+                  f"{r['delay_p99']:.2f} ms", flush=True)
             for name in (names if i % 2 == 0 else names[::-1]):    # each goes first in turn
                 r = realtime(tmp, 0.01, args.rt_seconds, variants[name])
                 r["late_pc"] = 100 * float(r["late"] or 0) / (float(r["step"] or 0) or 1)
