@@ -145,7 +145,7 @@ class SimNode(FtcNode):
         # realtime, sim.early_step: the next step integrated when its command came in
         self.early: EarlyStep | None = None
         self.early_steps = 0        # ... and taken by the tick
-        # realtime: how long after its time on the clock each tick's state was out [s]
+        # realtime: how long after its tick's time on the timer each tick's state was out [s]
         self.state_delays: deque[float] = deque(maxlen=STATE_DELAY_WINDOW)
         self.t_state_out = 0.0
         self.last_progress = time.monotonic()
