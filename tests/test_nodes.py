@@ -350,8 +350,8 @@ def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:
                             "sim.noise_position:=1e-4", "sim.noise_velocity:=1e-3",
                             "fault.time:=0.2", "sim.command_timeout:=0.007") as (node, wall):
         sent = []        # (the bytes' CDR padding is not set: compared as messages)
-        monkeypatch.setattr(node, "_send", lambda pub, data: sent.append(
-            (pub.topic_name, deserialize_message(data, pub.msg_type))))
+        monkeypatch.setattr(node, "_send", lambda pub, msg: sent.append((pub.topic_name, (
+            deserialize_message(msg, pub.msg_type) if isinstance(msg, bytes) else msg))))
 
         def answer(k: int, again: int = 0) -> None:
             tau = np.random.default_rng(100 * k + again).normal(0, 3, node.robot.nv)

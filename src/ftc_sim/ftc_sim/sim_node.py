@@ -209,20 +209,20 @@ class SimNode(FtcNode):
                 f"controller missing: {n} {qos.TOPIC_COMMAND} publisher(s) matched, none answers")
 
     # -------------------------------------------------------------- helpers
-    def _state_out(self, arm: SimulatedArm, braked: bool, command_step: int | None) -> list:
-        """The state messages of ``arm``'s reading, serialized, in the order they go out:
-        (publisher, bytes)."""
+    def _state_out(self, arm: SimulatedArm, braked: bool, command_step: int | None,
+                   serialized: bool = False) -> list:
+        """The state messages of ``arm``'s reading in the order they go out: (publisher,
+        message, or its bytes if ``serialized``)."""
         m = arm.measure()        # a re-offer publishes the same reading again
         out = []
         # the ground truth before the state: an observer that stops at the last state (a
         # report judged on the true state at t_f) has the truth of it too
         if self.pub_truth is not None:
-            out.append((self.pub_truth, serialize_message(joint_state_to_msg(
-                m.t, arm.q, arm.v, m.effort, names=self.names))))
-        out.append((self.pub_state, serialize_message(joint_state_to_msg(
-            m.t, m.q, m.v, m.effort, names=self.names, braked=braked,
-            command_step=command_step))))
-        return out
+            out.append((self.pub_truth, joint_state_to_msg(m.t, arm.q, arm.v, m.effort,
+                                                           names=self.names)))
+        out.append((self.pub_state, joint_state_to_msg(m.t, m.q, m.v, m.effort, names=self.names,
+                                                       braked=braked, command_step=command_step)))
+        return [(pub, serialize_message(msg)) for pub, msg in out] if serialized else out
 
     def _publish_state(self, out: list | None = None) -> None:
         """Publish the state (``out``: its messages made beforehand, by an early step)."""
@@ -230,15 +230,19 @@ class SimNode(FtcNode):
             self._send(pub, data)
         # /clock after it: the controller and the supervisor wait for the state (lockstep's
         # critical path), /clock is ROS time for the nodes and observers
-        self._send(self.pub_clock, serialize_message(Clock(clock=time_to_msg(self.arm.t))))
+        self._send(self.pub_clock, Clock(clock=time_to_msg(self.arm.t)))
         if self.rec is not None:
             self.rec.flush()        # while the controller and the supervisor answer
 
-    def _send(self, pub, data: bytes) -> None:
-        """Publish serialized bytes; with sim.record the same bytes to the bag."""
+    def _send(self, pub, msg) -> None:
+        """Publish a message or its bytes; with sim.record serialized once, the same bytes
+        to DDS and the bag (a message published as such costs ~3 us less)."""
+        if self.rec is None:
+            pub.publish(msg)
+            return
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
         pub.publish(data)
-        if self.rec is not None:
-            self.rec.tap(pub.topic_name, data)
+        self.rec.tap(pub.topic_name, data)
 
     def heartbeat(self) -> None:
         self._report(*self.last_report)
@@ -319,7 +323,7 @@ class SimNode(FtcNode):
         # the state's messages made now too: mapping and serializing them after the 10 ms
         # sleep took 0.3 ms (p99 2 ms; 50 us in a loop), between the tick and the state
         self.early = EarlyStep(self.k, tau, brakes, arm, clamped,
-                               self._state_out(arm, brakes, command_step))
+                               self._state_out(arm, brakes, command_step, serialized=True))
 
     def _on_verdict(self, msg: Header) -> None:
         got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
