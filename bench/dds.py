@@ -455,8 +455,7 @@ def main() -> None:
         return
     if args.only_tick:
         # what a realtime tick does, side by side with the machine's floor: the step
-        # integrated at the tick (the behaviour before sim.early_step) and when its command
-        # arrives
+        # integrated at the tick (the default) and when its command arrives (sim.early_step)
         os.environ["FTC_QOS_EVENTS"] = "0"
         variants = {"at the tick": {"sim.early_step": False},
                     "early": {"sim.early_step": True}}

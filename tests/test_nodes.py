@@ -135,7 +135,8 @@ def test_replan_reports_unreachable_target(tmp_path):
 
 @pytest.mark.realtime
 def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.joint": 0})
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.joint": 0,
+                         "sim.early_step": True})
     try:
         assert g.mon.spin_until(lambda: g.mon.last_time() >= 2.0, 30.0), g.logs()
         assert g.mon.spin_until(lambda: float(g.mon.diag.get("ftc_sim", {}).get(

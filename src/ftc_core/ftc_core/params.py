@@ -166,11 +166,12 @@ SPECS: tuple[ParamSpec, ...] = (
               "(and, with sim.wait_for_supervisor, the supervisor has judged it), or this "
               "long after the first offer of state 0 regardless (0: at once, a plant that "
               "waits for no one) [s]", _nonneg),
-    ParamSpec("sim.early_step", "bool", True,
+    ParamSpec("sim.early_step", "bool", False,
               "realtime: integrate a step when its command arrives and publish the state at "
-              "the tick (a command that replaces it before the tick is integrated again); "
-              "false: integrate at the tick, which puts the integration's time and its "
-              "spread between the tick and the state"),
+              "the tick (a command that replaces it before the tick is integrated again): "
+              "the state goes out ~0.35 ms sooner at the median; false: integrate at the "
+              "tick (off by default: no gain measured in the p99 or the late steps, and two "
+              "60 s runs of three had more late steps with it)"),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
     ParamSpec("sim.record", "string", "",
