@@ -3,7 +3,7 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-PKGS := src/ftc_core src/ftc_ros src/ftc_sim src/ftc_controller src/ftc_supervisor
+PKGS := src/ftc_core src/ftc_ros src/ftc_sim src/ftc_controller src/ftc_supervisor src/ftc_compose
 TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
 	pin numpy mcap mcap-ros2-support matplotlib pyyaml pytest dask distributed tqdm \
 	example-robot-data foxglove-sdk websockets protobuf mujoco-core \

@@ -10,7 +10,9 @@
 5. (--only-path) where a lockstep step goes: the sim's part and the answers' round trips,
    from the log times of a run recorded from inside the sim (sim.record);
 6. (--only-tick) realtime 100 Hz beside the machine's floor (a bare rclpy timer
-   publishing), the step integrated at the tick against when its command arrives.
+   publishing), the step integrated at the tick against when its command arrives;
+7. (--only-compose) the lockstep rate of the three processes against the nodes composed
+   into fewer (ftc_compose).
 
 Usage: python bench/dds.py [--steps 1000] [--rt-seconds 10]
 """
@@ -411,7 +413,10 @@ def main() -> None:
             ("--only-latency", "the lockstep rate and the ring with and without "
              "/dev/cpu_dma_latency held at 0 (FTC_RT=latency), alternating"),
             ("--only-placement", "the lockstep rate with the sim and the supervisor on CPU 0 "
-             "and the controller on CPU 1 against no pinning, after a ring")):
+             "and the controller on CPU 1 against no pinning, after a ring"),
+            ("--only-compose", "the lockstep rate of the three node processes against the "
+             "nodes composed (ftc_compose: sim + supervisor beside a controller process, and "
+             "all three in one), after a ring, the order rotating")):
         ap.add_argument(flag, type=int, default=0, metavar="N", help=f"only {text}; N rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
@@ -538,6 +543,33 @@ def main() -> None:
         gain = [b[1] / a[1] for a, b in zip(got["default"], got["latency"])]
         print(f"lockstep with latency held vs default, per round: "
               + ", ".join(f"{x:.2f}x" for x in gain) + f" (median {np.median(gain):.2f}x)")
+        return
+    if args.only_compose:
+        # rclpy has no component container: ftc_compose spins the nodes on one executor
+        os.environ["FTC_QOS_EVENTS"] = "0"
+        from ftc_ros.procs import executable
+        comp = executable("ftc_compose")
+        layouts = {"three processes": None,
+                   "sim+supervisor | controller": ((comp, "ftc_sim", "sim", "supervisor"),
+                                                   ("ftc_controller_node", "ftc_controller")),
+                   "one process": ((comp, "ftc_sim"),)}
+        names = list(layouts)
+        rows = []
+        for i in range(args.only_compose):
+            r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
+            got, cpu = {}, {}
+            for name in names[i % 3:] + names[:i % 3]:
+                got[name] = lockstep(tmp, args.steps, "", node_kind, which=layouts[name])
+                cpu[name] = sum(NODE_CPU[-1].values())
+            rows.append((r3, got))
+            print(f"[{node_kind}] ring {r3:5.0f} cycles/s; " + "; ".join(
+                f"{n} {got[n]:4.0f} steps/s ({got[n] / r3:.2f} of the ring, CPU "
+                f"{cpu[n]:.2f} ms a step)" for n in names), flush=True)
+        print(f"medians of {args.only_compose} (goal >= 0.70 of the ring): " + "; ".join(
+            f"{n} {np.median([g[n] / r for r, g in rows]):.2f} of the ring, "
+            f"{np.median([g[n] / g[names[0]] for _, g in rows]):.2f}x three processes "
+            f"({min(g[n] / g[names[0]] for _, g in rows):.2f}-"
+            f"{max(g[n] / g[names[0]] for _, g in rows):.2f})" for n in names))
         return
     if args.only_placement:
         # the critical path is the sim's step and the controller's answer in series; the

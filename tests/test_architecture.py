@@ -6,7 +6,7 @@ import ast
 import pathlib
 
 SRC = pathlib.Path(__file__).resolve().parent.parent / "src"
-PACKAGES = ("ftc_core", "ftc_ros", "ftc_sim", "ftc_controller", "ftc_supervisor")
+PACKAGES = ("ftc_core", "ftc_ros", "ftc_sim", "ftc_controller", "ftc_supervisor", "ftc_compose")
 
 
 def _modules() -> dict[str, pathlib.Path]:
@@ -86,3 +86,10 @@ def test_core_is_ros_free_and_nodes_do_not_import_the_offline_runner():
             assert "import rclpy" not in text and "from rclpy" not in text, m
         if m.split(".")[0] in ("ftc_sim", "ftc_controller", "ftc_supervisor"):
             assert "ftc_core.scenario" not in deps, (m, deps)
+
+
+def test_no_node_knows_it_may_be_composed():
+    """ftc_compose builds the nodes; nothing else imports it (a node runs the same alone)."""
+    for m, deps in _graph().items():
+        if not m.startswith("ftc_compose"):
+            assert not any(d.startswith("ftc_compose") for d in deps), (m, deps)

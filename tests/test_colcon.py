@@ -20,7 +20,8 @@ def test_colcon_build_installs_ament_layout(tmp_path):
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     inst = tmp_path / "install"
-    for pkg in ("ftc_core", "ftc_ros", "ftc_sim", "ftc_controller", "ftc_supervisor"):
+    for pkg in ("ftc_core", "ftc_ros", "ftc_sim", "ftc_controller", "ftc_supervisor",
+                "ftc_compose"):
         assert (inst / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg).exists()
         assert (inst / pkg / "share" / pkg / "package.xml").exists()
     exe = inst / "ftc_core" / "lib" / "ftc_core" / "ftc_scenario"
@@ -32,7 +33,8 @@ def test_colcon_build_installs_ament_layout(tmp_path):
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=60, env=env)
     assert out.returncode == 0 and "--params-file" in out.stdout
     for pkg, exe_name in (("ftc_sim", "ftc_sim_node"), ("ftc_controller", "ftc_controller_node"),
-                          ("ftc_supervisor", "ftc_supervisor_node")):
+                          ("ftc_supervisor", "ftc_supervisor_node"),
+                          ("ftc_compose", "ftc_compose")):
         assert (inst / pkg / "lib" / pkg / exe_name).exists()
     # run one installed node: a bad parameter is a clear error, exit 2, no traceback
     node = inst / "ftc_sim" / "lib" / "ftc_sim" / "ftc_sim_node"

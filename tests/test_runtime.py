@@ -127,6 +127,39 @@ def test_a_teardown_that_hangs_ends_the_process_itself(tmp_path):
     assert took < 9.0, (took, out)
 
 
+def test_nodes_composed_are_built_in_order_and_a_bad_one_ends_them_all(tmp_path):
+    """run() given several factories (ftc_compose): one executor spins them all; when one
+    cannot be built (a bad configuration) the ones built before it are closed and
+    destroyed, and the process exits 2 with the one clear line."""
+    import subprocess
+    import sys
+    from ftc_ros.procs import ros_env
+    from ros_graph import fresh_domain_id
+    code = (
+        "import sys\n"
+        "from rclpy.node import Node\n"
+        "from ftc_ros.runtime import run\n"
+        "class A(Node):\n"
+        "    def __init__(self):\n"
+        "        super().__init__('a')\n"
+        "        print('built a', flush=True)\n"
+        "    def close(self):\n"
+        "        print('closed a', flush=True)\n"
+        "    def destroy_node(self):\n"
+        "        print('destroyed a', flush=True)\n"
+        "        super().destroy_node()\n"
+        "def bad():\n"
+        "    raise ValueError('b: no such arm')\n"
+        "def never():\n"
+        "    print('built c', flush=True)\n"
+        "sys.exit(run([A, bad, never], ['composed']))\n")
+    res = subprocess.run([sys.executable, "-c", code], env=ros_env(fresh_domain_id()),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stdout.split() == ["built", "a", "closed", "a", "destroyed", "a"], res.stdout
+    assert "composed: error: b: no such arm" in res.stderr and "Traceback" not in res.stderr
+
+
 @pytest.mark.parametrize("cancel", [False, True])
 def test_the_exit_timer_needs_no_gil_and_can_be_cancelled(cancel):
     """ExitTimer ends a process stuck in C code that holds the GIL, with the code given;

@@ -6,7 +6,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -86,7 +86,11 @@ def drop_event_handlers(node, entities=None) -> int:
     return n
 
 
-def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = None) -> int:
+def run(make_node: Callable[[], "rclpy.node.Node"] | Sequence[Callable[[], "rclpy.node.Node"]],
+        argv: list[str] | None = None) -> int:
+    """Run one node (``make_node``: a factory) or several composed into this process (a
+    sequence of factories, built in order, spun by one executor: ``ftc_compose``)."""
+    makers = list(make_node) if isinstance(make_node, (list, tuple)) else [make_node]
     dds_defaults(os.environ)      # read by the middleware when rclpy.init creates it
     argv = sys.argv if argv is None else argv
     stop = stop_on_signals()
@@ -99,11 +103,13 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
         print(f"{os.path.basename(argv[0])}: error: {exc}", file=sys.stderr)
         rclpy.shutdown()
         return 2
-    node = None
+    nodes: list = []          # every node built so far, with the ones each hosts
     code = 0
     try:
         try:
-            node = make_node()
+            for make in makers:
+                node = make()
+                nodes += [node, *companions(node)]
         except (ParameterError, PlanningError, ValueError) as exc:
             # a bad configuration: one clear line (a ValueError later, while spinning, is
             # a bug and keeps its traceback)
@@ -111,12 +117,12 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
             code = 2
         else:
             if not stop.is_set():
-                for n in (node, *companions(node)):
+                for n in nodes:
                     drop_event_handlers(n)
                     executor.add_node(n)
                 from . import rt
                 for line in rt.apply():        # FTC_RT: off unless asked for
-                    node.get_logger().info(f"realtime: {line}")
+                    nodes[0].get_logger().info(f"realtime: {line}")
                 spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -124,15 +130,15 @@ def run(make_node: Callable[[], "rclpy.node.Node"], argv: list[str] | None = Non
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
-            for n in (node, *companions(node)):
+        if nodes:
+            for n in nodes:
                 close = getattr(n, "close", None)
                 try:
                     if close:
                         close()      # the node's own work (a bag's summary): no time limit
                 except Exception:  # noqa: BLE001 - shutting down, nothing left to protect
                     pass
-            _rclpy_teardown(executor, [node, *companions(node)], code)
+            _rclpy_teardown(executor, nodes, code)
         if rclpy.ok():
             rclpy.shutdown()
     return code
@@ -160,7 +166,10 @@ def _rclpy_teardown(executor, nodes: list, code: int) -> None:
         # the executor first: an EventsExecutor destroyed after its node aborts
         # ("Destroying callback manager with callbacks remaining")
         for node in nodes:
-            executor.remove_node(node)
+            try:
+                executor.remove_node(node)
+            except Exception:  # noqa: BLE001 - one built but never added (a bad config)
+                pass
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
