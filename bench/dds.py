@@ -552,13 +552,16 @@ def main() -> None:
         layouts = {"three processes": None,
                    "sim+supervisor | controller": ((comp, "ftc_sim", "sim", "supervisor"),
                                                    ("ftc_controller_node", "ftc_controller")),
+                   # the critical path (the sim's step, the controller's answer) in one process
+                   "sim+controller | supervisor": ((comp, "ftc_sim", "sim", "controller"),
+                                                   ("ftc_supervisor_node", "ftc_supervisor")),
                    "one process": ((comp, "ftc_sim"),)}
         names = list(layouts)
         rows = []
         for i in range(args.only_compose):
             r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
             got, cpu = {}, {}
-            for name in names[i % 3:] + names[:i % 3]:
+            for name in names[i % len(names):] + names[:i % len(names)]:
                 got[name] = lockstep(tmp, args.steps, "", node_kind, which=layouts[name])
                 cpu[name] = sum(NODE_CPU[-1].values())
             rows.append((r3, got))
