@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --record: the recorder composed into ftc_sim's process "
                     "(sim.record, default: no fourth process on the step's path) or ftc_record "
                     "in a process of its own")
+    ap.add_argument("--compose", action="store_true",
+                    help="the three nodes composed into one process (ftc_compose) instead of "
+                    "one process each")
     args = ap.parse_args(argv)
     from ftc_core.params import ParameterError, load, parse_set
     try:
@@ -62,7 +65,9 @@ def main(argv: list[str] | None = None) -> int:
             [executable("ftc_record"), "-o", args.record, "--params-file", args.params_file]
             + sum((["--set", s_] for s_ in args.set), []), env=env, stdout=rec_log,
             stderr=subprocess.STDOUT)
-    procs.update(start_nodes(args.params_file, env, overrides, log_dir=args.out))
+    # (composed, the one process is named after the sim: its log is ftc_sim.log)
+    which = {"which": ((executable("ftc_compose"), "ftc_sim"),)} if args.compose else {}
+    procs.update(start_nodes(args.params_file, env, overrides, log_dir=args.out, **which))
     t_f = p["scenario.t_final"]
     n_final = int(round(t_f / p["control.period"]))
     wall0 = None
@@ -84,6 +89,14 @@ def main(argv: list[str] | None = None) -> int:
                 return mon.last_time() >= n_final * p["control.period"] - 1e-9
             ok = mon.spin_until(finished, args.timeout)
             mon.spin_until(lambda: False, 0.3)  # the last diagnostics
+            if ok:
+                # every failure the supervisor counts in a report sent from now on (its 1 Hz
+                # heartbeat) also in: the latched /ftc/fault reaches a reader that matched
+                # it late, and a 3 s run once ended before it had (the report then said
+                # "not detected" of a failure detected in 10 ms)
+                mon.diag.pop("ftc_supervisor", None)
+                mon.spin_until(lambda: "ftc_supervisor" in mon.diag and int(
+                    mon.diag["ftc_supervisor"].get("failures", 0)) <= len(mon.faults), 5.0)
         print("", file=sys.stderr)
     except RuntimeError as exc:
         print(f"\nftc_demo: {exc}; see {args.out}/*.log", file=sys.stderr)
