@@ -402,6 +402,8 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--only-viz", action="store_true", help="only the ftc_viz cost")
     ap.add_argument("--only-record", action="store_true", help="only the ftc_record cost")
+    ap.add_argument("--composed", action="store_true",
+                    help="--only-record: the nodes composed into one process (ftc_compose)")
     ap.add_argument("--pairs", type=int, default=5,
                     help="--only-record / --only-viz: alternating pairs (the median is printed)")
     # the measurements run alone, each in N rounds
@@ -639,10 +641,15 @@ def main() -> None:
         if args.only_record:
             # the recorder composed into the sim (sim.record) and ftc_record in a process
             # of its own, each against the run without, in the same rounds
+            # --composed: the nodes in one process (ftc_compose), CPU-bound on one core, so
+            # the rate follows the work and the recorder's cost shows as CPU per step
+            from ftc_ros.procs import executable
+            which = ((executable("ftc_compose"), "ftc_sim"),) if args.composed else None
             costs = compared_costs(
-                args.pairs, lambda: lockstep(tmp, args.steps, "", node_kind),
-                {"sim.record": lambda: lockstep(tmp, args.steps, "sim", node_kind),
-                 "ftc_record": lambda: lockstep(tmp, args.steps, "process", node_kind)},
+                args.pairs, lambda: lockstep(tmp, args.steps, "", node_kind, which=which),
+                {"sim.record": lambda: lockstep(tmp, args.steps, "sim", node_kind, which=which),
+                 "ftc_record": lambda: lockstep(tmp, args.steps, "process", node_kind,
+                                                which=which)},
                 node_kind)
             for name, c in costs.items():
                 print(f"{name} cost, median of {args.pairs} rounds: {np.median(c):.1f}% "
@@ -652,7 +659,7 @@ def main() -> None:
             # composed recorder adds to the process on the step's path
             sim_ms = [float(np.median([c["ftc_sim"] for c in NODE_CPU[i::3]])) for i in range(3)]
             all_ms = [float(np.median([sum(c.values()) for c in NODE_CPU[i::3]])) for i in range(3)]
-            print(f"ftc_sim CPU per step (median): without {sim_ms[0]:.3f} ms, with sim.record "
+            print(f"{'the composed process' if args.composed else 'ftc_sim'} CPU per step (median): without {sim_ms[0]:.3f} ms, with sim.record "
                   f"{sim_ms[1]:.3f} ms ({sim_ms[1] - sim_ms[0]:+.3f}), with ftc_record "
                   f"{sim_ms[2]:.3f} ms; every process's together: {all_ms[0]:.3f} ms, "
                   f"{all_ms[1]:.3f} ms ({all_ms[1] - all_ms[0]:+.3f}), {all_ms[2]:.3f} ms "
