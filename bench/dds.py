@@ -657,8 +657,9 @@ def main() -> None:
             print(f"ftc_record itself used {np.median(REC_CPU) * 100:.1f}% of one core (median)")
             # the sim's own CPU per step (/proc), less noisy than the rates: what the
             # composed recorder adds to the process on the step's path
-            sim_ms = [float(np.median([c["ftc_sim"] for c in NODE_CPU[i::3]])) for i in range(3)]
-            all_ms = [float(np.median([sum(c.values()) for c in NODE_CPU[i::3]])) for i in range(3)]
+            # (nan: a run whose last report the monitor missed; left out)
+            sim_ms = [float(np.nanmedian([c["ftc_sim"] for c in NODE_CPU[i::3]])) for i in range(3)]
+            all_ms = [float(np.nanmedian([sum(c.values()) for c in NODE_CPU[i::3]])) for i in range(3)]
             print(f"{'the composed process' if args.composed else 'ftc_sim'} CPU per step (median): without {sim_ms[0]:.3f} ms, with sim.record "
                   f"{sim_ms[1]:.3f} ms ({sim_ms[1] - sim_ms[0]:+.3f}), with ftc_record "
                   f"{sim_ms[2]:.3f} ms; every process's together: {all_ms[0]:.3f} ms, "

@@ -43,4 +43,13 @@ def test_colcon_build_installs_ament_layout(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2, bad.stderr
     assert "phase2.cycle" in bad.stderr and "Traceback" not in bad.stderr
+    # the composition entry point finds the three node packages from the install tree
+    comp = inst / "ftc_compose" / "lib" / "ftc_compose" / "ftc_compose"
+    bad = subprocess.run([str(comp), "sim", "planner", "--ros-args"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "unknown node 'planner'" in bad.stderr, bad.stderr
+    bad = subprocess.run([str(comp), "--ros-args", "-p", "phase2.cycle:=-1.0"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2, bad.stderr
+    assert "phase2.cycle" in bad.stderr and "Traceback" not in bad.stderr
     shutil.rmtree(tmp_path / "build", ignore_errors=True)
