@@ -179,6 +179,26 @@ def ring(env, n_round: int, kind: str = "single", hops: int = 2) -> float:
 
 REC_CPU: list[float] = []     # ftc_record's CPU seconds per wall second, per run
 NODE_CPU: list[dict] = []     # each node's CPU milliseconds per lockstep step, per run
+THREAD_CPU: list[dict] = []   # per run, over its processes: main thread user / sys, others [ms a step]
+
+
+def _thread_cpu(pid: int) -> dict[str, float]:
+    """A process's CPU [s] by thread kind: its main thread's user and system time, and every
+    other thread's (the middleware's) together (/proc/<pid>/task)."""
+    tck = os.sysconf("SC_CLK_TCK")
+    out = {"main_user": 0.0, "main_sys": 0.0, "others": 0.0}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            f = open(f"/proc/{pid}/task/{tid}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:         # (a thread that has just ended)
+            continue
+        u, st = int(f[11]) / tck, int(f[12]) / tck
+        if int(tid) == pid:
+            out["main_user"] += u
+            out["main_sys"] += st
+        else:
+            out["others"] += u + st
+    return out
 
 
 def _cpu(pid: int) -> float:
@@ -237,6 +257,7 @@ def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None
             pin_process(g.procs[name].pid, cpus)
         procs = {**g.procs, **({"ftc_record": rec} if rec else {})}
         k0, n0 = int(sim().get("step", 0)), {n: _cpu(p.pid) for n, p in procs.items()}
+        t0 = {n: _thread_cpu(p.pid) for n, p in g.procs.items()}
         g.mon.spin_until(lambda: sim().get("finished") == "True", 600)
         # (a monitor that matched the sim's /diagnostics late saw no report before the last)
         dk = int(sim()["step"]) - k0 or float("nan")
@@ -244,6 +265,9 @@ def lockstep(tmp, steps: int, record: str = "", kind: str = "single", extra=None
         START_S.append(k / rate - k / steady)
         rate = steady
         NODE_CPU.append({n: (_cpu(p.pid) - n0[n]) / dk * 1e3 for n, p in procs.items()})
+        t1 = {n: _thread_cpu(p.pid) for n, p in g.procs.items()}
+        THREAD_CPU.append({k: sum(t1[n][k] - t0[n][k] for n in t1) / dk * 1e3
+                           for k in ("main_user", "main_sys", "others")})
         if rec:
             REC_CPU.append((_cpu(rec.pid) - c0) / (time.monotonic() - w0))
     finally:
@@ -562,14 +586,19 @@ def main() -> None:
         rows = []
         for i in range(args.only_compose):
             r3 = ring(ros_env(fresh_domain_id()), args.pings, node_kind, hops=3)
-            got, cpu = {}, {}
+            got, cpu, thr = {}, {}, {}
             for name in names[i % len(names):] + names[:i % len(names)]:
                 got[name] = lockstep(tmp, args.steps, "", node_kind, which=layouts[name])
                 cpu[name] = sum(NODE_CPU[-1].values())
+                thr[name] = THREAD_CPU[-1]
             rows.append((r3, got))
+            # the main threads' user time: the nodes' Python (and rclpy's), where a process
+            # boundary shows as the same work taking longer
             print(f"[{node_kind}] ring {r3:5.0f} cycles/s; " + "; ".join(
                 f"{n} {got[n]:4.0f} steps/s ({got[n] / r3:.2f} of the ring, CPU "
-                f"{cpu[n]:.2f} ms a step)" for n in names), flush=True)
+                f"{cpu[n]:.2f} ms a step: main threads user {thr[n]['main_user']:.2f} sys "
+                f"{thr[n]['main_sys']:.2f}, the others {thr[n]['others']:.2f})" for n in names),
+                flush=True)
         print(f"medians of {args.only_compose} (goal >= 0.70 of the ring): " + "; ".join(
             f"{n} {np.median([g[n] / r for r, g in rows]):.2f} of the ring, "
             f"{np.median([g[n] / g[names[0]] for _, g in rows]):.2f}x three processes "
