@@ -13,6 +13,7 @@ from ftc_core.scenario import run_offline
 from ros_graph import CONFIG, Graph, assert_states_equal
 
 T_RUN = 6.0      # nominal, the failure at 2.5 s, its detection and re-plan, phase 1 under way
+T_FULL = 35.0    # the paper scenario to t_f
 
 
 def test_roles_default_to_all_three_in_the_sims_order():
@@ -102,14 +103,16 @@ def _lockstep(tmp_path, which, t_f=T_RUN):
 
 
 def test_all_three_in_one_process_are_the_offline_run(tmp_path):
-    g, codes = _lockstep(tmp_path, (_compose(),))
+    """The whole paper run: nominal, failure, re-plan, phase 1, phase 2, the landing."""
+    g, codes = _lockstep(tmp_path, (_compose(),), T_FULL)
     assert codes == {"ftc_sim": 0}
     assert [(d.joint, d.mode, round(d.time, 9)) for d in g.mon.faults] == \
         [(4, "free_swinging", 2.51)]
     assert g.mon.diag["ftc_supervisor"]["replan"].startswith("success")
     assert {"ftc_sim", "ftc_supervisor", "ftc_controller"} <= set(g.mon.diag)
     assert "Traceback" not in g.logs()
-    off = run_offline(load(CONFIG).updated({"scenario.t_final": T_RUN}))
+    assert g.mon.diag["ftc_controller"]["phase"] == "landed"
+    off = run_offline(load(CONFIG).updated({"scenario.t_final": T_FULL}))
     assert_states_equal(g.mon, off.traj, 1e-9)
 
 
