@@ -441,8 +441,9 @@ def main() -> None:
             ("--only-placement", "the lockstep rate with the sim and the supervisor on CPU 0 "
              "and the controller on CPU 1 against no pinning, after a ring"),
             ("--only-compose", "the lockstep rate of the three node processes against the "
-             "nodes composed (ftc_compose: sim + supervisor beside a controller process, and "
-             "all three in one), after a ring, the order rotating")):
+             "nodes composed (ftc_compose: sim + supervisor beside a controller process, sim + "
+             "controller beside a supervisor process, all three in one), with each layout's "
+             "CPU by thread, after a ring, the order rotating")):
         ap.add_argument(flag, type=int, default=0, metavar="N", help=f"only {text}; N rounds")
     ap.add_argument("--rt-only", nargs="*", default=[], metavar="FTC_RT",
                     help="with --only-rt: just these settings ('' = default), in order")
