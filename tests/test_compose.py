@@ -62,9 +62,10 @@ def test_the_sim_runs_on_the_wall_clock_the_others_on_clock():
 def test_each_node_gets_its_clock_and_the_users_own_rule_wins(user, want):
     """rcl's precedence, which clock_args relies on (checked on the nodes' names)."""
     import rclpy
+    from ros_graph import fresh_domain_id
     ctx = rclpy.Context()
     args = ["x", *clock_args(["sim", "supervisor", "controller"]), "--ros-args", *user]
-    rclpy.init(args=args, context=ctx, domain_id=0)
+    rclpy.init(args=args, context=ctx, domain_id=fresh_domain_id())
     try:
         got = {}
         for name in ("ftc_sim", "ftc_controller", "ftc_supervisor"):
