@@ -127,15 +127,29 @@ def test_the_sim_and_the_supervisor_composed_beside_a_controller_process(tmp_pat
     assert_states_equal(g.mon, off.traj, 1e-9)
 
 
-def test_a_realtime_sim_with_the_controller_composed_is_refused():
+@pytest.mark.parametrize("how", ["-p", "params file", "the sim's own rule"])
+def test_a_realtime_sim_with_the_controller_composed_is_refused_before_anything_opens(
+        tmp_path, how):
+    """Refused before the sim is built: the bag its sim.record names (an earlier run's
+    here) is left as it was."""
     from ftc_ros.procs import executable, ros_args, ros_env
     from ros_graph import fresh_domain_id
-    res = subprocess.run([executable("ftc_compose"),
-                          *ros_args(CONFIG, {"sim.mode": "realtime"})],
-                         env=ros_env(fresh_domain_id()), capture_output=True, text=True,
-                         timeout=120)
+    bag = tmp_path / "earlier.mcap"
+    bag.write_bytes(b"an earlier run")
+    args = ros_args(CONFIG, {"sim.record": str(bag)})
+    if how == "-p":
+        args += ["-p", "sim.mode:=realtime"]
+    elif how == "params file":
+        f = tmp_path / "rt.yaml"
+        f.write_text("/**:\n  ros__parameters:\n    sim.mode: realtime\n")
+        args += ["--params-file", str(f)]
+    else:
+        args += ["-p", "ftc_sim:sim.mode:=realtime"]
+    res = subprocess.run([executable("ftc_compose"), *args], env=ros_env(fresh_domain_id()),
+                         capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stderr
     assert "re-plan" in res.stderr and "Traceback" not in res.stderr + res.stdout
+    assert bag.read_bytes() == b"an earlier run"
 
 
 def test_an_unknown_role_exits_2_before_ros_starts():

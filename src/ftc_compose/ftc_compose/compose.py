@@ -76,6 +76,25 @@ def realtime_conflict(roles: list[str], sim_mode: str) -> str | None:
     return None
 
 
+def configured_sim_mode() -> str | None:
+    """``sim.mode`` as the sim would read it (its own rules and the wildcard's), asked of a
+    short-lived node under the sim's name before the sim is built -- the sim's construction
+    opens what it was given (``sim.record``'s bag, truncating a file of that name), which a
+    refused configuration must leave alone.  None if the value is not a string: the sim's
+    own checks then name the error."""
+    from rclpy.node import Node
+
+    from ftc_core.params import SPEC_BY_NAME
+    probe = Node(ROLES["sim"][0], start_parameter_services=False)
+    try:
+        value = probe.declare_parameter("sim.mode", SPEC_BY_NAME["sim.mode"].default).value
+    except Exception:  # noqa: BLE001 - a value of the wrong type: SimNode reports it
+        return None
+    finally:
+        probe.destroy_node()
+    return value if isinstance(value, str) else None
+
+
 def factories(roles: list[str]) -> list[Callable]:
     """One node factory per role, importing only the nodes asked for."""
     import importlib
@@ -84,13 +103,11 @@ def factories(roles: list[str]) -> list[Callable]:
         _, module, cls = ROLES[role]
 
         def make():
-            node = getattr(importlib.import_module(module), cls)()
             if role == "sim":
-                why = realtime_conflict(roles, node.p["sim.mode"])
+                why = realtime_conflict(roles, configured_sim_mode() or "lockstep")
                 if why:
-                    node.destroy_node()
                     raise ValueError(why)
-            return node
+            return getattr(importlib.import_module(module), cls)()
         return make
     return [factory(r) for r in roles]
 
