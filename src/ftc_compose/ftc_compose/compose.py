@@ -12,9 +12,10 @@ run as with three processes, and as offline, to 1e-9.
 
 Without roles, all three. The supervisor and the controller run on the sim's /clock
 (``use_sim_time`` true for them, false for the sim: what the separate processes are given,
-whatever the wildcard says); a ``-p NODE:use_sim_time:=...`` of the user's wins. A realtime sim is not
-composed with the controller: its re-plan (0.1-0.4 s in one callback) would stop the
-plant's clock, which in its own process runs on (braking the arm) -- exit 2.
+whatever the wildcard says); a ``-p NODE:use_sim_time:=...`` of the user's wins. A realtime
+sim is not composed with the controller: its re-plan (0.1-0.4 s in one callback) would stop
+the plant's clock, which in its own process runs on (braking the arm) -- exit 2, before
+anything is built.
 """
 
 from __future__ import annotations
