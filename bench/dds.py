@@ -182,17 +182,22 @@ NODE_CPU: list[dict] = []     # each node's CPU milliseconds per lockstep step, 
 THREAD_CPU: list[dict] = []   # per run, over its processes: main thread user / sys, others [ms a step]
 
 
+def _times(stat_path: str) -> tuple[float, float]:
+    """User and system time [s] of a /proc stat file (a process's or a thread's)."""
+    f = open(stat_path).read().rsplit(")", 1)[1].split()
+    tck = os.sysconf("SC_CLK_TCK")
+    return int(f[11]) / tck, int(f[12]) / tck
+
+
 def _thread_cpu(pid: int) -> dict[str, float]:
     """A process's CPU [s] by thread kind: its main thread's user and system time, and every
     other thread's (the middleware's) together (/proc/<pid>/task)."""
-    tck = os.sysconf("SC_CLK_TCK")
     out = {"main_user": 0.0, "main_sys": 0.0, "others": 0.0}
     for tid in os.listdir(f"/proc/{pid}/task"):
         try:
-            f = open(f"/proc/{pid}/task/{tid}/stat").read().rsplit(")", 1)[1].split()
+            u, st = _times(f"/proc/{pid}/task/{tid}/stat")
         except OSError:         # (a thread that has just ended)
             continue
-        u, st = int(f[11]) / tck, int(f[12]) / tck
         if int(tid) == pid:
             out["main_user"] += u
             out["main_sys"] += st
@@ -203,8 +208,7 @@ def _thread_cpu(pid: int) -> dict[str, float]:
 
 def _cpu(pid: int) -> float:
     """A process's user + system time [s] (/proc)."""
-    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    return sum(_times(f"/proc/{pid}/stat"))
 
 
 START_S: list[float] = []      # per run: what the start cost beyond the steady rate [s]
