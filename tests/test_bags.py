@@ -405,7 +405,7 @@ def test_the_bag_carries_the_arm_tf_equal_to_fk_of_the_states(any_bag):
 
 def test_add_tf_gives_an_old_bag_the_same_arm(recorded, tmp_path):
     from ftc_ros.bag.reader import read_bag
-    from ftc_ros.bag.tools import _copy
+    from ftc_ros.bag.info import _copy
     from ftc_ros.bag.writer import BagWriter
     bag, _ = recorded
     old = tmp_path / "old.mcap"

@@ -109,7 +109,7 @@ def test_commands_are_clamped_to_the_effort_limits_and_the_integral_stops_agains
     import dataclasses
 
     from ftc_core.controller import FaultTolerantController
-    from ftc_core.plant import rk4_hold
+    from ftc_core.hold_prediction import rk4_hold
     from ftc_core.robot import Robot
 
     p = paper_params.updated({"scenario.q_nominal_goal": paper_params["scenario.q0"]})

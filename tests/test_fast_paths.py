@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from ftc_core.phase2 import Coupling, SampledCyclePredictor, rk4_free
-from ftc_core.plant import rk4_hold, rk4_step
+from ftc_core.hold_prediction import rk4_hold
+from ftc_core.integrators import rk4_step
 from ftc_core.profiles import cyclic_profile
 from ftc_core.robot import Robot, RobotConfig, wrap_angle
 

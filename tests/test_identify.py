@@ -112,7 +112,7 @@ def test_a_com_error_run_identifies_the_plants_coupling_and_lands(paper_params, 
         # percent of the 2R truth, where the model's phase is off by more than 0.1 rad
         assert used.ratio == pytest.approx(truth.ratio, rel=2.5e-2)
         assert used.qB_offset == pytest.approx(truth.qB_offset, abs=1e-2)
-        assert out.result["converged"], out.result["errors"]
+        assert out.result["recovered"], out.result["errors"]
     else:
         assert used.qB_offset == pytest.approx(model.qB_offset, abs=1e-12)
         assert not out.result["converged"]
@@ -120,7 +120,7 @@ def test_a_com_error_run_identifies_the_plants_coupling_and_lands(paper_params, 
 
 def test_a_model_off_by_20_percent_lands(paper_params):
     out = run_offline(paper_params.updated(MASS_20_CASE))
-    assert out.result["converged"], out.result["errors"]
+    assert out.result["recovered"], out.result["errors"]
     assert out.controller.law.predict.identified
 
 
@@ -129,7 +129,7 @@ def test_the_free_state_is_the_one_the_link_keeps_once_the_others_stop(paper_par
     actuated joints have been brought to rest (exact model, PFL hold at q^d)."""
     from ftc_core import build
     from ftc_core.controller import plan_recovery
-    from ftc_core.plant import rk4_hold
+    from ftc_core.hold_prediction import rk4_hold
     robot = build.model_robot(paper_params)
     ctrl = build.controller(paper_params, robot)
     plan = plan_recovery(robot, np.array(paper_params["scenario.p_desired"]), 4,
@@ -191,4 +191,4 @@ def test_the_disturbance_observer_holds_the_wrist_against_com_error(paper_params
     without, _ = held_error(0.0)
     with_dob, r = held_error(50.0)
     assert with_dob < without / 5, (with_dob, without)      # measured: 3.3e-6 vs 6.3e-5
-    assert r["converged"], r["errors"]
+    assert r["recovered"], r["errors"]

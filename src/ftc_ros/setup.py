@@ -20,9 +20,9 @@ setup(
     entry_points={"console_scripts": [
         "ftc_demo = ftc_ros.demo:main",
         "ftc_record = ftc_ros.bag.recorder:main",
-        "ftc_replay = ftc_ros.bag.tools:replay_main",
-        "ftc_report = ftc_ros.bag.tools:report_main",
-        "ftc_bag = ftc_ros.bag.tools:bag_main",
+        "ftc_replay = ftc_ros.bag.replay:replay_main",
+        "ftc_report = ftc_ros.bag.report:report_main",
+        "ftc_bag = ftc_ros.bag.info:bag_main",
         "ftc_viz = ftc_ros.viz:main",
     ]},
 )

@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from .plant import Fault, Plant
+from .faults import Fault
+from .plant import Plant
 from .robot import Robot
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .plant import rk4_hold
+from .hold_prediction import rk4_hold
 from .robot import Robot
 
 

@@ -18,7 +18,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from .plant import rk4_hold
+from .hold_prediction import rk4_hold
 from .robot import Robot
 
 

@@ -6,13 +6,13 @@ Two integrators (``sim.integrator``): ``rk4``, classical RK4 at a fixed ``sim.dt
 the interval is cut there), so a held torque is never integrated across a discontinuity.
 On the paper scenario dopri5 at 1e-9 takes one step per 10 ms control period (7 model
 evaluations instead of RK4's 40 at 1 ms) and stays within 4e-9 rad of the 1 ms RK4 run.
-With Coulomb friction on the free joint (smoothed with a 1 mrad/s knee: stiff) it takes
+With Coulomb friction on the free joint (smoothed with a knee, ``robot.coulomb_knee``: stiff) it takes
 small steps where the link sticks, and is right where RK4 at 1 ms is not: a stuck link read
 5e-3 rad/s of numerical chatter under RK4 at 1 ms, 2e-4 at 0.1 ms, 6e-10 under dopri5.
 Those small steps are stability, not accuracy: the knee makes the stuck link's velocity
 decay ~1e4 times faster than anything else moves, and an explicit method must resolve
 that.  So where the knee makes the dynamics stiff (``stiff``, default on) the step is the
-linearly implicit Euler method extrapolated (:func:`_lie_extrapolated`, a W-method as
+linearly implicit Euler method extrapolated (:func:`~.integrators.lie_extrapolated`, a W-method as
 SEULEX), error-controlled to the same tolerance; elsewhere, and always without Coulomb
 friction, dopri5 as before.
 A third, ``mujoco``, is MuJoCo's RK4 at ``sim.dt`` (compiled; ``mujoco_plant``).
@@ -20,38 +20,29 @@ A third, ``mujoco``, is MuJoCo's RK4 at ``sim.dt`` (compiled; ``mujoco_plant``).
 
 from __future__ import annotations
 
-import dataclasses
-import math
-
 import numpy as np
 import pinocchio as pin
 
-from .robot import COULOMB_KNEE as KNEE, Robot
+from .faults import Fault
+from .integrators import dopri5_step, error_norm, lie_extrapolated, rk4_step
+from .robot import Robot
 
-FAULT_MODES = ("none", "free_swinging", "locked", "torque_loss")
 INTEGRATORS = ("rk4", "dopri5", "mujoco")
 
 
-@dataclasses.dataclass
-class Fault:
-    """An actuator fault: from ``time`` on, joint ``joint`` (0-based) misbehaves per ``mode``.
+STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the implicit step may do
+PROBE_EVERY = 20     # there, the method that has been slower lately is tried this often
+# what a step costs, in model evaluations (one f(y) ~10 us, timed on the PUMA): a dopri5
+# step 10 (its six and their combination); an extrapolation column 4 (its solve, its
+# error norm, its extrapolations), each of its linearly implicit substeps 0.7 besides its
+# evaluation (a column-7 step then 69, a failed 8-column one 85: as timed, 70 and 85)
+DOPRI5_STEP, LIE_COLUMN, LIE_SUBSTEP = 10.0, 4.0, 0.7
 
-    free_swinging: the actuator gives zero torque (declutched, as in the paper).
-    locked: a brake holds the joint at rest (its velocity is zeroed at onset).
-    torque_loss: the actuator delivers ``scale`` x the command.
-    """
 
-    joint: int = -1
-    time: float = float("inf")
-    mode: str = "none"
-    scale: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.mode not in FAULT_MODES:
-            raise ValueError(f"fault.mode must be one of {', '.join(FAULT_MODES)}, got {self.mode!r}")
-
-    def active(self, t: float) -> bool:
-        return self.mode != "none" and self.joint >= 0 and t >= self.time - 1e-12
+def _rate(old: float | None, advanced: float, cost: float) -> float:
+    """Simulated seconds per model evaluation, a running mean over the last few steps."""
+    now = advanced / cost
+    return now if old is None else 0.7 * old + 0.3 * now
 
 
 class Plant:
@@ -204,7 +195,8 @@ class Plant:
         mass matrix and its inverse every step were a third of a crawling run's steps)."""
         robot, n = self.robot, self.robot.nv
         with np.errstate(over="ignore"):          # (cosh of a fast joint: inf, D = viscous)
-            D = robot.viscous + robot.coulomb / (KNEE * np.cosh(y[n:] / KNEE) ** 2)
+            knee = robot.coulomb_knee
+            D = robot.viscous + robot.coulomb / (knee * np.cosh(y[n:] / knee) ** 2)
         return float(np.max(D * minv_diag)), D
 
     def _prefer_implicit(self) -> bool:
@@ -228,7 +220,7 @@ class Plant:
         H = min(self._H or span, rest)
         cost = 1.0                                  # (the next step's f(y), below)
         while True:
-            y_new, col, evals = _lie_extrapolated(f, y, f0, H, M, D, self.tolerance)
+            y_new, col, evals = lie_extrapolated(f, y, f0, H, M, D, self.tolerance)
             self.evaluations += evals
             cost += evals + LIE_COLUMN * col + LIE_SUBSTEP * col * (col + 1) / 2
             if y_new is not None or H < 1e-12 * span:
@@ -277,9 +269,9 @@ class Plant:
                             y, k1, H = got
                             done += H
                             continue
-            y_new, k7, err_vec = _dopri5_step(f, y, k1, h)
+            y_new, k7, err_vec = dopri5_step(f, y, k1, h)
             self.evaluations += 6
-            err = _error_norm(err_vec, y, y_new, tol)
+            err = error_norm(err_vec, y, y_new, tol)
             if measured:
                 self._rate_dop = _rate(self._rate_dop, h if err <= 1.0 else 0.0, DOPRI5_STEP)
             if err <= 1.0:
@@ -292,130 +284,3 @@ class Plant:
                 h *= max(0.2, 0.9 * err ** -0.2)
         self.q, self.v = y[:n].copy(), y[n:].copy()
         self.t = t_stop
-
-
-def _error_norm(err: np.ndarray, y: np.ndarray, y_new: np.ndarray, tol: float) -> float:
-    """The RMS of a step's error estimate, each component over tol (1 + its size)."""
-    x = err / (tol + tol * np.maximum(np.abs(y), np.abs(y_new)))
-    return math.sqrt(x @ x / x.shape[0])          # (IEEE sqrt: np.sqrt's bits)
-
-
-STIFF_RATIO = 10.0   # lambda * (the rest of the interval) above which the implicit step may do
-PROBE_EVERY = 20     # there, the method that has been slower lately is tried this often
-# what a step costs, in model evaluations (one f(y) ~10 us, timed on the PUMA): a dopri5
-# step 10 (its six and their combination); an extrapolation column 4 (its solve, its
-# error norm, its extrapolations), each of its linearly implicit substeps 0.7 besides its
-# evaluation (a column-7 step then 69, a failed 8-column one 85: as timed, 70 and 85)
-DOPRI5_STEP, LIE_COLUMN, LIE_SUBSTEP = 10.0, 4.0, 0.7
-
-
-def _rate(old: float | None, advanced: float, cost: float) -> float:
-    """Simulated seconds per model evaluation, a running mean over the last few steps."""
-    now = advanced / cost
-    return now if old is None else 0.7 * old + 0.3 * now
-LIE_COLUMNS = 8      # the extrapolation tableau's columns at most (the order reached)
-
-
-def _lie_extrapolated(f, y: np.ndarray, f0: np.ndarray, H: float, M: np.ndarray,
-                      D: np.ndarray, tol: float) -> tuple[np.ndarray | None, int, int]:
-    """One step of H: the linearly implicit Euler method (I - hJ)(y_i+1 - y_i) = h f(y_i) on
-    j = 1, 2, ... substeps, extrapolated to order j (Aitken-Neville in h, the harmonic
-    sequence; Hairer & Wanner, Solving ODEs II, IV.9: SEULEX without its order control).
-
-    J is the friction's part of the Jacobian only, [[0, I], [0, -M^-1 D]] at the step's start
-    (a W-method: any J keeps the order; this one holds the stiff decay, so the steps need
-    not resolve it).  (I - hJ) x = r is then (M + h D) x_v = M r_v, x_q = r_q + h x_v.
-    Returns (y_new, the column it converged at, evaluations) once two columns agree to
-    ``tol`` (:func:`_error_norm`, dopri5's), or (None, LIE_COLUMNS, evaluations)."""
-    n = M.shape[0]
-    T: list[list[np.ndarray]] = []
-    evals = 0
-    for j in range(1, LIE_COLUMNS + 1):
-        h = H / j
-        P = np.linalg.solve(M + h * np.diag(D), M)
-        yi, fi = y, f0
-        for i in range(j):
-            if i:
-                fi = f(yi)
-                evals += 1
-            r = h * fi
-            xv = P @ r[n:]
-            yi = yi + np.concatenate((r[:n] + h * xv, xv))
-        row = [yi]
-        for k in range(1, j):
-            row.append(row[k - 1] + (row[k - 1] - T[j - 2][k - 1]) / (j / (j - k) - 1))
-        T.append(row)
-        if j >= 2 and _error_norm(row[-1] - row[-2], y, row[-1], tol) <= 1.0:
-            return row[-1], j, evals
-    return None, LIE_COLUMNS, evals
-
-
-# Dormand-Prince 5(4) (Hairer, Norsett & Wanner, Solving ODEs I, table 5.2)
-_A = ((1 / 5,),
-      (3 / 40, 9 / 40),
-      (44 / 45, -56 / 15, 32 / 9),
-      (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-      (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
-      (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84))
-_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
-
-
-# the tableau as arrays: a stage's combination is one small matrix product instead of a
-# Python sum of scaled vectors (that sum was most of the plant's time)
-_AM = np.zeros((6, 6))
-for _i, _row in enumerate(_A):
-    _AM[_i, :len(_row)] = _row
-_EV = np.array(_E)
-
-
-def _dopri5_step(f, y: np.ndarray, k1: np.ndarray, h: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One Dormand-Prince step: (5th-order y_new, f(y_new), local error estimate)."""
-    K = np.empty((7, y.shape[0]))
-    K[0] = k1
-    for i in range(5):
-        K[i + 1] = f(y + h * (_AM[i, :i + 1] @ K[:i + 1]))
-    y_new = y + h * (_AM[5] @ K[:6])
-    k7 = K[6] = f(y_new)
-    return y_new, k7, h * (_EV @ K)
-
-
-def rk4_step(accel, q: np.ndarray, v: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """One classical RK4 step of q'' = accel(q, v), on the stacked state y = [q, v]: 16 numpy
-    calls instead of 32 on 6-vectors (their call overhead, not the arithmetic, was 2/3 of
-    the plant's time).  Returns fresh arrays (views into one new y)."""
-    n = q.shape[0]
-    cat = np.concatenate
-    y = cat((q, v))
-    k1 = cat((v, accel(q, v)))
-    y2 = y + (0.5 * h) * k1
-    k2 = cat((y2[n:], accel(y2[:n], y2[n:])))
-    y3 = y + (0.5 * h) * k2
-    k3 = cat((y3[n:], accel(y3[:n], y3[n:])))
-    y4 = y + h * k3
-    k4 = cat((y4[n:], accel(y4[:n], y4[n:])))
-    y = y + (h / 6) * (k1 + k4 + 2 * (k2 + k3))
-    return y[:n], y[n:]
-
-
-def rk4_hold(robot: Robot, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float,
-             n_sub: int) -> tuple[np.ndarray, np.ndarray]:
-    """The model's own one-period prediction under a held torque (used by the controller).
-
-    :func:`rk4_step` with q and v apart and pin.aba called directly: the controller runs it
-    every sample, and the stacking and the wrapper were a third of its cost.  The same
-    arithmetic in the same order, so the same bits."""
-    h = period / n_sub
-    hh, h6 = 0.5 * h, h / 6
-    model, data, aba = robot.model, robot.data, pin.aba
-    for _ in range(n_sub):
-        # (aba returns its data's buffer: copied where a later call would overwrite it)
-        a1 = aba(model, data, q, v, tau).copy()
-        v2 = v + hh * a1
-        a2 = aba(model, data, q + hh * v, v2, tau).copy()
-        v3 = v + hh * a2
-        a3 = aba(model, data, q + hh * v2, v3, tau).copy()
-        v4 = v + h * a3
-        a4 = aba(model, data, q + h * v3, v4, tau)
-        q, v = q + h6 * (v + v4 + 2 * (v2 + v3)), v + h6 * (a1 + a4 + 2 * (a2 + a3))
-    return q, v

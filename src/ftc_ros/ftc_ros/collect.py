@@ -1,7 +1,7 @@
 """Collect a run's streams (live from DDS, or from a bag) and turn them into result.json.
 
 :class:`Collector` takes messages; :class:`Monitor` is an in-process node that feeds one
-from live subscriptions; ``ftc_ros.bag.tools.collect`` feeds one from a bag; :func:`report`
+from live subscriptions; ``ftc_ros.bag.report.collect`` feeds one from a bag; :func:`report`
 builds the result from either.
 """
 

@@ -16,7 +16,7 @@ import time
 from ftc_core import build
 
 from .bag.reader import BagError, read_bag
-from .bag.tools import collect
+from .bag.report import collect
 from .collect import Monitor, report
 from .procs import executable, ros_env, start_nodes, stop_nodes
 

@@ -169,7 +169,7 @@ class RecorderNode(Node):
         if states is None or "/robot_description" not in self.subs:
             return
         from .reader import BagError
-        from .tools import add_tf
+        from .info import add_tf
         try:
             n = add_tf(self.path, self.path)
             self.get_logger().info(f"added {n} /tf messages and /tf_static to {self.path}")
