@@ -163,7 +163,7 @@ def test_ur5_wrist_failure_during_motion_converges_offline(ur5_offline):
     assert res["fault"]["detected_joint"] == "wrist_2_joint"
     assert res["fault"]["detection_delay"] <= 0.030 + 1e-9
     assert res["phase2"]["driving_joint"] == "shoulder_pan_joint"
-    assert res["converged"] is True
+    assert res["recovered"] is True
     e = res["errors"]
     assert e["qB"] <= 2e-3 and e["qB_dot"] <= 5e-5 and e["p_mm"] <= 0.5 and e["qA"] <= 1e-4
     # the failure came during the motion, not at rest, and the link swung after it
@@ -174,7 +174,7 @@ def test_ur5_wrist_failure_during_motion_converges_offline(ur5_offline):
 @pytest.mark.parametrize("arm", ("ur10", "panda"))
 def test_ur10_and_panda_scenarios_converge_offline(arm):
     res = run_offline(load(CFG[arm])).result
-    assert res["converged"] is True, res["errors"]
+    assert res["recovered"] is True, res["errors"]
     assert res["errors"]["qA"] <= 1e-4
 
 
@@ -195,7 +195,7 @@ def test_ur5_lockstep_over_dds_equals_offline(tmp_path, ur5_offline):
     assert_states_equal(g.mon, ur5_offline.traj, 1e-9)
     assert g.mon.faults[0].joint == 4          # wrist_2_joint, by name on /ftc/fault
     res, _ = report(load(CFG["ur5"]), g.mon)
-    assert res["converged"] is True and res["fault"]["detected_joint"] == "wrist_2_joint"
+    assert res["recovered"] is True and res["fault"]["detected_joint"] == "wrist_2_joint"
 
 
 # ------------------------------------------------------------------ refusals

@@ -103,7 +103,7 @@ def test_a_link_held_by_coulomb_friction_is_recovered_by_a_replan_around_it(pape
     p = paper_params.updated(COULOMB)
     out = run_offline(p)
     r = out.result
-    assert r["converged"], (r["errors"], r["phase2"]["note"])
+    assert r["recovered"], (r["errors"], r["phase2"]["note"])
     assert out.controller.held_replans >= 1
     assert "held by friction" in r["phase2"]["note"]
     qd = np.array(r["q_desired"])

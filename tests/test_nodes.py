@@ -120,7 +120,7 @@ def test_dds_run_converges_like_offline(lockstep_run):
     from ftc_ros.collect import report
     g, _ = lockstep_run
     res, _ = report(load(CONFIG), g.mon)
-    assert res["converged"] is True
+    assert res["recovered"] is True
     assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
 
 

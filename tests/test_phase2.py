@@ -105,7 +105,7 @@ def test_predictive_law_learns_the_coupling_gain_under_model_error(paper_params,
     gain = out.controller.law.predict.gain
     assert abs(gain - 1.0) > 0.01            # the wrong model was measured ...
     r = out.result
-    assert r["converged"], r["errors"]      # ... and the landing used it
+    assert r["recovered"], r["errors"]      # ... and the landing used it
 
 
 def _after(law, qB, wB):
@@ -173,7 +173,7 @@ def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_para
         "fault.joint": 6, "fault.time": 2.42, "robot.tool_com": [0.05, 0.0, 0.1],
         "robot.tool_mass": 0.5, "scenario.p_desired": [0.207704, 0.21547, -0.847328]}))
     r = out.result
-    assert r["converged"], r["errors"]
+    assert r["recovered"], r["errors"]
     ctl = out.controller
     # the law knew where the gravity hold would take over
     assert ctl.law.capture == ctl.gravity_hold.capture_region()

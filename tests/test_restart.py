@@ -59,7 +59,7 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     assert "joined mid-run" in log and "re-planning from the arm's state" in log
     # the whole run is there, no step missed across the restart
     assert len(g.mon.states) == 4501
-    assert res["converged"], res.get("errors")
+    assert res["recovered"], res.get("errors")
     assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
     assert res["errors"]["p_mm"] <= 0.5
 

@@ -10,7 +10,7 @@ import pytest
 from ftc_core import build
 from ftc_core.estimator import (CoupledJointStateEstimator, EstimatorConfig,
                                 JointStateEstimator)
-from ftc_core.plant import rk4_hold
+from ftc_core.hold_prediction import rk4_hold
 from ftc_core.scenario import run_offline
 
 NOISE = {"sim.noise_position": 1e-6, "sim.noise_velocity": 1e-5}
@@ -134,7 +134,7 @@ def test_a_noisy_paper_scenario_lands_with_the_filter_and_not_without(paper_para
     p = paper_params.updated(NOISE)
     out = run_offline(p)
     r = out.result
-    assert r["converged"], r["errors"]
+    assert r["recovered"], r["errors"]
     assert r["errors"]["qB_dot"] <= 5e-5 and r["errors"]["qB"] <= 2e-3
     raw = run_offline(p.updated({"estimator.position_std": 0.0,
                                  "estimator.velocity_std": 0.0}))
@@ -292,8 +292,9 @@ def test_a_differenced_residual_is_classified_on_the_torque_it_refers_to(paper_p
     """Joint 5 fails free-swinging at 0.5 s and, one sample before its residual trips, its
     command grows (a controller answering the link's motion).  A differenced velocity's
     residual is the error of the mean of the last two commands: -r / (that mean) ~ 1, free
-    swinging; judged on the newest command alone it read torque_loss (two campaign draws of
-    the quantized encoder, -r/tau 0.64 and 0.69)."""
+    swinging; judged on the newest command alone, at the trip sample only (no settling
+    window), it read torque_loss (two campaign draws of the quantized encoder, -r/tau 0.64
+    and 0.69)."""
     from ftc_core.detector import judge
     p = paper_params.updated({"sim.quantization": QUANT, "fault.time": 0.5})
     found = {}
@@ -306,6 +307,7 @@ def test_a_differenced_residual_is_classified_on_the_torque_it_refers_to(paper_p
             if way == "judge":
                 _, d = judge(obs, iso, m.t, m.q, m.v, tau)
             else:
+                iso.settle_samples = 0
                 d = iso.update(m.t, obs.update(m.t, m.q, m.v, tau), tau, obs.noise_std)
             tau = model.gravity(m.q)
             if m.t > 0.5:
@@ -363,7 +365,7 @@ def test_encoder_noise_on_the_paper_scenario_jitters_half_as_much_with_the_coupl
         return float(np.std(o.traj.v[o.traj.t > 32.0, 4]))
     coupled = run_offline(p)
     per_joint = run_offline(p.updated({"estimator.coupled": False}))
-    assert coupled.result["converged"], coupled.result["errors"]
+    assert coupled.result["recovered"], coupled.result["errors"]
     assert jitter(coupled) < 4.5e-5 and jitter(per_joint) > 1.5 * jitter(coupled), (
         jitter(coupled), jitter(per_joint))
 
@@ -386,7 +388,7 @@ def test_a_confident_filter_lets_the_held_joints_keep_their_stiff_pole(paper_par
         return float(np.sqrt(np.mean(o.traj.v[o.traj.t > 32.0, 4] ** 2)))
     new = run_offline(p)
     old = run_offline(p.updated({"estimator.adapt_min": 0.1, "control.hold_pole": 0.9}))
-    assert new.result["converged"], new.result["errors"]
+    assert new.result["recovered"], new.result["errors"]
     assert not old.result["converged"], old.result["errors"]
     assert "gravity hold from" in new.result["phase2"]["note"]
     assert jitter(new) < 2e-5 and jitter(old) > 2 * jitter(new), (jitter(new), jitter(old))

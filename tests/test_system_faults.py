@@ -43,7 +43,7 @@ def test_restarted_controller_resyncs_and_still_lands(paper_params, t_restart):
     c = out.controller
     assert c.events[1] == (t_restart, "phase1")          # re-planned at the restart
     r = out.result
-    assert r["converged"], r["errors"]
+    assert r["recovered"], r["errors"]
     assert r["errors"]["qB"] <= 2e-3 and r["errors"]["qB_dot"] <= 5e-5
 
 

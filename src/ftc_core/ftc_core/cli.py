@@ -20,6 +20,13 @@ PAPER = {  # the paper's own figures, for the table
 }
 
 
+def _parked_text(pk: dict | None) -> str:
+    if not pk:
+        return "False"
+    return (f"{pk['ok']} (max |qB - qB^d| {pk['qB_max']:.2g} rad, rms |qdot_B| "
+            f"{pk['qB_dot_rms']:.2g} rad/s, max |qA - qA^d| {pk['qA_max']:.2g} rad)")
+
+
 def result_table(res: dict, extra: dict | None = None) -> str:
     def f(x, fmt="{:.4g}"):
         return "-" if x is None else fmt.format(x)
@@ -48,7 +55,8 @@ def result_table(res: dict, extra: dict | None = None) -> str:
         (f"|qdot{B}| at t_f [rad/s]", f(e.get("qB_dot")), "~0 (plot)"),
         ("||p - p^d|| at t_f [mm]", f(e.get("p_mm")), "0"),
         ("peak |tau| [N m]", str(np.round(res["tau_peak"], 3).tolist()), "-"),
-        ("converged", str(res["converged"]), "yes (claimed)"),
+        ("converged (t_f sample)", str(res["converged"]), "yes (claimed)"),
+        ("recovered (parked 3 s)", _parked_text(res.get("parked")), "-"),
     ]
     for k, v in (extra or {}).items():
         rows.append((k, v, "-"))

@@ -13,13 +13,15 @@ import numpy as np
 from .controller import ControllerSummary
 from .detector import Detection
 from .params import Params
-from .plant import Fault
+from .faults import Fault
 from .robot import Robot, wrap_angle
 
 # the task goals (paper scenario, errata "Convergence"): free joint and task point at t_f
 GOAL_QB = 2e-3          # |q_B - q_B^d| [rad]
 GOAL_QB_DOT = 5e-5      # |qdot_B| [rad/s]
 GOAL_P = 0.5e-3         # ||p - p^d|| [m]
+GOAL_QA = 1e-4          # every actuated joint's |q - q^d| [rad], while parked
+PARK_WINDOW = 3.0       # [s] before t_f over which a recovered arm stays parked
 
 
 @dataclasses.dataclass
@@ -36,9 +38,28 @@ class Trajectory:
 
 
 
+def parked(robot: Robot, traj: Trajectory, qd: np.ndarray, free: int, active: np.ndarray,
+           pd: np.ndarray, window: float = PARK_WINDOW) -> dict:
+    """Recovered as a user means it: over the last ``window`` seconds, at every sample of
+    the plant's true state, the task point within GOAL_P, the free joint within GOAL_QB and
+    every actuated joint within GOAL_QA of q^d; and the free joint's rms speed there within
+    GOAL_QB_DOT.  The maxima are what the check saw; ``ok`` is the verdict."""
+    k0 = int(np.searchsorted(traj.t, traj.t[-1] - window - 1e-9))
+    q, v = traj.q[k0:], traj.v[k0:]
+    p_err = max(float(np.linalg.norm(robot.fk(qk) - pd)) for qk in q)
+    qB_err = float(np.max(np.abs(wrap_angle(q[:, free] - qd[free]))))
+    qA_err = float(np.max(np.abs(q[:, active] - qd[active]))) if len(active) else 0.0
+    rms = float(np.sqrt(np.mean(v[:, free] ** 2)))
+    return {"window_s": float(traj.t[-1] - traj.t[k0]), "samples": int(len(q)),
+            "p_mm_max": p_err * 1e3, "qB_max": qB_err, "qA_max": qA_err, "qB_dot_rms": rms,
+            "ok": bool(p_err <= GOAL_P and qB_err <= GOAL_QB and qA_err <= GOAL_QA
+                       and rms <= GOAL_QB_DOT)}
+
+
 def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Trajectory,
                  detection: Detection | None, fault: Fault) -> dict:
-    """result.json of a run, judged on the plant's true state at t_f (traj.q, traj.v)."""
+    """result.json of a run, judged on the plant's true state (traj.q, traj.v): ``recovered``
+    parked over the last PARK_WINDOW (:func:`parked`), ``converged`` at the t_f sample."""
     q_f, v_f = traj.q[-1], traj.v[-1]
     names = robot.joint_names
     qd = ctrl.q_desired
@@ -100,8 +121,13 @@ def build_result(p: Params, robot: Robot, ctrl: ControllerSummary, traj: Traject
         res["errors"] = {"qB": eB, "qB_dot": float(abs(v_f[B])),
                          "qA": float(np.max(np.abs(q_f[act] - qd[act]))),
                          "p_mm": float(np.linalg.norm(pf - pd) * 1e3)}
+        # the t_f sample alone (the paper's test), beside the parked judgement
         res["converged"] = bool(eB <= GOAL_QB and abs(v_f[B]) <= GOAL_QB_DOT
                                 and np.linalg.norm(pf - pd) <= GOAL_P)
+        res["parked"] = parked(robot, traj, qd, B, act, pd)
+        res["recovered"] = res["parked"]["ok"]
     else:
         res["converged"] = False
+        res["parked"] = None
+        res["recovered"] = False
     return res

@@ -13,7 +13,7 @@ import time
 import traceback
 
 from .. import build
-from ..results import GOAL_P, GOAL_QB, GOAL_QB_DOT
+from ..results import GOAL_P, GOAL_QA, GOAL_QB, GOAL_QB_DOT
 from .spec import Scenario
 
 OUTCOMES = ("recovered", "not recoverable", "failed to converge", "not detected",
@@ -62,20 +62,23 @@ def classify(p, result: dict) -> tuple[str, str, str]:
         # the message's first clause names the joint and the why, without the numbers
         return ("not recoverable", msg.split(" (")[0][:90] or rr.get("reason") or "no re-plan",
                 msg[:300])
-    if result["converged"]:
+    if result["recovered"]:
         return "recovered", "", ""
-    e = result.get("errors") or {}
-    missed = [name for name, val, goal in (("qB", e.get("qB"), GOAL_QB),
-                                          ("qB_dot", e.get("qB_dot"), GOAL_QB_DOT),
-                                          ("p", (e.get("p_mm") or 0) * 1e-3, GOAL_P))
+    pk = result.get("parked") or {}
+    missed = [name for name, val, goal in (("qB", pk.get("qB_max"), GOAL_QB),
+                                          ("qB_dot", pk.get("qB_dot_rms"), GOAL_QB_DOT),
+                                          ("qA", pk.get("qA_max"), GOAL_QA),
+                                          ("p", (pk.get("p_mm_max") or 0) * 1e-3, GOAL_P))
               if val is None or val > goal]
     p2 = result.get("phase2") or {}
     note = p2.get("note") or ""
     tag = "; held by friction" if p2.get("held_replans") else "; settled" if note else ""
+    nan = float("nan")
     return ("failed to converge", "missed " + ", ".join(missed) + tag,
-            f"|qB - qB^d| = {e.get('qB', float('nan')):.2e} rad, |qdot_B| = "
-            f"{e.get('qB_dot', float('nan')):.2e} rad/s, ||p - p^d|| = "
-            f"{e.get('p_mm', float('nan')):.3f} mm at t_f" + (f"; {note}" if note else ""))
+            f"over the last {pk.get('window_s', nan):.1f} s: |qB - qB^d| <= "
+            f"{pk.get('qB_max', nan):.2e} rad, rms |qdot_B| {pk.get('qB_dot_rms', nan):.2e} "
+            f"rad/s, |qA - qA^d| <= {pk.get('qA_max', nan):.2e} rad, ||p - p^d|| <= "
+            f"{pk.get('p_mm_max', nan):.3f} mm" + (f"; {note}" if note else ""))
 
 
 def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
@@ -83,7 +86,7 @@ def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
     """The results.jsonl line of a scenario that ran (p, result) or crashed."""
     rec = {"variation": sc.variation, "index": sc.index, "overrides": sc.overrides,
            "outcome": "crashed", "cause": "", "reason": "", "errors": None,
-           "converged": False, "fault": None, "detections": [], "replan": None,
+           "converged": False, "parked": None, "fault": None, "detections": [], "replan": None,
            "phase2": None, "t_final": None, "wall_s": wall,
            "worker": f"{socket.gethostname()}:{os.getpid()}"}
     if crash is not None or result is None:
@@ -95,6 +98,7 @@ def record(sc: Scenario, wall: float, p=None, result: dict | None = None,
     f = result["fault"]
     p2 = result["phase2"]
     rec.update(errors=result.get("errors"), converged=result["converged"],
+               parked=result.get("parked"),
                fault={"joint": f["joint"], "injected_at": f["injected_at"],
                       "detected_joint": f["detected_joint"], "detected_at": f["detected_at"],
                       "detection_delay": f["detection_delay"]},

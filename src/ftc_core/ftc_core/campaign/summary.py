@@ -44,7 +44,8 @@ def rate_table(groups: dict[str, list[dict]]) -> str:
     shown = [o for o in OUTCOMES[1:] if any(r["outcome"] == o for rs in groups.values()
                                              for r in rs)]
     head = ["variation", "n", "recovered", "95 % interval"] + shown + [
-        "abs(qB-qB^d) p50 / max [rad]", "abs(qdot_B) max [rad/s]", "delay p50 / max [ms]"]
+        "at the t_f sample", "landed p50 [s]", "abs(qB-qB^d) p50 / max [rad]",
+        "abs(qdot_B) max [rad/s]", "delay p50 / max [ms]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, rs in groups.items():
         n = len(rs)
@@ -56,6 +57,10 @@ def rate_table(groups: dict[str, list[dict]]) -> str:
               if r.get("fault") and r["fault"].get("detection_delay") is not None]
         row = [name, str(n), f"{k} ({100 * k / n:.0f} %)", f"{100 * lo:.0f}-{100 * hi:.0f} %"]
         row += [str(sum(r["outcome"] == o for r in rs)) for o in shown]
+        landed = [r["phase2"]["landed_at"] for r in rs if r["outcome"] == "recovered"
+                  and (r.get("phase2") or {}).get("landed_at") is not None]
+        row += [str(sum(bool(r.get("converged")) for r in rs)),
+                _fmt(landed, np.median, "{:.1f}")]
         row += [f"{_fmt(eq, np.median)} / {_fmt(eq, max)}", _fmt(ew, max),
                 f"{_fmt(dl, np.median, '{:.0f}')} / {_fmt(dl, max, '{:.0f}')}"]
         lines.append("| " + " | ".join(row) + " |")
@@ -167,8 +172,10 @@ def write_summary(out_dir: str, spec, records: list[dict], figures: bool = True)
     lines = [f"# Campaign `{os.path.basename(spec.path)}`", "",
              f"base `{spec.base}`, seed {spec.seed}, {len(records)} scenarios, "
              f"{sum(r['wall_s'] for r in records):.0f} s of scenario time; "
-             "judged on the plant's true state at t_f (|qB - qB^d| <= 2e-3 rad, "
-             "|qdot_B| <= 5e-5 rad/s, ||p - p^d|| <= 0.5 mm).", "",
+             "recovered: parked over the last 3 s on the plant's true state (at every "
+             "sample |qB - qB^d| <= 2e-3 rad, |qA - qA^d| <= 1e-4 rad, ||p - p^d|| <= "
+             "0.5 mm; rms |qdot_B| <= 5e-5 rad/s); 'at the t_f sample': the same goals "
+             "at t_f alone (|qdot_B| at that sample), the paper's test; errors at t_f.", "",
              rate_table(groups), "", "## Why not recovered", ""]
     rows = causes(records)
     if rows:
