@@ -19,6 +19,7 @@ def pytest_configure(config):
     # timing, and beside the other worker's DDS test it saw false failures (commands late
     # and clamped, 1 run in 3 with the CPU busy)
     config.addinivalue_line("markers", "realtime: a 100 Hz wall-clock run; needs an idle machine")
+    config.addinivalue_line("markers", "lab: a foreign plant in realtime (make test-lab)")
 
 
 @pytest.fixture(scope="session")

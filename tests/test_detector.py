@@ -105,3 +105,97 @@ def test_the_recoverys_motion_makes_no_false_second_failure(over, t_final, secon
         f"joint_{over.get('fault.joint', 5)}"]
     off = run_offline(p.updated({"detector.dynamic_threshold": 0.0})).result["detections"]
     assert [d["joint"] for d in off][1:] == [second]      # what it did without
+
+
+@pytest.mark.parametrize("t_fault", [2.503, 3.0038, 3.4840, 1.2345, 0.9876])
+def test_a_failure_between_samples_is_free_swinging(t_fault):
+    """A failure f into a 10 ms interval shows as f of the lost torque at the next sample
+    (-r/tau 0.7 at 2.503 s, read as torque_loss); judged again over the observer's settling
+    window it is free-swinging, within two samples."""
+    p = Params.defaults().updated({"fault.time": t_fault, "scenario.t_final": t_fault + 0.2})
+    out = run_offline(p)
+    assert [(d["joint"], d["mode"]) for d in out.result["detections"]] == [
+        ("joint_5", "free_swinging")]
+    assert 0 < out.detection.time - t_fault <= 0.020 + 1e-9
+    assert out.controller.phase is Phase.PHASE1
+
+
+def test_a_torque_loss_between_samples_stays_torque_loss():
+    p = Params.defaults().updated({"fault.joint": 2, "fault.mode": "torque_loss",
+                                   "fault.scale": 0.5, "fault.time": 2.5037,
+                                   "scenario.t_final": 3.0})
+    out = run_offline(p)
+    assert [(d["joint"], d["mode"]) for d in out.result["detections"]] == [
+        ("joint_2", "torque_loss")]
+
+
+@pytest.mark.parametrize("gain, period, n", [(200.0, 0.01, 1), (200.0, 0.002, 8),
+                                             (200.0, 0.001, 15), (50.0, 0.01, 6)])
+def test_the_settling_window_follows_the_observers_pole(gain, period, n):
+    from ftc_core.detector import settle_samples
+    assert settle_samples(gain, period) == n
+    x = 0.5 * gain * period
+    a = abs((1 - x) / (1 + x))
+    assert a ** n <= 0.05 and (n == 1 or a ** (n - 1) > 0.05)
+
+
+def test_a_lagging_residual_is_judged_against_the_filtered_command():
+    """At 2 ms the residual's filter lags a command that grows after the failure: against
+    the raw command -r/tau is ~0.3 at the trip; against the command through the same filter
+    it is 1, and the isolator waits out the window before calling anything torque_loss."""
+    from ftc_core.detector import FaultIsolator, settle_samples
+    K, h = 200.0, 0.002
+    x = 0.5 * K * h
+    a, b = (1 - x) / (1 + x), 2 * x / (1 + x)
+    n = settle_samples(K, h)
+    for delivered, mode in ((0.0, "free_swinging"), (0.5, "torque_loss")):
+        iso = FaultIsolator(np.array([0.01]), settle_samples=n)
+        r = tf = 0.0
+        d, k, trip = None, 0, None
+        while d is None:
+            t = 1.0 + h * k
+            tau = -0.02 - 2.0 * (t - 1.0)             # grows as the free link falls away
+            r = a * r + b * (-(1.0 - delivered) * tau)
+            tf = a * tf + b * tau
+            if trip is None and abs(r) > 0.01:
+                trip = k
+            d = iso.update(t, np.array([r]), np.array([tau]), tau_filtered=np.array([tf]))
+            k += 1
+        assert d.mode == mode
+        assert k - 1 - trip == (0 if mode == "free_swinging" else n)
+
+
+@pytest.mark.parametrize("period", [0.002, 0.001])
+def test_the_paper_failure_is_free_swinging_at_faster_control_periods(period):
+    """A 500 Hz / 1 kHz arm: the paper's failure (before: torque_loss at 2 ms, residual
+    3.5e-3 over 3.0e-3 N m, nothing recovered)."""
+    from ftc_core.params import load
+    p = load("config/paper_puma600.yaml").updated({"control.period": period,
+                                                    "scenario.t_final": 2.8})
+    out = run_offline(p)
+    assert [(d["joint"], d["mode"]) for d in out.result["detections"]] == [
+        ("joint_5", "free_swinging")]
+    assert 0 < out.detection.time - 2.5 <= 0.020 + 1e-9
+
+
+def _delayed_run(delay: int, covered: bool, t_final: float = 3.0) -> list:
+    """The paper scenario with every command reaching the actuators ``delay`` periods late
+    and nothing saying which was applied (sim.command_delay_steps): the detections, with the
+    thresholds covering the spread of the last three answers (supervisor.command_delay 2)
+    or of the newest alone (0: no cover)."""
+    from ftc_core.params import load
+    # a softer joint pole: the uncompensated controller stays stable under the delay
+    p = load("config/paper_puma600.yaml").updated({
+        "scenario.t_final": t_final, "control.pole": 0.9, "sim.command_delay_steps": delay,
+        "supervisor.command_delay": 2 if covered else 0})
+    return [(d["joint"], round(d["time"], 2), d["mode"])
+            for d in run_offline(p).result["detections"]]
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_an_unknown_command_delay_of_up_to_two_periods_makes_no_false_failure(delay):
+    """Judged with the answer to the state before, a 1-2 period delay read as a joint_2
+    failure at 0.01 s; with the thresholds covering the candidates' spread, only joint 5."""
+    assert _delayed_run(delay, covered=True) == [("joint_5", 2.51, "free_swinging")]
+    if delay:
+        assert _delayed_run(delay, covered=False)[0][:2] == ("joint_2", 0.01)

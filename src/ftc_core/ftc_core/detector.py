@@ -70,6 +70,12 @@ class MomentumObserver:
         # the commanded torque the last residual is the error of (the held one; with a
         # differenced velocity the mean of the last two)
         self.tau_ref = np.zeros(self.robot.nv)
+        # tau_ref through the residual's own first-order filter: r tracks -(this) when
+        # nothing is delivered, also while the command changes faster than the filter
+        self.tau_filtered = np.zeros(self.robot.nv)
+        # the spread of the commands that may have been in effect, through the same filter:
+        # where the plant does not say which it applied, r is off by up to this
+        self.spread_filtered = np.zeros(self.robot.nv)
         self._balance: tuple | None = None     # (M, M_prev, v, v_prev, beta, h) of the last step
 
     def _beta(self, q, v, g):
@@ -95,8 +101,11 @@ class MomentumObserver:
         MomentumObserver._last_terms = (model, kq, kv, *terms)
         return terms
 
-    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray) -> np.ndarray:
-        """Advance to sample t with the torque commanded over the previous interval."""
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_held: np.ndarray,
+               spread: np.ndarray | None = None) -> np.ndarray:
+        """Advance to sample t with the torque commanded over the previous interval.
+        ``spread``: per joint, how far the torque really applied over it may be from
+        ``tau_held`` (a command that reaches the actuators after an unknown delay)."""
         M, g, p, beta = self._terms(np.asarray(q, dtype=float), np.asarray(v, dtype=float))
         lim = self.robot.effort_limit
         # (np.clip's wrapper costs twice its arithmetic: the same bits, written out)
@@ -134,8 +143,13 @@ class MomentumObserver:
         K = self.K
         if h != self._h:            # (h's last bits change from sample to sample)
             x = self._half_K * h
-            self._h, self._c_old, self._c_new = h, 1 - x, 1 + x
+            self._h, self._c_old, self._c_new, self._Kh = h, 1 - x, 1 + x, 2 * x
         r_new = (self.r * self._c_old + K * rhs) / self._c_new
+        self.tau_filtered = (self.tau_filtered * self._c_old + self._Kh * self.tau_ref) \
+            / self._c_new
+        if spread is not None:
+            self.spread_filtered = (self.spread_filtered * np.abs(self._c_old)
+                                    + self._Kh * np.asarray(spread, dtype=float)) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         v = np.asarray(v, dtype=float)
         self._balance = (M, self._M_prev, v, self._v_prev, beta, h)
@@ -168,11 +182,37 @@ class MomentumObserver:
 
 
 def judge(observer: MomentumObserver, isolator: "FaultIsolator", t: float, q: np.ndarray,
-          v: np.ndarray, tau_held: np.ndarray) -> tuple[np.ndarray, "Detection | None"]:
-    """One sample: the residual, and the isolator on it with the torque it refers to."""
-    r = observer.update(t, q, v, tau_held)
+          v: np.ndarray, tau_held: np.ndarray, spread: np.ndarray | None = None
+          ) -> tuple[np.ndarray, "Detection | None"]:
+    """One sample: the residual, and the isolator on it with the torque it refers to.
+    ``spread``: where the plant does not say which command it applied, how far apart the
+    commands that may have been in effect are (:func:`command_spread`); the threshold
+    covers the residual that uncertainty makes."""
+    r = observer.update(t, q, v, tau_held, spread)
     return r, isolator.update(t, r, observer.tau_ref, observer.noise_std,
-                              observer.dynamic_scale)   # called only once a failure is known
+                              observer.dynamic_scale,   # called only once a failure is known
+                              observer.tau_filtered,
+                              observer.spread_filtered if spread is not None else None)
+
+
+def command_spread(candidates: Sequence[np.ndarray]) -> np.ndarray:
+    """Per joint, max - min over the commands that may have been applied over an interval
+    (the answers to the last few states, where a command takes an unknown 0-2 periods to
+    reach the actuators)."""
+    c = np.asarray(candidates, dtype=float)
+    return c.max(axis=0) - c.min(axis=0)
+
+
+def settle_samples(gain: float | np.ndarray, period: float, settled: float = 0.05) -> int:
+    """Samples after a failure's first (partial) one until the momentum observer's residual
+    is within ``settled`` of the lost torque: its trapezoid filter's pole is
+    a = (1 - K h / 2) / (1 + K h / 2), the error left after n samples |a|^n.  At least one:
+    the first sample sees only the part of the interval after the failure."""
+    x = 0.5 * float(np.min(np.asarray(gain, dtype=float))) * period
+    a = abs((1 - x) / (1 + x))
+    if a <= settled:
+        return 1
+    return int(math.ceil(math.log(settled) / math.log(a)))
 
 
 def com_margin(robot: Robot, uncertainty: float) -> np.ndarray:
@@ -215,6 +255,13 @@ class FaultIsolator:
     |M dqdot| / h + |dM qdot| / h + |beta|.  So after the first detection every other
     joint's threshold adds ``dynamic`` times that (MomentumObserver.dynamic_scale); the
     first detection, which the nominal thresholds were set on, is unchanged.
+
+    A failure does not wait for a sample: one that starts a fraction f into an interval
+    shows as f of the lost torque at the next sample, and the observer's first-order filter
+    (gain K, period h) reaches the full loss only after ``settle_samples`` more.  A trip whose
+    reading is short of free-swinging is therefore judged again on each sample of that
+    window and called torque_loss only if it is still short at the window's end; the
+    detection is reported, and timed, at the sample that decides it.
     """
 
     baseline_window = (20, 30)   # [samples before the trip]: from the 30th to the 21st
@@ -223,9 +270,13 @@ class FaultIsolator:
     # residual trip, so a third "failure" would be an artefact of the stop
     max_detections = 2
 
+    free_swinging_ratio = 0.8   # -r / tau_cmd above this: nothing of the command delivered
+
     def __init__(self, thresholds: np.ndarray, persistence: int = 1,
                  relative: float = 0.0, noise_margin: float = 6.0,
-                 dynamic: float = 0.0) -> None:
+                 dynamic: float = 0.0, settle_samples: int = 1) -> None:
+        self.settle_samples = max(0, int(settle_samples))
+        self._pending: tuple[int, int] | None = None   # (joint, samples left to decide it)
         self.thresholds = np.asarray(thresholds, dtype=float)
         self.relative = float(relative)
         self.dynamic = float(dynamic)
@@ -245,6 +296,8 @@ class FaultIsolator:
         that joint is never reported again.  True if it was new to this isolator."""
         if any(d.joint == detection.joint for d in self.detections):
             return False
+        if self._pending is not None and self._pending[0] == detection.joint:
+            self._pending = None
         self.detections.append(detection)
         return True
 
@@ -260,17 +313,25 @@ class FaultIsolator:
 
     def update(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
                noise_std: np.ndarray | None = None,
-               dynamic_scale: Callable[[], np.ndarray] | None = None) -> Detection | None:
+               dynamic_scale: Callable[[], np.ndarray] | None = None,
+               tau_filtered: np.ndarray | None = None,
+               margin: np.ndarray | None = None) -> Detection | None:
         """``noise_std``: the residual's std from sensor noise (MomentumObserver.noise_std);
         the threshold adds noise_margin of it, so noise alone trips with p ~ 1e-9 a sample.
         ``dynamic_scale``: MomentumObserver.dynamic_scale; once a failure is known the
-        threshold adds ``dynamic`` of what it returns (see the class)."""
+        threshold adds ``dynamic`` of what it returns (see the class).  ``tau_filtered``:
+        the command through the residual's filter (MomentumObserver.tau_filtered), what a
+        mode is judged against (``tau_cmd`` where not given).  ``margin``: added to every
+        threshold (MomentumObserver.spread_filtered: a command delay the plant does not
+        report)."""
         if len(self.detections) >= self.max_detections:
             return None
         r = np.asarray(r, dtype=float)
         limit = self.thresholds + self.relative * np.abs(np.asarray(tau_cmd))
         if noise_std is not None:
             limit = limit + self.noise_margin * noise_std
+        if margin is not None:
+            limit = limit + margin
         n_hist = len(self._history)
         self._history[self._samples % n_hist] = r
         self._samples += 1
@@ -283,6 +344,9 @@ class FaultIsolator:
             limit = limit + self.dynamic * dynamic_scale()
             ratio = np.abs(r) / limit
             over = ratio > 1.0
+        tau_mode = tau_cmd if tau_filtered is None else tau_filtered
+        if self._pending is not None:
+            return self._decide(t, r, tau_mode, limit)
         for d in self.detections:
             over[d.joint] = False
         if not np.count_nonzero(over):
@@ -293,13 +357,29 @@ class FaultIsolator:
         if not np.count_nonzero(ready):
             return None
         j = int(np.argmax(np.where(ready, ratio, -np.inf)))
-        # r ~ applied - commanded (+ the offset): -r/tau_cmd ~ 1 when nothing is delivered
-        tau_j = float(tau_cmd[j])
-        lost = max(-r[j] / tau_j, -(r[j] - self.offset()[j]) / tau_j) \
-            if abs(tau_j) > 1e-12 else 1.0
-        mode = "free_swinging" if lost > 0.8 else "torque_loss"
-        d = Detection(joint=j, time=t, residual=float(r[j]), threshold=float(limit[j]),
-                      mode=mode)
-        self.detections.append(d)
         self._count[:] = 0
+        self._pending = (j, self.settle_samples)
+        return self._decide(t, r, tau_mode, limit)
+
+    def _lost(self, j: int, r: np.ndarray, tau_cmd: np.ndarray) -> float:
+        """The fraction of joint j's command not delivered: r ~ applied - commanded (+ the
+        offset), so -r / tau_cmd ~ 1 when nothing is delivered."""
+        tau_j = float(tau_cmd[j])
+        if abs(tau_j) <= 1e-12:
+            return 1.0
+        return max(-r[j] / tau_j, -(r[j] - self.offset()[j]) / tau_j)
+
+    def _decide(self, t: float, r: np.ndarray, tau_cmd: np.ndarray,
+                limit: np.ndarray) -> Detection | None:
+        """The pending trip's mode on this sample: free-swinging as soon as the reading
+        says so, torque_loss once the settling window has run out (None until then)."""
+        j, left = self._pending
+        free = self._lost(j, r, np.asarray(tau_cmd)) > self.free_swinging_ratio
+        if not free and left > 0:
+            self._pending = (j, left - 1)
+            return None
+        self._pending = None
+        d = Detection(joint=j, time=t, residual=float(r[j]), threshold=float(limit[j]),
+                      mode="free_swinging" if free else "torque_loss")
+        self.detections.append(d)
         return d
