@@ -102,7 +102,7 @@ def _hold_run(integrator: str, fault_time: float, dt: float = 1e-3, steps: int =
               tol: float = 1e-9):
     """The PUMA under a fixed torque profile (gravity held, a push on joints 1 and 5),
     joint 5 failing free-swinging at ``fault_time``; (q, qdot) every 10 ms."""
-    from ftc_core.plant import Fault
+    from ftc_core.faults import Fault
     r = Robot()
     q0 = np.array([0.1, -0.4, 0.3, 0.2, 0.5, 0.1])
     plant = Plant(r, q0, dt=dt, faults=[Fault(4, fault_time, "free_swinging")],
@@ -140,12 +140,16 @@ def test_dopri5_cuts_the_interval_at_a_fault_onset():
     assert np.max(np.abs(late - ref)) > 1e-5
 
 
-def _friction_run(coulomb: float, stiff: bool, tol: float, steps: int = 60):
+def _friction_run(coulomb: float, stiff: bool, tol: float, steps: int = 60,
+                  knee: float = 1e-3):
     """Joint 5 failing free-swinging at 0.1 s against Coulomb friction (gravity pulls it
     with 0.011 N m here: 0.005 lets it swing through the knee at each reversal, 0.05 holds
-    it stuck) while joint 1 is pushed to and fro; (q, qdot) every 10 ms."""
-    from ftc_core.plant import Fault
-    r = Robot(RobotConfig(viscous=[0, 0, 0, 0, 5e-5, 0], coulomb=[0, 0, 0, 0, coulomb, 0]))
+    it stuck) while joint 1 is pushed to and fro; (q, qdot) every 10 ms.  The knee is a
+    1 mrad/s one by default: at the plant's default (1e-5 rad/s) a 1e-12 dopri5 reference
+    of the stuck link takes 8.4 million evaluations."""
+    from ftc_core.faults import Fault
+    r = Robot(RobotConfig(viscous=[0, 0, 0, 0, 5e-5, 0], coulomb=[0, 0, 0, 0, coulomb, 0],
+                          coulomb_knee=knee))
     q0 = np.array([0.1, -0.4, 0.3, 0.2, 0.5, 0.1])
     plant = Plant(r, q0, faults=[Fault(4, 0.1, "free_swinging")], integrator="dopri5",
                   tolerance=tol, stiff=stiff)
@@ -171,6 +175,20 @@ def test_a_stiff_coulomb_knee_is_stepped_implicitly_as_accurately_as_dopri5(coul
     # swinging (up to 11 rad/s): fewer evaluations; stuck: dopri5 needs ~160 times as many
     assert p_new.evaluations < (p_old.evaluations / 2 if coulomb < 0.01
                                 else p_old.evaluations / 50)
+
+
+def test_at_the_default_knee_the_implicit_step_is_as_accurate_as_dopri5_for_far_less():
+    """The 1e-5 rad/s knee turns each reversal of the swinging link into a near-kink: at
+    1e-9 both methods are a few 1e-7 rad from the 1e-12 reference (dopri5 1.5e-7, the
+    implicit step 2.8e-7), the implicit one in 1/170 of the evaluations."""
+    ref, _ = _friction_run(0.005, False, 1e-12, knee=1e-5)
+    old, p_old = _friction_run(0.005, False, 1e-9, knee=1e-5)
+    new, p_new = _friction_run(0.005, True, 1e-9, knee=1e-5)
+    e_old = np.max(np.abs(old[:, :6] - ref[:, :6]))
+    e_new = np.max(np.abs(new[:, :6] - ref[:, :6]))
+    assert e_new < 1e-6 and e_new < 3 * e_old
+    assert np.max(np.abs(new[:, 6:] - ref[:, 6:])) < 3e-6
+    assert p_new.evaluations < p_old.evaluations / 50
 
 
 def test_where_both_would_do_the_plant_takes_the_method_cheaper_lately():

@@ -22,8 +22,10 @@ from .description import DescriptionError, load_arm
 GRAVITY = 9.81
 
 
-# the smooth Coulomb law's knee: tanh(qdot / knee) [rad/s] (the plant's stiffness)
-COULOMB_KNEE = 1e-3
+# the smooth Coulomb law's knee by default: tanh(qdot / knee) [rad/s].  Under a steady torque
+# below breakaway a joint creeps at knee * atanh(tau / coulomb): the knee must lie well below
+# the speeds a task judges (a parked link's 5e-5 rad/s), or friction cannot hold anything
+COULOMB_KNEE = 1e-5
 
 @dataclasses.dataclass(frozen=True)
 class RobotConfig:
@@ -37,6 +39,7 @@ class RobotConfig:
     armature: add the reflected rotor inertia Jm G^2 (errata: kills phase-2 authority; rotor
         data is known for the PUMA 600 only).
     viscous / coulomb: link-side friction per joint [N m s/rad], [N m] (plant only); () = 0.
+    coulomb_knee: the Coulomb law's smoothing, tanh(qdot / knee) [rad/s].
     mass_scale / inertia_scale: per-link factors, to build a deliberately wrong model; () = 1.
     com_offsets: per-link COM shifts [m], 3 per link in the link's frame (a wrong model);
         () = none.
@@ -51,6 +54,7 @@ class RobotConfig:
     armature: bool = False
     viscous: tuple[float, ...] = ()
     coulomb: tuple[float, ...] = ()
+    coulomb_knee: float = COULOMB_KNEE
     mass_scale: tuple[float, ...] = ()
     inertia_scale: tuple[float, ...] = ()
     com_offsets: tuple[float, ...] = ()
@@ -123,6 +127,9 @@ class Robot:
         self.viscous = _per_joint(self.config.viscous, n, 0.0, "viscous")
         self.coulomb = _per_joint(self.config.coulomb, n, 0.0, "coulomb")
         self.has_friction = bool(self.viscous.any() or self.coulomb.any())
+        if not self.config.coulomb_knee > 0:
+            raise ValueError(f"coulomb_knee must be > 0, got {self.config.coulomb_knee}")
+        self.coulomb_knee = float(self.config.coulomb_knee)
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
@@ -226,10 +233,10 @@ class Robot:
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def friction(self, v: np.ndarray) -> np.ndarray | float:
-        """Friction torque acting on the joints (smooth Coulomb, 1 mrad/s knee)."""
+        """Friction torque acting on the joints (viscous and smooth Coulomb)."""
         if not self.has_friction:
             return 0.0
-        return -self.viscous * v - self.coulomb * np.tanh(v / COULOMB_KNEE)
+        return -self.viscous * v - self.coulomb * np.tanh(v / self.coulomb_knee)
 
     def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
         return float(0.5 * v @ self.mass_matrix(q) @ v)
