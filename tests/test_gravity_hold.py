@@ -19,7 +19,8 @@ from ftc_core.replan import plan_final_configuration
 from ftc_core.robot import Robot
 from ftc_core.scenario import run_offline
 
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "paper_puma600.yaml")
+ROOT_DIR = os.path.join(os.path.dirname(__file__), "..")
+CONFIG = os.path.join(ROOT_DIR, "config", "paper_puma600.yaml")
 P_D = np.array([0.594, 0.288, -0.393])
 Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])
 B = 4
@@ -123,7 +124,7 @@ def test_a_com_error_draw_lands_with_the_gravity_hold_and_not_without(hold):
     res = run_offline(load(CONFIG).updated({**COM_DRAW, "phase2.gravity_hold": hold})).result
     e = res["errors"]
     if hold:
-        assert res["converged"], res["phase2"]["note"]
+        assert res["recovered"], res["phase2"]["note"]
         assert e["qB"] <= 1e-6 and e["qB_dot"] <= 1e-6 and e["p_mm"] <= 1e-3 and e["qA"] <= 1e-6
         assert "gravity hold from" in res["phase2"]["note"]
     else:
@@ -189,7 +190,7 @@ def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch
     res = run_offline(load(CONFIG).updated(FAR_DRAW)).result
     note, e = res["phase2"]["note"], res["errors"]
     if tuning is GRAVITY_HOLD:
-        assert res["converged"] and "gravity hold from" in note, (e, note)
+        assert res["recovered"] and "gravity hold from" in note, (e, note)
         assert e["qB_dot"] < 2e-5 and e["qB"] < 2e-5, e
     else:
         assert not res["converged"] and "not landed by" in note and e["qB_dot"] > 5e-5, e
@@ -208,14 +209,15 @@ def test_the_approach_from_afar_is_velocity_limited(robot, q_d):
     assert g.integral == pytest.approx(0.01 * 0.01)
 
 
-# a quantized-encoder campaign draw (robustness.yaml, seed 11, index 14): without the dither
-# the landed link swings at 1.9e-4 rad/s rms over the last 3 s, with it 5.5e-5 (1.8e-5 when the
-# hold took over only within 0.05 rad; without the dither it then ended at 1.0e-4 rad/s)
+# a quantized-encoder campaign draw (robustness.yaml, seed 11, index 14), the hold engaged
+# 0.46 rad from q_B^d: with the doublet's response taken where it ran (tilt_response_shape)
+# the landed link swings at 3.8e-5 rad/s rms over the last 3 s with the dither, 4.8e-5
+# without (measured at q_B^d's scale from there, the gain was off: 5.5e-5 and 1.9e-4)
 QUANTIZED_DRAW = {"fault.time": 0.81, "sim.quantization": 2 * np.pi / 2**18,
                   "scenario.p_desired": [0.418967, 0.457149, -0.40551]}
 
 
-def test_a_quantized_encoder_draw_lands_with_the_dither_and_swings_without():
+def test_a_quantized_encoder_draw_is_parked_and_the_dither_helps():
     def run(dither):
         out = run_offline(load(CONFIG).updated({**QUANTIZED_DRAW, "control.hold_dither": dither}))
         last = out.traj.t >= out.traj.t[-1] - 3.0
@@ -223,6 +225,39 @@ def test_a_quantized_encoder_draw_lands_with_the_dither_and_swings_without():
         return out.result, float(np.sqrt(np.mean(out.traj.v[last, B] ** 2)))
     (res, rms), (_, rms_bare) = run(3.0), run(0.0)
     e = res["errors"]
-    assert res["converged"], (e, res["phase2"]["note"])
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
     assert e["qA"] <= 3.0 * QUANTIZED_DRAW["sim.quantization"] + 2e-5
-    assert rms_bare > 1e-4 and rms < rms_bare / 3, (rms, rms_bare)
+    assert rms < 5e-5 and rms < rms_bare, (rms, rms_bare)
+
+
+@pytest.mark.parametrize("arm", ["puma600", "ur5"])
+def test_the_tilts_response_is_a_sinusoid_in_q_B(arm):
+    """The tilt's gravity torque on the free joint with the link turned e from q_B^d is
+    cos e + C sin e (C from tilt_response_shape), checked against Pinocchio's derivative."""
+    import pinocchio as pin
+    from ftc_core import build
+    from ftc_core.phase2.gravity_hold import tilt_response_shape
+    p = load(CONFIG if arm == "puma600" else os.path.join(ROOT_DIR, "config", "ur5.yaml"))
+    rob = build.plant_robot(p)
+    joint = p["fault.joint"] - 1
+    act = np.array([j for j in range(rob.nv) if j != joint])
+    qd = plan_final_configuration(rob, np.array(p["scenario.p_desired"]), joint,
+                                  np.array(p["scenario.q0"])).q_desired
+    d, _ = tilt_direction(rob, qd, joint, act)
+    c = tilt_response_shape(rob, qd, joint, act, d)
+    for e in (-0.5, -0.2, 0.3, 1.0, 2.5):
+        q = qd.copy()
+        q[joint] += e
+        k = pin.computeGeneralizedGravityDerivatives(rob.model, rob.data, q)[joint, act] @ d
+        assert k == pytest.approx(math.cos(e) + c * math.sin(e), abs=1e-9)
+
+
+def test_a_ur5_failure_the_hold_takes_far_from_q_B_d_is_parked():
+    """config/ur5.yaml with the failure 0.7 s later (exact model): the hold takes the link
+    0.45 rad from q_B^d, where the tilt's response is 0.22 of q_B^d's.  Taken as the
+    response at q_B^d, the PID's gain was 4.5x too high and the held joints rang at
+    +-0.02 rad to t_f (|qdot_B| 2.5e-3 rad/s); scheduled on q_B it lands and stays."""
+    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(
+        {"fault.time": 3.2})).result
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -112,6 +112,9 @@ class GravityHoldTuning:
     # the measured response over the model's is kept within this range of magnitudes; below
     # the smallest the hold gives up (no authority worth the name)
     response_range: tuple[float, float] = (0.1, 10.0)
+    # the smallest |k(q_B)| the PID divides by: the response falls to zero a quarter turn or
+    # less from q_B^d on some arms (UR5 wrist_2: 0.22 of q_B^d's 0.45 rad off)
+    min_response_shape: float = 0.2
     # the dither's frequencies [Hz]: incommensurate (no common period in a run), under the
     # held joints' feedback bandwidth (twice these landed 8 of the 20 quantized draws, these
     # 12, both with the soft joint pole); ... ramped in over this time [s]
@@ -136,6 +139,19 @@ def tilt_direction(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray
     if authority == 0.0:
         return np.zeros(len(active)), 0.0
     return g_n / authority ** 2, authority
+
+
+def tilt_response_shape(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
+                        d: np.ndarray) -> float:
+    """C in k(q_B) = cos(q_B - q_B^d) + C sin(q_B - q_B^d): the tilt d's gravity torque on
+    ``joint`` per unit u with the free link at q_B, relative to its value at q_B^d (1 by
+    construction of d).  The torque comes from the COM of everything the free joint
+    carries, which turns with q_B, so it is a sinusoid in q_B; C is its value a quarter turn
+    on.  A response measured away from q_B^d is that far along this curve."""
+    q = np.asarray(q_d, float).copy()
+    q[joint] += 0.5 * math.pi
+    dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q)[joint, active]
+    return float(dg @ d)
 
 
 def dither_directions(robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
@@ -168,6 +184,8 @@ class GravityHold:
         self.bandwidth = tuning.bandwidth_noisy if noisy else tuning.bandwidth
         self.qB_d = float(q_d[joint])
         self.d, self.authority = tilt_direction(robot, q_d, joint, active)
+        self.shape = tilt_response_shape(robot, q_d, joint, active, self.d) \
+            if self.authority > 0 else 0.0
         self.m_bb = float(robot.mass_matrix(np.asarray(q_d, float))[joint, joint])
         self.u_max = tuning.max_tilt / max(float(np.linalg.norm(self.d)), 1e-300)
         self.probe_half = tuning.probe_half_noisy if noisy else tuning.probe_half
@@ -239,7 +257,7 @@ class GravityHold:
             u = self._doublet(t, qB, wB)
         else:
             t0, u0 = self._ramp
-            u = self._blend(t - t0, u0, self._pid(qB, wB) / self.response)
+            u = self._blend(t - t0, u0, self._pid(qB, wB) / (self.response * self._k(qB)))
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
@@ -264,9 +282,10 @@ class GravityHold:
                 self._probe[half].append((t, qB, wB))
             up = self.u_probe
             return self._blend(dt, 0.0, up) if half == 0 else self._blend(dt - ph, up, -up)
-        # M_BB q_ddot_B = -k u + b: the model's k is 1
+        # M_BB q_ddot_B = -k u + b: the model's k is _k(q_B) where the doublet ran
         a1, a2 = (fit_coast(p, p[-1][0], max_samples=len(p))[2] for p in self._probe)
-        k = (a2 - a1) * self.m_bb / (2 * self.u_probe)
+        q_mean = float(np.mean([s[1] for p in self._probe for s in p]))
+        k = (a2 - a1) * self.m_bb / (2 * self.u_probe) / self._k(q_mean)
         lo, hi = tn.response_range
         if abs(k) < lo:
             self.failed = (f"the measured gravity authority is {k:.2g} of the model's: "
@@ -275,6 +294,15 @@ class GravityHold:
         self.response = float(np.clip(k, -hi, hi))
         self._ramp = (t, -self.u_probe)
         return -self.u_probe
+
+    def _k(self, qB: float) -> float:
+        """The model's tilt response at q_B relative to q_B^d (:func:`tilt_response_shape`),
+        kept at least min_response_shape in magnitude: where it crosses zero the link's COM
+        lies on the tilt's axis and no tilt moves it."""
+        e = float(wrap_angle(qB - self.qB_d))
+        k = math.cos(e) + self.shape * math.sin(e)
+        floor = self.tuning.min_response_shape
+        return k if abs(k) >= floor else math.copysign(floor, k)
 
     def _blend(self, dt: float, u_from: float, u_to: float) -> float:
         """u_from to u_to along a raised cosine over the first probe_skip [s]: a step of the
