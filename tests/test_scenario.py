@@ -24,7 +24,36 @@ def test_paper_scenario_predictive_converges(paper_run):
     assert r["errors"]["p_mm"] <= 0.5
     assert r["tau_peak"][0] <= 30.0
     assert r["phase2"]["landed_at"] is not None and r["phase2"]["driving_joint"] == "joint_1"
-    assert r["converged"] is True
+    assert r["recovered"] is True
+    pk = r["parked"]
+    assert r["recovered"] is pk["ok"] is True
+    assert pk["window_s"] == pytest.approx(3.0) and pk["samples"] == 301
+    assert pk["qB_max"] <= 2e-3 and pk["qA_max"] <= 1e-4 and pk["p_mm_max"] <= 0.5
+    assert pk["qB_dot_rms"] <= 5e-5
+
+
+def test_parked_means_every_sample_of_the_last_3_s(paper_run, paper_params):
+    """A run right at the t_f sample but out of place earlier in the window (a link passing
+    through q_B^d, a held joint that drifted back) is not recovered."""
+    from ftc_core.results import parked
+    import dataclasses
+    from ftc_core import build
+    robot = build.plant_robot(paper_params)
+    traj, qd = paper_run.traj, paper_run.controller.summary().q_desired
+    pd, B = np.array(paper_params["scenario.p_desired"]), 4
+    act = np.array([0, 1, 2, 3, 5])
+    assert parked(robot, traj, qd, B, act, pd)["ok"]
+    k = len(traj.t) - 150                              # 1.5 s before t_f
+    for joint, dq, dv, missed in ((B, 3e-3, 0.0, "qB_max"), (0, 2e-4, 0.0, "qA_max"),
+                                  (B, 0.0, 3e-3, "qB_dot_rms")):
+        q, v = traj.q.copy(), traj.v.copy()
+        q[k, joint] += dq
+        v[k, joint] += dv
+        pk = parked(robot, dataclasses.replace(traj, q=q, v=v), qd, B, act, pd)
+        assert not pk["ok"], missed
+        others = {"qB_max": 2e-3, "qA_max": 1e-4, "qB_dot_rms": 5e-5}
+        assert pk[missed] > others[missed]
+        assert all(pk[m] <= g for m, g in others.items() if m != missed)
 
 
 def test_the_two_plant_integrators_give_the_same_run(paper_run, paper_params):
@@ -70,7 +99,7 @@ def test_sensor_noise_paper_scenario_meets_the_goals_as_the_readme_says(paper_pa
                                           "sim.noise_velocity": 1e-5})).result
     e = r["errors"]
     assert r["replan"]["success"] and r["fault"]["detection_delay"] == pytest.approx(0.01)
-    assert r["converged"], e
+    assert r["recovered"], e
     assert e["qB"] <= 2e-3 and e["qB_dot"] <= 5e-5 and e["p_mm"] <= 0.5, e
 
 

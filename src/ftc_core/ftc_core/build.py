@@ -13,10 +13,10 @@ import numpy as np
 from .arm import SensorModel, SimulatedArm
 from .controller import ControllerConfig, FaultTolerantController
 from .estimator import EstimatorConfig
-from .detector import FaultIsolator, MomentumObserver, com_margin
+from .detector import FaultIsolator, MomentumObserver, com_margin, settle_samples
 from .params import Params
 from .phase2 import Phase2Config
-from .plant import Fault
+from .faults import Fault
 from .description import load_arm
 from .robot import Robot, RobotConfig
 
@@ -28,7 +28,8 @@ def robot_config(p: Params, for_plant: bool) -> RobotConfig:
               tool_com=tuple(p["robot.tool_com"]) if len(p["robot.tool_com"]) == 3 else None,
               armature=p["robot.armature"])
     if for_plant:
-        kw.update(viscous=tuple(p["robot.viscous"]), coulomb=tuple(p["robot.coulomb"]))
+        kw.update(viscous=tuple(p["robot.viscous"]), coulomb=tuple(p["robot.coulomb"]),
+                  coulomb_knee=p["robot.coulomb_knee"])
     else:
         s = tuple(p["model.mass_scale"])
         kw.update(mass_scale=s, inertia_scale=s, com_offsets=com_offsets(p))
@@ -88,7 +89,8 @@ def controller_config(p: Params) -> ControllerConfig:
         identify=p["phase2.identify"], hold_replan=p["phase2.hold_replan"],
         gravity_hold=p["phase2.gravity_hold"],
         velocity_std=sensor_model(p).noise_std()[1],
-        disturbance_gain=p["control.disturbance_gain"])
+        disturbance_gain=p["control.disturbance_gain"],
+        command_delay=p["control.command_delay"])
 
 
 def estimator_config(p: Params) -> EstimatorConfig:
@@ -133,7 +135,8 @@ def detector(p: Params, model: Robot) -> tuple[MomentumObserver, FaultIsolator]:
     return (MomentumObserver(model.with_own_data(), p["detector.gain"], sq, sv,
                              differenced=p["sim.quantization"] > 0),
             FaultIsolator(th, p["detector.persistence"], p["detector.relative_threshold"],
-                          p["detector.noise_margin"], p["detector.dynamic_threshold"]))
+                          p["detector.noise_margin"], p["detector.dynamic_threshold"],
+                          settle_samples(p["detector.gain"], p["control.period"])))
 
 
 def plant_faults(p: Params) -> list[Fault]:

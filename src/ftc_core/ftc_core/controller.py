@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .control import SampledPFL
+from .delay import DelayCompensator
 from .detector import MomentumObserver
 from .estimator import EstimatorConfig, joint_state_estimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
@@ -81,6 +82,7 @@ class ControllerConfig:
     gravity_hold: bool = True         # predictive law: hold the landed link by a tilt
     disturbance_gain: float = 0.0     # the disturbance observer's gain [1/s] (0: off)
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
+    command_delay: int = 0            # periods from a state to when its answer acts (delay.py)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,6 +217,8 @@ class FaultTolerantController:
         self.phase1_reanchored_at: float | None = None
         self.estimator = joint_state_estimator(robot, cfg.period, cfg.estimator)
         self._tau_held = np.zeros(self.n)
+        self.delay = (DelayCompensator(robot.with_own_data(), cfg.period, cfg.command_delay)
+                      if cfg.command_delay > 0 else None)
         self.saturated_samples = 0          # control samples whose command was clamped
         self.phase2_start_speed: float | None = None
         self.identifier: CouplingIdentifier | None = None
@@ -281,6 +285,8 @@ class FaultTolerantController:
                  mode: str = "free_swinging") -> ReplanResult:
         """Re-plan after a failure of ``joint`` (0-based) detected at t."""
         names = self.robot.joint_names
+        if self.delay is not None and joint not in self.delay.failed:
+            self.delay.failed.append(joint)
         if self.failed is not None:
             if joint == self.failed or self.second_failed is not None:
                 return self.replan_result     # known already (a re-send), or stopped
@@ -362,9 +368,16 @@ class FaultTolerantController:
         """The torque to hold until the next sample, from the measured (q, qdot) at t."""
         self._measured = (q, v)
         self.estimator.observe_disturbance(self._disturbance)
-        q, v = self.estimator.update(q, v, self._tau_held)
+        # the torque the actuators held over the last interval
+        held = self._tau_held if self.delay is None else self.delay.applied
+        q, v = self.estimator.update(q, v, held)
         if self.dob is not None:
-            self._disturbance = self.dob.update(t, q, v, self._tau_held).copy()
+            self._disturbance = self.dob.update(t, q, v, held).copy()
+        if self.delay is not None:
+            # answer the state the arm will be in when this command acts (and identify on
+            # it: raw readings are d periods behind the driver's motion the law plans)
+            t, q, v = self.delay.predict(t, q, v)
+            self._measured = (q, v)
         tau = self._step(t, q, v)
         # the actuators' limits: a command beyond them is clamped here, where the feedback is,
         # not left to the plant (its integral then stops against the limit)
@@ -376,6 +389,8 @@ class FaultTolerantController:
             self.pfl.unwind(over[self.active])
             self.saturated_samples += 1
         self._tau_held = tau
+        if self.delay is not None:
+            self.delay.sent(tau)
         return tau
 
     def _step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:

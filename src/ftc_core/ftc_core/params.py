@@ -13,7 +13,7 @@ from typing import Any, Callable, Iterable
 
 import yaml
 
-from .plant import FAULT_MODES
+from .faults import FAULT_MODES
 
 
 class ParameterError(ValueError):
@@ -97,6 +97,9 @@ SPECS: tuple[ParamSpec, ...] = (
               per_joint=True),
     ParamSpec("robot.coulomb", "double[]", [0.0] * 6,
               "plant Coulomb friction per joint [N m]", _all_nonneg, per_joint=True),
+    ParamSpec("robot.coulomb_knee", "double", 1e-5,
+              "plant Coulomb law's knee tanh(qdot / knee) [rad/s]: below breakaway a joint "
+              "creeps at knee atanh(tau / coulomb)", _positive),
     ParamSpec("model.mass_scale", "double[]", [1.0] * 6,
               "controller/detector model error: per-link mass and inertia factor",
               _all_positive, per_joint=True),
@@ -119,12 +122,14 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("control.pole", "double", 0.5,
               "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
               _fraction),
+    ParamSpec("control.command_delay", "int", 0,
+              "periods between a state and the interval its answer acts over (0: the one "
+              "right after it, as ftc_sim's; ros2_control: 1 or more): the controller answers "
+              "the state predicted for then with the commands in flight (a Smith predictor)",
+              lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
     ParamSpec("control.hold_pole", "double", 0.5,
-              "the joint feedback's pole while gravity holds the free link (phase2.gravity_hold)"
-              " with noisy sensors (a softer one jitters the held joints less but lags the "
-              "hold's tilt: on the 40 encoder-noise draws of seeds 11 and 12, with "
-              "estimator.adapt_min 0.005, 0.5 / 0.8 / 0.85 / 0.9 / 0.95 landed 37 / 37 / 36 "
-              "/ 32 / 0); not with a quantized encoder (control.hold_dither), which keeps "
+              "the joint feedback's pole while gravity holds the free link with noisy sensors "
+              "(softer: less jitter, more lag; docs/tuning.md); a quantized encoder keeps "
               "control.pole", _fraction),
     ParamSpec("control.hold_dither", "double", 3.0,
               "with a quantized encoder (sim.quantization), the held joints' dither while "
@@ -167,11 +172,12 @@ SPECS: tuple[ParamSpec, ...] = (
               "long after the first offer of state 0 regardless (0: at once, a plant that "
               "waits for no one) [s]", _nonneg),
     ParamSpec("sim.early_step", "bool", False,
-              "realtime: integrate a step when its command arrives and publish the state at "
-              "the tick (a command that replaces it before the tick is integrated again): "
-              "the state goes out ~0.35 ms sooner at the median; false: integrate at the "
-              "tick (off by default: no gain measured in the p99 or the late steps, and two "
-              "60 s runs of three had more late steps with it)"),
+              "realtime: integrate a step when its command arrives and only publish it at the "
+              "tick (false: integrate at the tick; docs/tuning.md)"),
+    ParamSpec("sim.command_delay_steps", "int", 0,
+              "offline runs (ftc_scenario, campaigns): the plant applies each command this many "
+              "periods late and does not say which it applied, as a ros2_control stack",
+              lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
     ParamSpec("sim.record", "string", "",
@@ -220,6 +226,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("supervisor.state_file", "string", "auto",
               "where the supervisor keeps the failure state across a restart ('auto': "
               "$ROS_HOME/ftc/supervisor_domain<ROS_DOMAIN_ID>.json; '': not kept)"),
+    ParamSpec("supervisor.command_delay", "int", 2,
+              "realtime, a plant that does not mark which command it applied: the periods a "
+              "command may take to reach the actuators; each threshold covers the spread of "
+              "the commands that may be in effect", lambda x: None if x >= 0 else "must be >= 0"),
     ParamSpec("supervisor.restore_window", "double", 30.0,
               "a kept failure state is restored only if the run's sim time resumed within "
               "this long of when it was last written (else it is another run) [s]", _positive),
@@ -249,18 +259,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "linearised dynamics (false: a filter per joint, the filter of earlier releases)"),
     ParamSpec("estimator.adapt_min", "double", 0.005,
               "coupled filter: each joint's process noise is scaled by s in [adapt_min, 1], "
-              "learnt from its innovations (1: not adapted; a quantized encoder: not adapted; "
-              "on the 40 encoder-noise draws of seeds 11 and 12, with control.hold_pole 0.5, "
-              "0.1 / 0.02 / 0.005 / 0.001 landed 28 / 37 / 37 / 36)",
+              "learnt from its innovations (1, or a quantized encoder: not adapted; "
+              "docs/tuning.md)",
               lambda x: None if 0 < x <= 1 else "must be in (0, 1]"),
     ParamSpec("estimator.disturbance_time", "double", 0.0,
               "the filter's prediction takes in the controller's disturbance estimate "
-              "(control.disturbance_gain), low-passed over this time (0: not): for sensor "
-              "noise together with model error (encoder noise with masses 20 % off, 20 draws: "
-              "with 5 s the landed link's speed over the last 3 s fell from a median 5.8e-4 to "
-              "1.2e-4 rad/s, 0 -> 9 under the goal at t_f), at a cost where the model is exact "
-              "(encoder noise alone, 40 draws: 37 -> 36 landed; a quantized encoder 32 -> 27)"
-              " [s]", _nonneg),
+              "(control.disturbance_gain), low-passed over this time (0: not; helps sensor "
+              "noise with model error, costs where the model is exact: docs/tuning.md) [s]",
+              _nonneg),
     ParamSpec("detector.gain", "double", 200.0, "momentum observer gain K [1/s]", _positive),
     ParamSpec("detector.thresholds", "double[]", [0.05, 0.05, 0.05, 0.01, 1e-3, 1e-3],
               "residual thresholds per joint [N m]", _all_positive, per_joint=True),
@@ -270,7 +276,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("detector.dynamic_threshold", "double", 0.05,
               "once a failure is known, each other joint's threshold adds this fraction of "
               "its momentum balance's terms |M dqdot|/h + |dM qdot|/h + |beta| (the "
-              "recovery's motion; false second failures read 0.009-0.013 of it)",
+              "recovery's fast motion)",
               _fraction),
     ParamSpec("detector.noise_margin", "double", 6.0,
               "each threshold also adds this many std of the residual the sensor noise makes "

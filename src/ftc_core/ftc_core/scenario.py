@@ -3,6 +3,9 @@
 The loop is the same step protocol the nodes use over DDS: at sample k the state is
 measured, the detector sees it with the torque held over the previous interval, a detection
 re-plans the controller at that same sample, and the controller's torque is held until k+1.
+With ``sim.command_delay_steps`` d the plant holds the answer to k - d instead and says
+nothing of it: the detector judges with the answer to k - 1, its thresholds covering the
+spread of the answers that may be in effect (``supervisor.command_delay``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import numpy as np
 
 from . import build
 from .controller import FaultTolerantController
-from .detector import Detection, judge
+from .detector import Detection, command_spread, judge
 from .params import Params
 from .results import Trajectory, build_result
 
@@ -48,10 +51,18 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
     phases: list[str] = []
     tau = np.zeros(n)
     detection = None
+    delay, window = p["sim.command_delay_steps"], p["supervisor.command_delay"]
+    sent: list[np.ndarray] = []           # the answer to each state
     for k in range(n_steps + 1):
         m = arm.measure()
         t, q_m, v_m = m.t, m.q, m.v
-        r, d = judge(observer, isolator, t, q_m, v_m, tau)
+        if delay:
+            # before the first answers the plant held nothing
+            cands = [sent[j] if j >= 0 else np.zeros(n)
+                     for j in range(k - 1, k - 2 - window, -1)]
+            r, d = judge(observer, isolator, t, q_m, v_m, cands[0], command_spread(cands))
+        else:
+            r, d = judge(observer, isolator, t, q_m, v_m, tau)
         if d is not None:
             detection = detection or d
             ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)
@@ -60,12 +71,14 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
             for known in isolator.detections:
                 ctrl.on_fault(known.joint, t, q_m, v_m, known.mode)
         tau = ctrl.step(t, q_m, v_m) if k < n_steps else tau
+        sent.append(tau)
         arm.brakes_engaged = arm.brakes_engaged or ctrl.brakes_requested
         T[k], Q[k], V[k], QM[k], VM[k], TC[k], R[k] = t, arm.q, arm.v, q_m, v_m, tau, r
         phases.append(ctrl.label)
         if k < n_steps:
-            TA[k] = arm.actuator_output(tau)
-            arm.step(tau)
+            applied = tau if not delay else sent[k - delay] if k >= delay else np.zeros(n)
+            TA[k] = arm.actuator_output(applied)
+            arm.step(applied)
         else:
             TA[k] = TA[k - 1]
         if progress and k % 100 == 0:

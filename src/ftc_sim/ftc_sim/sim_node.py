@@ -46,7 +46,7 @@ from std_srvs.srv import SetBool
 
 from ftc_core import build
 from ftc_core.arm import SimulatedArm
-from ftc_core.params import RUNTIME_CHANGEABLE
+from ftc_core.params import ParameterError, RUNTIME_CHANGEABLE
 from ftc_ros import qos
 from ftc_ros.diagnostics import qos_problems
 from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
@@ -117,6 +117,9 @@ class SimNode(FtcNode):
         super().__init__("ftc_sim", RUNTIME_CHANGEABLE)
         self.add_on_set_parameters_callback(runtime_validator(self, self.p, self._on_params))
         p = self.p
+        if p["sim.command_delay_steps"]:
+            raise ParameterError("sim.command_delay_steps", "is for offline runs: ftc_sim "
+                                 "applies the answer to each state and says so")
         self.arm = build.simulated_arm(p)
         self.robot = self.arm.robot
         self.n_final = int(round(p["scenario.t_final"] / self.h))
