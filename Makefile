@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test offline bench clean
+.PHONY: setup demo test test-lab offline bench clean
 setup: $(VENV)/.ftc-setup
 
 $(VENV)/.ftc-setup: requirements.lock $(foreach p,$(PKGS),$(p)/setup.py)
@@ -29,8 +29,13 @@ offline: setup
 	$(VENV)/bin/ftc_scenario --params-file config/paper_puma600.yaml --out out/paper
 
 test: setup
-	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not realtime' tests
-	$(PY) -m pytest -q -m realtime tests
+	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not realtime and not lab' tests
+	$(PY) -m pytest -q -m 'realtime and not lab' tests
+
+# a plant written apart from ftc, in realtime (tests/lab_plant.py): not yet reliable enough
+# for every run, so not part of make test
+test-lab: setup
+	$(PY) -m pytest -q -m lab tests
 
 bench: setup
 	$(PY) bench/offline.py

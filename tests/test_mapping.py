@@ -7,6 +7,7 @@ import numpy as np
 from ftc_core.detector import Detection
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from ftc_ros.mapping import (MessageError, clamp_effort, effort_command_from_msg,
@@ -53,15 +54,47 @@ def test_bad_joint_state_is_a_clear_error(mutate, kind):
     assert exc.value.kind == kind
 
 
-def test_extra_unknown_joint_rejected():
-    msg = joint_state_to_msg(0.0, Q, Q, Q)
-    msg.name = NAMES + ["gripper"]
-    msg.position = list(Q) + [0.0]
-    msg.velocity = list(Q) + [0.0]
-    msg.effort = list(Q) + [0.0]
+def _broadcaster_msg(effort=True) -> JointState:
+    """A /joint_states sample as ros2_control's joint_state_broadcaster publishes it: names
+    in alphabetical order, a gripper joint appended, frame_id base_link, effort NaN where
+    the hardware has no effort state interface (here: all but joint_2)."""
+    names = sorted(NAMES + ["finger_joint"])
+    msg = JointState()
+    msg.header.stamp = time_to_msg(1.25)
+    msg.header.frame_id = "base_link"
+    msg.name = names + ["gripper_joint"]
+    val = {n: float(Q[NAMES.index(n)]) if n in NAMES else 0.04 for n in names}
+    msg.position = [val[n] for n in names] + [0.01]
+    msg.velocity = [2 * val[n] for n in names] + [0.0]
+    if effort:
+        msg.effort = [3 * val[n] if n == "joint_2" else math.nan for n in names] + [math.nan]
+    return msg
+
+
+def test_a_joint_state_broadcasters_sample_is_a_good_state():
+    t, q, v, e = joint_state_from_msg(_broadcaster_msg())
+    assert t == pytest.approx(1.25, abs=1e-9)
+    assert np.array_equal(q, Q) and np.array_equal(v, 2 * Q)
+    assert e[1] == 3 * Q[1] and np.isnan(np.delete(e, 1)).all()
+    t, q, v, e = joint_state_from_msg(_broadcaster_msg(effort=False))   # no effort at all
+    assert np.array_equal(q, Q) and e.shape == (6,) and np.isnan(e).all()
+
+
+def test_a_broadcasters_sample_still_needs_every_arm_joint_finite():
+    msg = _broadcaster_msg()
+    msg.name = [n if n != "joint_4" else "joint_9" for n in msg.name]
     with pytest.raises(MessageError) as exc:
         joint_state_from_msg(msg)
-    assert exc.value.kind == "unknown_names"
+    assert exc.value.kind == "missing_names"
+    msg = _broadcaster_msg()
+    msg.velocity = [math.nan if n == "joint_3" else x for n, x in zip(msg.name, msg.velocity)]
+    with pytest.raises(MessageError) as exc:
+        joint_state_from_msg(msg)
+    assert exc.value.kind == "non_finite"
+    msg = _broadcaster_msg()
+    msg.position = [math.nan if n == "gripper_joint" else x
+                    for n, x in zip(msg.name, msg.position)]
+    assert np.array_equal(joint_state_from_msg(msg)[1], Q)    # an ignored joint's NaN
 
 
 def test_a_command_with_non_finite_position_or_velocity_is_malformed():

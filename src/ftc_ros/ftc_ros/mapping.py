@@ -45,9 +45,11 @@ def step_of(t: float, period: float) -> int:
     return int(round(t / period))
 
 
-def _ordered(msg_names: Sequence[str], names: Sequence[str]) -> list[int] | None:
+def _ordered(msg_names: Sequence[str], names: Sequence[str],
+             extra: bool = False) -> list[int] | None:
     """The message's index of each of ``names``; None when the message has exactly
-    ``names`` in that order (every ftc message: nothing to reorder)."""
+    ``names`` in that order (every ftc message: nothing to reorder).  ``extra``: joints
+    not in ``names`` are ignored (joint_state_broadcaster appends a gripper's)."""
     if len(msg_names) == len(names) and all(a == b for a, b in zip(msg_names, names)):
         return None
     if len(set(msg_names)) != len(msg_names):
@@ -57,17 +59,17 @@ def _ordered(msg_names: Sequence[str], names: Sequence[str]) -> list[int] | None
     if missing:
         raise MessageError("missing_names", f"missing joints {missing} (got {list(msg_names)})")
     unknown = [n for n in msg_names if n not in names]
-    if unknown:
+    if unknown and not extra:
         raise MessageError("unknown_names", f"unknown joints {unknown}")
     return [index[n] for n in names]
 
 
-def _field(values, order, what: str, n_msg: int) -> np.ndarray:
+def _field(values, order, what: str, n_msg: int, finite: bool = True) -> np.ndarray:
     if len(values) != n_msg:
         raise MessageError("wrong_length",
                            f"{what} has {len(values)} entries for {n_msg} joint names")
     a = np.array(values, dtype=float) if order is None else np.asarray(values, dtype=float)[order]
-    if not np.isfinite(a).all():
+    if finite and not np.isfinite(a).all():
         raise MessageError("non_finite", f"{what} is not finite: {a.tolist()}")
     return a
 
@@ -111,14 +113,18 @@ def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarra
 
 def joint_state_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
                          ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, q, v, effort) in ``names`` order; any order of the message's joints is accepted."""
+    """(t, q, v, effort) in ``names`` order, from a /joint_states sample as ftc_sim or
+    ros2_control's joint_state_broadcaster publishes it: any order of the joints, other
+    joints (a gripper's) ignored, any frame_id; effort NaN where the hardware has no effort
+    state interface, and NaN for every joint where the message has none."""
     if not msg.name:
         raise MessageError("empty", "JointState has no joint names")
-    order = _ordered(msg.name, names)
+    order = _ordered(msg.name, names, extra=True)
     n = len(msg.name)
     q = _field(msg.position, order, "position", n)
     v = _field(msg.velocity, order, "velocity", n)
-    e = _field(msg.effort, order, "effort", n) if len(msg.effort) else np.zeros(len(names))
+    e = (_field(msg.effort, order, "effort", n, finite=False) if len(msg.effort)
+         else np.full(len(names), np.nan))
     return time_from_msg(msg.header.stamp), q, v, e
 
 

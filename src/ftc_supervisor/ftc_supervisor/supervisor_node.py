@@ -24,7 +24,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ftc_core import build
-from ftc_core.detector import Detection, judge
+from ftc_core.detector import command_spread, Detection, judge
 from ftc_ros import persist, qos
 from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
@@ -55,6 +55,8 @@ class SupervisorNode(FtcNode):
         self.next_k: int | None = None
         self.newest_cmd: int | None = None
         self.stale_steps = int(math.ceil(p["sim.command_timeout"] / self.h))
+        self.command_delay = p["supervisor.command_delay"]
+        self.first_cmd: int | None = None       # the earliest step a command answered
         self.replan_outcome: str | None = None
         self.state_path = persist.default_state_path(p["supervisor.state_file"])
         self.restore_checked = False
@@ -128,6 +130,7 @@ class SupervisorNode(FtcNode):
         self.cmds[j] = tau
         self.cmd_known[j] = known
         self.newest_cmd = j if self.newest_cmd is None else max(self.newest_cmd, j)
+        self.first_cmd = j if self.first_cmd is None else min(self.first_cmd, j)
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
@@ -180,8 +183,9 @@ class SupervisorNode(FtcNode):
             # failure of 82 N m when the controller came back after a re-plan)
             return self._restart_at(k)
         if not self.lockstep and k > 0:
-            if held is None:
-                held = k - 1          # a sim that does not say (an older bag) answers k-1
+            marked = held is not None
+            if not marked:
+                held = k - 1          # a plant that does not say: the answer to k-1 ...
             # realtime: the sim says which command it held over the step (an older one when
             # the controller lags); judge with that one, exactly.  Its copy to this node can
             # come after the state even when it answered k-1: on a loaded machine the state
@@ -196,8 +200,17 @@ class SupervisorNode(FtcNode):
                                    f"before {k * self.h:.3f} s): residual restarted")
                     return self._restart_at(k)
                 return None                  # not here yet: wait for it
+            # ... or one up to command_delay periods older (ros2_control, an older bag): the
+            # thresholds cover their spread.  Until a command may have reached the plant the
+            # state is not judged (it applied none, or its hardware's own hold): the
+            # residual starts with the command stream
+            if not marked and held - self.command_delay < self.first_cmd:
+                return self._restart_at(k)
+            spread = None if marked else command_spread(
+                [self.cmds.get(j, self.cmds[held])
+                 for j in range(held - self.command_delay, held + 1)])
             t, q, v, _, _ = self.states.pop(k)
-            return (t, *judge(self.observer, self.isolator, t, q, v, self.cmds[held]))
+            return (t, *judge(self.observer, self.isolator, t, q, v, self.cmds[held], spread))
         if (self.lockstep and k > 0 and (k - 1) in self.cmds and self.observer.t is not None
                 and not self._final_answer(k - 1)):
             # two-hop lockstep: the controller answers again when the verdict on k-1 told it

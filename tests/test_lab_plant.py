@@ -1,0 +1,56 @@
+"""ftc's controller and supervisor driving a plant written apart from ftc (tests/lab_plant.py):
+ros2_control's state conventions, no step marks, no handshake, commands applied late.
+
+Marked ``lab``, run by ``make test-lab``, not by ``make test``: the supervisor's candidate
+commands are the last few by step, so an answer the transport holds up longer than
+supervisor.command_delay (a stall of the controller or of the VM) reads as a failure; it
+passes on an idle machine nearly always, not always (see CHANGELOG.md)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ftc_ros.procs import NODES
+from ros_graph import Graph
+
+PLANT = os.path.join(os.path.dirname(__file__), "lab_plant.py")
+
+
+@pytest.mark.lab
+@pytest.mark.parametrize("delay", [0, 1])
+def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(tmp_path, delay):
+    """Each command reaches the plant's actuators 1-2 periods after the state it answers (the
+    plant steps on the command it holds at its tick: one period, plus ``delay``), and
+    nothing says which one was applied.  Judged with the answer to
+    the state before, that read as a failure within the first periods; the supervisor's
+    thresholds cover the spread of the commands that may be in effect
+    (supervisor.command_delay), so before the failure nothing trips and after it joint_5
+    is isolated free-swinging.  (The recovery after it is not asked here: the controller's
+    re-plan still holds its loop for ~0.2 s.)"""
+    which = tuple(n for n in NODES if n[1] != "ftc_sim")
+    g = Graph(tmp_path, {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
+                         "control.command_delay": 1 + delay, "scenario.t_final": 3.5},
+              which=which)
+    log = open(tmp_path / "lab_plant.log", "w")
+    plant = subprocess.Popen([sys.executable, PLANT, "--delay", str(delay), "--fault-time",
+                              "2.5", "--t-final", "3.0", "--subscribers", "2"],
+                             env=g.env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        # (the monitor reads /joint_states transient_local, which the plant's volatile writer,
+        # as joint_state_broadcaster's, does not offer: it goes by the plant's end)
+        assert g.mon.spin_until(lambda: plant.poll() is not None, 90), g.logs()
+        g.mon.spin_until(lambda: bool(g.mon.faults), 5)
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+        codes = g.close()
+    assert plant.returncode == 0 and set(codes.values()) == {0}, g.logs()
+    assert "Traceback" not in g.logs()
+    assert g.mon.faults, g.logs()
+    first = g.mon.faults[0]
+    assert (first.joint, first.mode) == (4, "free_swinging"), g.mon.faults
+    assert 2.5 < first.time <= 2.55, first.time
