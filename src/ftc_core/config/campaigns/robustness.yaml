@@ -1,5 +1,5 @@
-# The robustness campaign (README "Campaigns"): the paper scenario varied 15 ways, 20 draws
-# each.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
+# The robustness campaign (README "Campaigns"): the paper scenario varied 17 ways, 20 draws
+# each: one imperfection at a time, then two arms with all of them at once.  Run: ftc_campaign --spec config/campaigns/robustness.yaml --out out/campaign
 # Draws: a fixed value, {uniform: [a, b]}, {normal: [mu, sigma]}, {choice: [...]},
 # {randint: [a, b]} (both ends included), optional round: N; a per-joint vector is a list of
 # values and draws, or one draw for every element; {target_on_manifold: ...} draws
@@ -7,7 +7,7 @@
 base: ../paper_puma600.yaml
 seed: 11
 params:                       # every variation: failure time and target drawn
-  fault.time: {uniform: [0.8, 4.5], round: 2}
+  fault.time: {uniform: [0.8, 4.5]}        # any instant, not on the 10 ms control grid
   scenario.p_desired:
     target_on_manifold:
       q_center: [0.0987, 1.2770, 0.2938, 1.5707963, 0.9103, 0.61]   # the paper's q^d
@@ -59,7 +59,7 @@ variations:
   - name: failure in motion 0.5-6 s
     count: 20
     params:
-      fault.time: {uniform: [0.5, 6.0], round: 2}
+      fault.time: {uniform: [0.5, 6.0]}
   - name: quantized encoder 2^18
     count: 20
     params:
@@ -97,3 +97,33 @@ variations:
           q_center: [0.0987, 1.2770, 0.2938, 1.5707963, 0.9103, 0.61]
           q_spread: [0.5, 0.15, 0.15, 0.0, 0.6, 0.6]
           joint: 6
+  # every imperfection at once: an arm in good repair, and a worn one.  Joint 5's threshold
+  # is 1.5x the largest Coulomb torque drawn (friction reads as a lost torque)
+  - name: lab arm
+    count: 20
+    params:
+      sim.noise_position: 1.0e-6
+      sim.noise_velocity: 1.0e-5
+      sim.noise_seed: {randint: [0, 1000000]}
+      model.mass_scale: {uniform: [0.95, 1.05]}
+      model.com_error: 0.002
+      model.com_error_seed: {randint: [0, 1000000]}
+      robot.viscous: [{uniform: [0.0, 5.0e-5]}, {uniform: [0.0, 5.0e-5]}, {uniform: [0.0, 5.0e-5]},
+                      {uniform: [0.0, 5.0e-5]}, {uniform: [0.0, 5.0e-5]}, {uniform: [0.0, 5.0e-5]}]
+      robot.coulomb: [0, 0, 0, 0, {uniform: [0.001, 0.004]}, 0]
+      robot.tool_mass: {uniform: [0.0, 0.5]}
+      detector.thresholds: [0.05, 0.05, 0.05, 0.01, 0.006, 1.0e-3]
+  - name: worn arm
+    count: 20
+    params:
+      sim.noise_position: 1.0e-5
+      sim.noise_velocity: 1.0e-4
+      sim.noise_seed: {randint: [0, 1000000]}
+      model.mass_scale: {uniform: [0.9, 1.1]}
+      model.com_error: 0.005
+      model.com_error_seed: {randint: [0, 1000000]}
+      robot.viscous: [{uniform: [2.0e-5, 1.0e-4]}, {uniform: [2.0e-5, 1.0e-4]},
+                      {uniform: [2.0e-5, 1.0e-4]}, {uniform: [2.0e-5, 1.0e-4]},
+                      {uniform: [2.0e-5, 1.0e-4]}, {uniform: [2.0e-5, 1.0e-4]}]
+      robot.coulomb: [0, 0, 0, 0, {uniform: [0.004, 0.010]}, 0]
+      detector.thresholds: [0.05, 0.05, 0.05, 0.01, 0.015, 1.0e-3]
