@@ -1,4 +1,4 @@
-"""The README stays the truth: its parameter table is the code's, its links exist."""
+"""The docs stay the truth: the parameter table is the code's, links exist, the README is short."""
 
 import pathlib
 import re
@@ -6,21 +6,43 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
+DOCS = [ROOT / "README.md", ROOT / "CHANGELOG.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
-def test_readme_parameter_table_is_generated_from_the_specs():
+def test_the_parameter_table_is_generated_from_the_specs():
     import readme_params
     from ftc_core.params import SPECS
-    text = (ROOT / "README.md").read_text()
+    text = readme_params.README.read_text()
     assert readme_params.render(text) == text, "run tools/readme_params.py"
     for s in SPECS:                                 # every parameter named, none left out
         assert f"`{s.name}`" in text, s.name
 
 
-def test_readme_links_point_inside_the_repository():
-    text = (ROOT / "README.md").read_text()
-    for target in re.findall(r"\]\(([^)#]+)\)", text):
-        if "://" not in target:
-            assert (ROOT / target).exists(), target
-    assert "../shared" not in text
+def test_links_point_inside_the_repository():
+    for doc in DOCS:
+        text = doc.read_text()
+        for target in re.findall(r"\]\(([^)#]+)\)", text):
+            if "://" not in target:
+                assert (doc.parent / target).exists(), f"{doc.name}: {target}"
+        assert "../shared" not in text, doc.name
     assert (ROOT / "LICENSE").read_text().lstrip().startswith("Apache License")
+
+
+def test_the_readme_is_for_a_user():
+    """Short, with the two set-up commands, every docs file indexed, no dates."""
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 300
+    assert "make demo" in text and "make test" in text
+    for doc in (ROOT / "docs").glob("*.md"):
+        assert f"(docs/{doc.name})" in text, doc.name
+    assert not re.search(r"20[0-9]{2}-[01][0-9]-[0-3][0-9]", text)
+
+
+def test_the_readmes_campaign_table_is_the_committed_results():
+    import campaign_table
+    text = (ROOT / "README.md").read_text()
+    assert campaign_table.seeds(), "no committed campaign results"
+    assert campaign_table.render(text) == text, "run tools/campaign_table.py"
+    for seed, records in campaign_table.seeds().items():
+        assert len(records) == 340, seed                 # the whole spec, every row
+        assert (campaign_table.RESULTS / f"robustness-seed{seed}.md").exists()

@@ -1,4 +1,4 @@
-"""Rewrite the README's parameter table from ftc_core.params.SPECS:
+"""Rewrite docs/parameters.md's table from ftc_core.params.SPECS:
 ``.venv/bin/python tools/readme_params.py`` (tests/test_docs.py fails while they differ)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import re
 
 from ftc_core.params import markdown_table
 
-README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
+README = pathlib.Path(__file__).resolve().parent.parent / "docs" / "parameters.md"
 BLOCK = re.compile(r"(<!-- params:begin -->\n).*?(<!-- params:end -->)", re.S)
 
 
