@@ -482,7 +482,7 @@ class FaultTolerantController:
             idf = self.identifier
             if idf is not None and idf.identified:
                 c = idf.coupling()
-                self.law.predict.use_identified(c, idf.beta)
+                self.law.predict.use_identified(c, idf.beta, idf.coulomb)
                 self.law.set_coupling(c)
             gh = self.gravity_hold
             if isinstance(self.law, PredictiveLaw):
@@ -502,7 +502,7 @@ class FaultTolerantController:
                 self.watch.cycle_started(self.law.predict(
                     qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
             kinds = {s.kind for s in self.segments}
-            if kinds & {"landing", "cycle", "braking", "probe"}:
+            if kinds & {"landing", "cycle", "braking", "probe", "step"}:
                 self.cycles += 1
             if self.law.landed:
                 if self.landed_at is None:
@@ -670,9 +670,11 @@ class FaultTolerantController:
     def _engage_gravity(self, t: float, q: np.ndarray, v: np.ndarray) -> bool:
         """At a decision: hand the free link to the gravity hold once it is within its reach
         (landed by the law, or close and slow).  Never around a link that friction holds (its
-        axis is not vertical there, and friction, not gravity, keeps it)."""
+        axis is not vertical there, and friction, not gravity, keeps it), nor one whose
+        identified Coulomb friction stops it (friction is the brake: the hold's tilt would
+        only move the actuated joints off q_A^d)."""
         gh = self.gravity_hold
-        if gh is None or self.held_replans:
+        if gh is None or self.held_replans or self.law.predict.coulomb > 0.0:
             return False
         if not gh.captures(float(q[self.failed]), float(v[self.failed])):
             return False

@@ -8,12 +8,14 @@ cannot represent a phase, and a big cycle, over which q_B itself turns, does not
 measure a gain.  The passive row, however, is linear in the coupling's coefficients:
 
     qdd_B = -[t0 qdd_1 + t1 (cos q_B qdd_1 + s sin q_B qd_1^2)
-                       + t2 (sin q_B qdd_1 - s cos q_B qd_1^2)] - beta qd_B
+                       + t2 (sin q_B qdd_1 - s cos q_B qd_1^2)] - beta qd_B - c sign(qd_B)
 
-with t0 = a3bar / M_BB, t1 = a2bar cos(qB_offset) / M_BB, t2 = -a2bar sin(qB_offset) / M_BB
-and s the axes' sign (geometry, not masses).  Every sample of phase 2 is one equation in
-(t0, t1, t2, beta); the least-squares estimate with the model as prior is a plain
-4 x 4 solve, refreshed at every decision.
+with t0 = a3bar / M_BB, t1 = a2bar cos(qB_offset) / M_BB, t2 = -a2bar sin(qB_offset) / M_BB,
+s the axes' sign (geometry, not masses) and c = F_c / M_BB the free joint's Coulomb
+deceleration.  Every sample of phase 2 is one equation in (t0, t1, t2, beta, c) -- the
+Coulomb column only where the link slides one way over the whole sample (at rest the
+friction is whatever holds it, not F_c); the least-squares estimate with the model as prior
+is a plain 5 x 5 solve, refreshed at every decision.
 """
 
 from __future__ import annotations
@@ -38,6 +40,17 @@ class IdentificationTuning:
     prior_a3: float = 0.02
     # prior std of the free joint's viscous decay [1/s]
     prior_beta: float = 0.5
+    # prior std of its Coulomb deceleration F_c / M_BB [rad/s^2]: a geared joint's 1-10 mN m
+    # on the PUMA wrist's 6.4e-4 kg m^2 is 1.6-16
+    prior_coulomb: float = 10.0
+    # a row slides (carries the Coulomb column) when both its ends move the same way faster
+    # than this [rad/s], or than slide_velocity_std sensor std
+    slide_velocity: float = 1e-3
+    slide_velocity_std: float = 5.0
+    # the Coulomb estimate is used only once this many posterior std above zero: a
+    # frictionless joint's estimate is noise about 0, and predicting with it changes nothing
+    # but the bits
+    coulomb_significance: float = 4.0
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
@@ -72,14 +85,16 @@ class CouplingIdentifier:
         self.model, self.h, self.tuning = model, period, tuning
         m = model.m_bb
         prior = np.array([model.a3bar / m, model.a2bar * math.cos(model.qB_offset) / m,
-                          -model.a2bar * math.sin(model.qB_offset) / m, 0.0])
+                          -model.a2bar * math.sin(model.qB_offset) / m, 0.0, 0.0])
         std = np.array([tuning.prior_a3 * abs(prior[0]) or tuning.prior_a3,
                         tuning.prior_coupling * model.ratio,
-                        tuning.prior_coupling * model.ratio, tuning.prior_beta])
+                        tuning.prior_coupling * model.ratio, tuning.prior_beta,
+                        tuning.prior_coulomb])
         std = np.maximum(std, 1e-12)
         self._info = np.diag(1.0 / std**2)
         self._rhs = self._info @ prior
         self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / period**2)
+        self._slide = max(tuning.slide_velocity, tuning.slide_velocity_std * velocity_std)
         self._last: tuple[float, float, float, float] | None = None
         self.excitation = 0.0     # sum of |qdd_1 reference| over the samples seen [rad/s^2]
 
@@ -97,8 +112,11 @@ class CouplingIdentifier:
         qm = 0.5 * (qBa + qB)
         s = self.model.sign
         c, sn = math.cos(qm), math.sin(qm)
+        sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
         phi = np.array([-a, -(c * a + s * sn * v2), -(sn * a - s * c * v2),
-                        -0.5 * (wBa + wB)])
+                        -0.5 * (wBa + wB), -math.copysign(1.0, wB) if sliding else 0.0])
+        if not sliding and abs(wBa) + abs(wB) <= 2 * self._slide:
+            return          # at rest or nearly: friction is whatever holds the link
         y = (wB - wBa) / h
         w = self._weight
         self._info += w * np.outer(phi, phi)
@@ -110,14 +128,21 @@ class CouplingIdentifier:
         return self.excitation >= self.tuning.min_excitation
 
     def theta(self) -> np.ndarray:
-        """(t0, t1, t2, beta), the posterior mean."""
-        return np.linalg.solve(self._info, self._rhs)
+        """(t0, t1, t2, beta, c), the posterior mean -- with c held at 0 unless it is
+        coulomb_significance posterior std above it (a frictionless joint's c is noise that
+        would take part of beta's column, the two being alike while the link turns one way)."""
+        full = np.linalg.solve(self._info, self._rhs)
+        std = math.sqrt(float(np.linalg.inv(self._info)[4, 4]))
+        if full[4] > self.tuning.coulomb_significance * std:
+            return full
+        pinned = np.linalg.solve(self._info[:4, :4], self._rhs[:4])
+        return np.append(pinned, 0.0)
 
     def coupling(self) -> Coupling:
         """The identified coupling (the model's until :attr:`identified`)."""
         if not self.identified:
             return self.model
-        t0, t1, t2, _ = self.theta()
+        t0, t1, t2, _, _ = self.theta()
         m = self.model.m_bb
         return dataclasses.replace(self.model, a3bar=float(t0 * m),
                                    a2bar=float(math.hypot(t1, t2) * m),
@@ -127,3 +152,9 @@ class CouplingIdentifier:
     def beta(self) -> float:
         """The free joint's viscous decay [1/s] (never negative: a coast does not speed up)."""
         return max(float(self.theta()[3]), 0.0) if self.identified else 0.0
+
+    @property
+    def coulomb(self) -> float:
+        """The free joint's Coulomb deceleration F_c / M_BB [rad/s^2] (0 until identified, and
+        while not significant: :meth:`theta`)."""
+        return float(self.theta()[4]) if self.identified else 0.0

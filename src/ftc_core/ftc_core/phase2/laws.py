@@ -19,6 +19,7 @@ from ..profiles import Phase2Segment
 from ..robot import wrap_angle
 from .coupling import Coupling, eq32_delta
 from .predictor import ContinuousCyclePredictor, CyclePredictor
+from .stepping import StepGain, plan_step
 
 
 @dataclasses.dataclass
@@ -30,6 +31,7 @@ class Phase2Config:
     approach_velocity: float = 0.4   # free-joint speed of the final approach [rad/s]
     tol_q: float = 5e-4              # landed: |q_B - q_B^d| [rad]
     tol_w: float = 2e-5              # landed: |qdot_B| [rad/s]
+    park_time: float = 3.0           # parked this long before t_f: no friction step ends later
 
 
 class Phase2Law:
@@ -199,6 +201,7 @@ class PredictiveLaw(Phase2Law):
         self._contrary: list[float] = []          # see PredictiveTuning.contrary_cycles
         self._unbrakable: float | None = None
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
+        self.step_gain = StepGain()    # friction steps' measured / predicted displacement
         self.set_coupling(coupling)
 
     def set_coupling(self, coupling: Coupling) -> None:
@@ -471,7 +474,7 @@ class PredictiveLaw(Phase2Law):
 
     def _decide(self, t, qB, wB):
         segs = self._decide_alone(t, qB, wB)
-        if self.capture is None or self.landed or any(s.kind == "landing" for s in segs) \
+        if self.capture is None or self.landed or any(s.kind in ("landing", "step") for s in segs) \
                 or not self._ends_past_target(t, qB, wB, segs):
             return segs
         return self._brake_to_capture(t, qB, wB) or segs
@@ -497,6 +500,8 @@ class PredictiveLaw(Phase2Law):
             self.landed = True
             return [Phase2Segment(t, T, 0.0, "hold")]
         self.landed = False
+        if self.predict.coulomb > 0.0:
+            return self._friction_step(t, qB, wB, err)
         in_window = abs(wB) <= tn.landing_window * self.w_app + 1e-9
         settling = self.settle_at is not None and t >= self.settle_at - 1e-9
         # an excursion (speeding the link up to come round again) that would not be back
@@ -574,6 +579,28 @@ class PredictiveLaw(Phase2Law):
             if v is not None and v > 0:
                 return [Phase2Segment(t, T, v, "cycle")]
         return [Phase2Segment(t, T, 0.0, "coast")]
+
+    def _friction_step(self, t, qB, wB, err):
+        """Coulomb friction stops the link within a cycle: step its rest point toward q_B^d
+        (:mod:`.stepping`), and once it comes to rest close enough leave it to stiction."""
+        cfg, tn = self.cfg, self.tuning
+        self.step_gain.observe(qB)
+        step, stay = plan_step(self.predict, qB, wB, self.qB_d, cfg.v_max, self.step_gain.value)
+        if abs(stay.error) < tn.hold_tol_q * cfg.tol_q:
+            # coming to rest within half the task tolerance: stiction parks it there (a
+            # step from there is near the stick threshold, where its move is least certain)
+            self.landed = True
+            return [Phase2Segment(t, cfg.T, 0.0, "hold")]
+        coast = [Phase2Segment(t, cfg.T, 0.0, "coast")]
+        if self.deadline is not None and t + cfg.T > self.deadline - cfg.park_time + 1e-9:
+            if not self.note:
+                self.note = (f"not landed by t = {t:.2f} s: no step ends {cfg.park_time:g} s "
+                             f"before t_f (|q_B - q_B^d| = {abs(err):.3g} rad)")
+            return coast
+        if step.score < stay.score:
+            self.step_gain.started(qB, self.qB_d + step.error)
+            return [Phase2Segment(t, cfg.T, step.v, "step")]
+        return coast
 
     def _brake_to_capture(self, t, qB, wB):
         """The law alone would leave the link past the target, but one braking cycle ends

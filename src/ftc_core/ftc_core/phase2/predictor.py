@@ -67,10 +67,19 @@ class CyclePredictor:
 
     learns = False
     beta = 0.0   # the free joint's viscous decay it predicts with [1/s] (0: none)
+    coulomb = 0.0   # ... and its Coulomb deceleration F_c / M_BB [rad/s^2] (0: none)
     identified = False   # predicts with a coupling identified from the motion
 
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0) -> tuple[float, float]:
         raise NotImplementedError
+
+    def rest(self, qB: float, wB: float, v: float) -> tuple[float, float]:
+        """(q_B at the cycle's end, q_B where Coulomb friction brings the link to rest in the
+        coast after it) for one cycle of peak v started now (v = 0: a coast) (:mod:`.stepping`)."""
+        if self.coulomb <= 0.0:
+            raise ValueError("a rest point needs the free joint's Coulomb friction")
+        q, w = self(qB, wB, v)
+        return q, coast_with_friction(q, w, math.inf, self.beta, self.coulomb)[0]
 
     def learn_gain(self, w_coast: float, w_pred: float, w_meas: float) -> None:
         """The cycle just driven was predicted to end at w_pred (w_coast without it)."""
@@ -99,6 +108,7 @@ class SampledCyclePredictor(CyclePredictor):
     """
 
     learns = True
+    friction_substeps = 8     # per control period, with Coulomb friction (stick-slip)
 
     def __init__(self, coupling: Coupling, T: float, period: float, k1: float, k2: float,
                  substeps: int = 2, tuning: LearningTuning = LEARNING) -> None:
@@ -108,11 +118,14 @@ class SampledCyclePredictor(CyclePredictor):
         self.beta = 0.0   # viscous decay of the free joint, estimated on line from coasts
         self.gain = 1.0   # measured / modelled coupling, estimated on line from each cycle
         self.identified = False
+        self.coulomb = 0.0
 
-    def use_identified(self, coupling: Coupling, beta: float) -> None:
-        """The coupling and decay identified from the motion (:mod:`.identify`) replace the
-        model's and what learn_gain / learn_decay would learn, from now on."""
+    def use_identified(self, coupling: Coupling, beta: float, coulomb: float = 0.0) -> None:
+        """The coupling, decay and Coulomb friction identified from the motion
+        (:mod:`.identify`) replace the model's and what learn_gain / learn_decay would learn,
+        from now on."""
         self.c, self.beta, self.gain, self.identified = coupling, beta, 1.0, True
+        self.coulomb = coulomb
 
     def learn_gain(self, w_coast: float, w_pred: float, w_meas: float) -> None:
         """A model off by some percent of the masses makes every cycle change qdot_B by
@@ -143,6 +156,8 @@ class SampledCyclePredictor(CyclePredictor):
         self.beta = (1 - a) * self.beta + a * beta
 
     def _coast(self, q: float, w: float, t: float) -> tuple[float, float]:
+        if self.coulomb > 0.0:
+            return coast_with_friction(q, w, t, self.beta, self.coulomb)
         if self.beta <= 1e-9:
             return q + w * t, w
         e = math.exp(-self.beta * t)
@@ -169,6 +184,8 @@ class SampledCyclePredictor(CyclePredictor):
 
         f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
+        if self.coulomb > 0.0:
+            return self._drive_with_friction(f, ref, q, w, k_start, n_end)
         beta, k1, k2 = self.beta, self.k1, self.k2
         half, sixth = hs / 2, hs / 6
         for k in range(k_start, n_end):
@@ -193,3 +210,77 @@ class SampledCyclePredictor(CyclePredictor):
             xd += a * h
             xr0, vr0 = xr1, vr1
         return q, w
+
+    def _drive_with_friction(self, f, ref, q: float, w: float, k_start: int,
+                             n_end: int) -> tuple[float, float]:
+        """The sampled drive of :meth:`__call__` with the free joint's Coulomb friction:
+        each substep either sticks (at rest, and the coupling's pull within F_c / M_BB) or
+        slides with -c sign(w); a substep that would carry w through zero ends at rest
+        (operator splitting: the knee of the plant's law is far below what RK4 resolves)."""
+        # stick and slip switch within a substep: at the frictionless law's 5 ms a full-speed
+        # cycle's rest point came out 13 % short of a 0.1 ms integration, at 1.25 ms 0.3 %
+        h, m = self.h, max(self.substeps, self.friction_substeps)
+        hs = h / m
+        beta, c, k1, k2 = self.beta, self.coulomb, self.k1, self.k2
+        x = xd = 0.0
+        xr0, vr0 = ref(k_start * h)
+        for k in range(k_start, n_end):
+            xr1, vr1 = ref((k + 1) * h)
+            a = (vr1 - vr0) / h - k1 * (x - xr0) - k2 * (xd - vr0)
+            for i in range(m):
+                v1 = xd + a * i * hs
+                q, w = slide_step(f, q, w, v1, a, hs, beta, c)
+            x += xd * h + 0.5 * a * h * h
+            xd += a * h
+            xr0, vr0 = xr1, vr1
+        return q, w
+
+
+def slide_step(f, q: float, w: float, v1: float, a: float, hs: float, beta: float,
+               c: float) -> tuple[float, float]:
+    """One RK4 substep of the free joint under coupling f(q, v1, a), viscous decay beta and
+    Coulomb deceleration c, the friction's direction frozen over the substep."""
+    if w == 0.0:
+        pull = f(q, v1, a)
+        if abs(pull) <= c:
+            return q, 0.0              # stiction holds it
+        s = math.copysign(1.0, pull)
+    else:
+        s = math.copysign(1.0, w)
+
+    def acc(q_, w_, v_):
+        return f(q_, v_, a) - beta * w_ - c * s
+
+    vm, vb = v1 + a * hs / 2, v1 + a * hs
+    k1q, k1w = w, acc(q, w, v1)
+    k2q, k2w = w + hs / 2 * k1w, acc(q + hs / 2 * k1q, w + hs / 2 * k1w, vm)
+    k3q, k3w = w + hs / 2 * k2w, acc(q + hs / 2 * k2q, w + hs / 2 * k2w, vm)
+    k4q, k4w = w + hs * k3w, acc(q + hs * k3q, w + hs * k3w, vb)
+    q1 = q + hs / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+    w1 = w + hs / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+    if w1 * s < 0.0:
+        # friction reversed it: it stopped within the substep (at the linear crossing)
+        frac = w / (w - w1) if w != 0.0 else 0.0
+        return q + 0.5 * w * frac * hs, 0.0
+    return q1, w1
+
+
+def coast_with_friction(q: float, w: float, t: float, beta: float,
+                        c: float) -> tuple[float, float]:
+    """(q, w) after a coast of t under qdd = -beta qd - c sign(qd): closed form, at rest
+    once friction has stopped it."""
+    if w == 0.0 or t <= 0.0:
+        return q, w
+    s, w0 = math.copysign(1.0, w), abs(w)
+    if beta <= 1e-9:
+        t_stop = w0 / c
+        tt = min(t, t_stop)
+        w1 = w0 - c * tt if t < t_stop else 0.0
+        return q + s * (w0 * tt - 0.5 * c * tt * tt), s * w1
+    r = c / beta
+    t_stop = math.log(1.0 + w0 / r) / beta
+    tt = min(t, t_stop)
+    e = math.exp(-beta * tt)
+    dq = (w0 + r) * (1.0 - e) / beta - r * tt
+    w1 = (w0 + r) * e - r if t < t_stop else 0.0
+    return q + s * dq, s * max(w1, 0.0)

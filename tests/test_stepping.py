@@ -1,0 +1,169 @@
+"""Friction as the brake (issue 36): the free joint's Coulomb friction identified from the
+motion, a link that stiction holds broken free by a cycle strong enough, the stepping
+planner's choice checked by hand, and a combined-imperfection draw that lands and stays."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+
+from ftc_core.params import load
+from ftc_core.phase2 import Coupling, CouplingIdentifier, SampledCyclePredictor
+from ftc_core.phase2.predictor import CyclePredictor, coast_with_friction
+from ftc_core.phase2.stepping import StepGain, plan_step
+from ftc_core.profiles import cyclic_profile
+from ftc_core.scenario import run_offline
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+H = 0.01
+MODEL = Coupling(a2bar=2.591, a3bar=1.0, m_bb=1.0, qB_offset=-0.261, a2bar_geometric=2.5,
+                 fit_residual=0.0)
+TRUE = dataclasses.replace(MODEL, a2bar=1.1 * 2.591, qB_offset=-0.261 + 0.3)
+
+
+def drive(coupling: Coupling, cycles, c: float, beta: float = 0.0, qB=0.4, wB=0.0):
+    """Samples (qd1, qd1 reference, qB, qdB) every 10 ms of the 2R passive row driven by
+    Fig. 3 cycles on a zero-order hold (each sample's mean acceleration), with Coulomb
+    deceleration c: explicit stick-slip at 0.1 ms, written apart from the predictor's."""
+    f = coupling.passive_accel
+    sub = 100
+    hs = H / sub
+    out = []
+    for v in cycles:
+        n = int(round(1.0 / H))
+        for k in range(n):
+            v0 = cyclic_profile(k * H, v, 1.0)[1] if k else 0.0
+            v1 = cyclic_profile((k + 1) * H, v, 1.0)[1] if k + 1 < n else 0.0
+            a1 = (v1 - v0) / H
+            out.append((v0, v0, qB, wB))
+            for i in range(sub):
+                vd = v0 + a1 * i * hs
+                pull = f(qB, vd, a1) - beta * wB
+                if wB == 0.0 and abs(pull) <= c:
+                    continue
+                s = math.copysign(1.0, wB if wB != 0.0 else pull)
+                w_new = wB + hs * (pull - c * s)
+                qB += hs * 0.5 * (wB + (w_new if w_new * s > 0 else 0.0))
+                wB = w_new if w_new * s > 0 else 0.0
+    return out, (qB, wB)
+
+
+def identify(samples) -> CouplingIdentifier:
+    idf = CouplingIdentifier(MODEL, H)
+    for s in samples:
+        idf.add(*s)
+    return idf
+
+
+def test_coulomb_friction_is_identified_with_the_coupling():
+    samples, _ = drive(TRUE, [1.2, 0.0, 0.9, 0.0, 0.6], c=2.0, beta=0.05)
+    idf = identify(samples)
+    assert idf.identified
+    assert idf.coulomb == pytest.approx(2.0, rel=0.03)
+    assert idf.coupling().ratio == pytest.approx(TRUE.ratio, rel=0.02)
+    assert idf.coupling().qB_offset == pytest.approx(TRUE.qB_offset, abs=0.02)
+
+
+def test_a_frictionless_joint_identifies_no_coulomb_friction():
+    samples, _ = drive(TRUE, [1.2, 0.0, 0.6, 0.0], c=0.0, beta=0.05)
+    idf = identify(samples)
+    assert idf.identified and idf.coulomb == 0.0   # not significant: predictions unchanged
+    assert idf.beta == pytest.approx(0.05, rel=0.1)
+
+
+def _predictor(c: float) -> SampledCyclePredictor:
+    p = SampledCyclePredictor(TRUE, 1.0, H, 0.0, 0.0)
+    p.use_identified(TRUE, 0.0, c)
+    return p
+
+
+def test_a_link_stiction_holds_is_broken_free_only_by_a_strong_enough_cycle():
+    # at rest, the cycle's pull is ~(1 + ratio cos) 8 v / T: under c = 3 rad/s^2 a cycle of
+    # 0.1 rad/s (pull < 1.2 rad/s^2 at most... the whole row below c) leaves it where it is
+    pred = _predictor(3.0)
+    q_end, q_rest = pred.rest(0.4, 0.0, 0.1)
+    assert (q_end, q_rest) == (0.4, 0.4)
+    _, (q_true, w_true) = drive(TRUE, [0.1], c=3.0)
+    assert (q_true, w_true) == (0.4, 0.0)
+    # a full-speed cycle slips it, and the predicted rest point is where the independent
+    # stick-slip integration comes to rest
+    _, (q_true, w_true) = drive(TRUE, [1.2, 0.0], c=3.0)
+    assert w_true == 0.0 and abs(q_true - 0.4) > 0.01
+    assert pred.rest(0.4, 0.0, 1.2)[1] == pytest.approx(q_true, abs=0.02 * abs(q_true - 0.4))
+
+
+def test_a_coast_under_friction_stops_where_hand_computation_puts_it():
+    # w0 = 0.8 rad/s, c = 2 rad/s^2: at rest after 0.4 s, 0.8^2 / (2 * 2) = 0.16 rad on
+    assert coast_with_friction(0.0, 0.8, math.inf, 0.0, 2.0) == pytest.approx((0.16, 0.0))
+    assert coast_with_friction(0.0, -0.8, 0.1, 0.0, 2.0) == pytest.approx((-0.07, -0.6))
+    # with viscous decay 0.5 /s too: t* = ln(1 + 0.5 * 0.8 / 2) / 0.5, q = ((0.8 + 4)(1 - e)
+    # - 2 t*) / 0.5 with e = exp(-0.5 t*)
+    ts = math.log(1.2) / 0.5
+    q = ((0.8 + 4.0) * (1 - math.exp(-0.5 * ts)) / 0.5 - 4.0 * ts)
+    assert coast_with_friction(0.0, 0.8, 5.0, 0.5, 2.0) == pytest.approx((q, 0.0))
+
+
+class QuadraticSteps(CyclePredictor):
+    """A hand-computable plant: a cycle of peak v moves the rest point by k v^2."""
+
+    def __init__(self, k: float) -> None:
+        self.k = k
+
+    def rest(self, qB, wB, v):
+        return qB + self.k * v * v, qB + self.k * v * v
+
+
+def test_the_planner_picks_the_step_a_hand_computation_gives():
+    # 0.05 rad to go, k = 0.2 rad / (rad/s)^2: v = sqrt(0.05 / 0.2) = 0.5 rad/s
+    step, coast = plan_step(QuadraticSteps(0.2), 1.0, 0.0, 1.05, 1.5)
+    assert step.v == pytest.approx(0.5, rel=1e-3) and abs(step.error) < 1e-4
+    assert coast.error == pytest.approx(-0.05) and step.score < coast.score
+    # a learnt gain of 0.5 (steps move half what is predicted): v = sqrt(0.05 / 0.1)
+    step, _ = plan_step(QuadraticSteps(0.2), 1.0, 0.0, 1.05, 1.5, gain=0.5)
+    assert step.v == pytest.approx(math.sqrt(0.5), rel=1e-3)
+    # the target behind the only way a step moves: no step beats staying
+    step, coast = plan_step(QuadraticSteps(0.2), 1.0, 0.0, 0.95, 1.5)
+    assert step.score >= coast.score
+
+
+def test_the_step_gain_learns_measured_over_predicted_moves():
+    g = StepGain()
+    g.started(1.0, 1.1)       # predicted +0.1
+    g.observe(1.05)           # moved +0.05: ratio 0.5, filtered half way
+    assert g.value == pytest.approx(0.75)
+    g.started(1.05, 1.05 + 0.75 * 0.02)   # predicted with the gain: 0.015
+    g.observe(1.05 + 0.01)                # moved 0.01 of the 0.02 unscaled: 0.5 again
+    assert g.value == pytest.approx(0.625)
+    g.started(2.0, 2.0 + 1e-3)            # too small a move to say anything
+    g.observe(2.0)
+    assert g.value == pytest.approx(0.625)
+
+
+# a "lab arm" draw of the robustness campaign (seed 11, index 1): noise, masses and COMs off,
+# viscous friction on every joint, 3.5 mN m of Coulomb friction on q5, a 0.36 kg tool.
+# Before friction was identified and stepped it ended 2.06 rad off q_B^d.
+LAB_ARM = {
+    "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.006, 0.001],
+    "fault.time": 3.6231377432858816, "model.com_error": 0.002,
+    "model.com_error_seed": 926675,
+    "model.mass_scale": [0.9564122960077766, 1.0100780237486684, 1.0448366778762832,
+                         1.0365076558800752, 1.0006787595306792, 1.0363732529840781],
+    "robot.coulomb": [0, 0, 0, 0, 0.0035007974604640444, 0],
+    "robot.tool_mass": 0.35544394779411054,
+    "robot.viscous": [2.4095527035171973e-05, 1.51334860985203e-05, 3.0450472943962027e-05,
+                      4.146294517963774e-05, 3.8770313111386655e-05, 4.381660438599633e-06],
+    "scenario.p_desired": [0.603627, 0.194811, -0.403886],
+    "sim.noise_position": 1e-06, "sim.noise_seed": 553774, "sim.noise_velocity": 1e-05,
+}
+
+
+def test_a_lab_arm_draw_lands_and_stays_parked():
+    res = run_offline(load(CONFIG / "paper_puma600.yaml").updated(LAB_ARM)).result
+    assert res["fault"]["detected_joint"] == "joint_5"
+    pk = res["parked"]
+    assert res["recovered"], (pk, res["phase2"]["note"])
+    assert pk["qB_max"] <= 2e-3 and pk["qB_dot_rms"] <= 5e-5 and pk["qA_max"] <= 1e-4
