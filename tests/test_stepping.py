@@ -13,7 +13,7 @@ import pytest
 from ftc_core.params import load
 from ftc_core.phase2 import Coupling, CouplingIdentifier, SampledCyclePredictor
 from ftc_core.phase2.predictor import CyclePredictor, coast_with_friction
-from ftc_core.phase2.stepping import StepGain, plan_step
+from ftc_core.phase2.stepping import STEPPING, StepGain, candidate, plan_step, push_direction
 from ftc_core.profiles import cyclic_profile
 from ftc_core.scenario import run_offline
 
@@ -130,6 +130,22 @@ def test_the_planner_picks_the_step_a_hand_computation_gives():
     assert step.score >= coast.score
 
 
+def test_a_rest_point_past_the_target_costs_the_way_round():
+    # every step moves the link +: a rest point past q_B^d on that side is not stepped back
+    # from, so landing there costs 2 pi of travel in the score; short of it, nothing extra
+    steps = QuadraticSteps(0.2)
+    assert push_direction(steps, 1.05, 1.5) == 1.0
+    over = candidate(steps, 1.0, 0.0, math.sqrt(0.06 / 0.2), 1.05, past=1.0)
+    short = candidate(steps, 1.0, 0.0, math.sqrt(0.04 / 0.2), 1.05, past=1.0)
+    assert over.error == pytest.approx(0.01) and short.error == pytest.approx(-0.01)
+    tr = STEPPING.travel_error
+    assert over.score == pytest.approx(0.01 + tr * (0.06 + 2 * math.pi))
+    assert short.score == pytest.approx(0.01 + tr * 0.04)
+    # a link already past: coast and every step alike are the way round, so no extra cost
+    step, coast = plan_step(steps, 1.1, 0.0, 1.05, 1.5, past=1.0)
+    assert coast.score == pytest.approx(0.05) and step.score > coast.score
+
+
 def test_the_step_gain_learns_measured_over_predicted_moves():
     g = StepGain()
     g.started(1.0, 1.1)       # predicted +0.1
@@ -161,9 +177,28 @@ LAB_ARM = {
 }
 
 
-def test_a_lab_arm_draw_lands_and_stays_parked():
-    res = run_offline(load(CONFIG / "paper_puma600.yaml").updated(LAB_ARM)).result
+# another (index 18): 2.0 mN m on q5 and a 0.30 kg tool; phase 2 finds the link at rest 0.29
+# rad from q_B^d where a step moves it ~2 mrad: it is re-planned around where friction holds
+# it.  Before, it stepped a few mrad a cycle and ended 0.25 rad off.
+LAB_ARM_HELD = {
+    "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.006, 0.001],
+    "fault.time": 4.455553530804382, "model.com_error": 0.002, "model.com_error_seed": 298339,
+    "model.mass_scale": [0.970760353687195, 1.0093179180934901, 0.9763827985688418,
+                         0.9544164726715119, 0.9871983251724937, 0.9918045071127592],
+    "robot.coulomb": [0, 0, 0, 0, 0.0020303592754040093, 0],
+    "robot.tool_mass": 0.30308255894298425,
+    "robot.viscous": [4.2336946079121426e-05, 2.843882383392953e-05, 3.744734189165169e-05,
+                      2.124120534165628e-05, 4.0370952438430324e-05, 3.17888074329648e-05],
+    "scenario.p_desired": [0.624411, 0.017597, -0.399108],
+    "sim.noise_position": 1e-06, "sim.noise_seed": 771016, "sim.noise_velocity": 1e-05,
+}
+
+
+@pytest.mark.parametrize("draw", [LAB_ARM, LAB_ARM_HELD], ids=["stepped", "held"])
+def test_a_lab_arm_draw_lands_and_stays_parked(draw):
+    res = run_offline(load(CONFIG / "paper_puma600.yaml").updated(draw)).result
     assert res["fault"]["detected_joint"] == "joint_5"
     pk = res["parked"]
     assert res["recovered"], (pk, res["phase2"]["note"])
     assert pk["qB_max"] <= 2e-3 and pk["qB_dot_rms"] <= 5e-5 and pk["qA_max"] <= 1e-4
+    assert (res["phase2"]["held_replans"] > 0) == (draw is LAB_ARM_HELD), res["phase2"]["note"]

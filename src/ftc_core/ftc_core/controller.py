@@ -491,6 +491,8 @@ class FaultTolerantController:
                 self.law.capture = gh.capture_region() if gh is not None and gh.available \
                     and not self.held_replans else None
             self.segments = self.law.decide(t, qB, wB)
+            if self._rest_replan(t, q, v):
+                return self._transfer_step(t, q, v)
             drive = [s for s in self.segments if s.v_max > 0]
             probe = self._probe(t, q, v, qB, wB) if not drive else None
             if probe is not None:
@@ -527,8 +529,9 @@ class FaultTolerantController:
         names = self.robot.joint_names
         q_now = np.array(q, dtype=float)
         qB = float(q_now[B])
+        withstood = self._withstood()
         where = (f"{names[B]} held by friction at {qB:.4f} rad (withstood "
-                 f"{self.watch.withstood:.3g} N m)")
+                 f"{withstood:.3g} N m)")
         # a plan costs 0.2-0.4 s and gives the same answer for a link that has not moved:
         # not again then (a draw held past its joint limit was re-planned after each of 20
         # cycles that did not move it; one that slips a little may find a plan, and did)
@@ -541,7 +544,7 @@ class FaultTolerantController:
             self._no_held_plan_at = qB
             self.held_note = f"{where}: no re-plan around it ({exc})"
             return False
-        allowed = tn.demand_fraction * self.watch.withstood
+        allowed = tn.demand_fraction * withstood
         tr = transfer_duration(self.robot, q_now, plan.q_desired, B, allowed)
         if tr is None:
             self.held_note = (f"{where}: the straight transfer to its re-plan puts "
@@ -564,6 +567,23 @@ class FaultTolerantController:
                           f"(re-plan {self.held_replans})")
         self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (transfer)")
         return True
+
+    def _withstood(self) -> float:
+        """The friction torque the free link is known to withstand [N m]: the largest demand
+        it was seen to withstand while driven, or its identified Coulomb friction F_c =
+        c M_BB (the model's M_BB, off by its mass error: HELD.identified_fraction of it)."""
+        c = self.law.predict.coulomb if self.law is not None else 0.0
+        return max(self.watch.withstood, HELD.identified_fraction * c * self.law.c.m_bb)
+
+    def _rest_replan(self, t: float, q: np.ndarray, v: np.ndarray) -> bool:
+        """Friction stops the link, and no step brings it in from where it rests (past
+        q_B^d on the side the coupling pushes away, or steps too small for the way left):
+        re-plan around it where it is (True: a transfer started)."""
+        law = self.law
+        if self.watch is None or law.landed or not getattr(law, "wants_rest_replan", False) \
+                or abs(v[self.failed]) >= self.watch.rest:
+            return False
+        return self._start_held(t, q)
 
     def _held_decide(self, t: float, q: np.ndarray, v: np.ndarray) -> bool:
         """A decision once re-planned around a held link: landed where it is held, or a

@@ -40,6 +40,9 @@ class HeldTuning:
     # where it crept to takes up.  At 0.1 the straight path's gravity alone was over it in
     # 1 of 20 campaign draws
     demand_fraction: float = 0.3
+    # with the free joint's Coulomb friction identified, it withstands F_c = c M_BB; M_BB is
+    # the model's (masses off by up to 10 %, a tool unknown), so count only this fraction
+    identified_fraction: float = 0.7
     # at rest: slower than this [rad/s], or this many sensor velocity std (the fit of a
     # coast averages the noise down, but not to zero)
     rest_velocity: float = 1e-4

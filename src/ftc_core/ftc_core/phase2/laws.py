@@ -19,7 +19,7 @@ from ..profiles import Phase2Segment
 from ..robot import wrap_angle
 from .coupling import Coupling, eq32_delta
 from .predictor import ContinuousCyclePredictor, CyclePredictor
-from .stepping import StepGain, plan_step
+from .stepping import STEPPING, StepGain, plan_step, push_direction
 
 
 @dataclasses.dataclass
@@ -202,6 +202,8 @@ class PredictiveLaw(Phase2Law):
         self._unbrakable: float | None = None
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.step_gain = StepGain()    # friction steps' measured / predicted displacement
+        # no step brings the link in from where it rests: the caller may re-plan around it
+        self.wants_rest_replan = False
         self.set_coupling(coupling)
 
     def set_coupling(self, coupling: Coupling) -> None:
@@ -585,7 +587,14 @@ class PredictiveLaw(Phase2Law):
         (:mod:`.stepping`), and once it comes to rest close enough leave it to stiction."""
         cfg, tn = self.cfg, self.tuning
         self.step_gain.observe(qB)
-        step, stay = plan_step(self.predict, qB, wB, self.qB_d, cfg.v_max, self.step_gain.value)
+        past = push_direction(self.predict, self.qB_d, cfg.v_max)
+        step, stay = plan_step(self.predict, qB, wB, self.qB_d, cfg.v_max,
+                               self.step_gain.value, past=past)
+        # resting past q_B^d on the side the coupling pushes away from it, or no step that
+        # gets on: re-plan around where friction holds it rather than go round (a way round
+        # at the speeds it takes slides too far to predict)
+        self.wants_rest_replan = past * stay.error > 0 or abs(stay.error) - abs(step.error) \
+            < STEPPING.min_progress * abs(stay.error)
         if abs(stay.error) < tn.hold_tol_q * cfg.tol_q:
             # coming to rest within half the task tolerance: stiction parks it there (a
             # step from there is near the stick threshold, where its move is least certain)

@@ -15,6 +15,7 @@ the brake -- as long as the arm's motion pulls on it less than friction withstan
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from ..robot import wrap_angle
 from .predictor import CyclePredictor
@@ -36,11 +37,16 @@ class SteppingTuning:
     travel_error: float = 0.15
     # a step's measured / predicted displacement is learnt from steps predicted to move the
     # rest point at least this much [rad] (smaller ones start near the stick threshold,
-    # where the ratio swung 0.2-3 from step to step) ...
+    # where the ratio swung 0.2-3 from step to step) and at most gain_max_move (a long
+    # slide's miss is the prediction's error, not a bias of every step) ...
     gain_min_move: float = 5e-3
+    gain_max_move: float = 0.5
     # ... filtered and bounded like the coupling gain (predictor.LearningTuning)
     gain_filter: float = 0.5
     gain_bounds: tuple[float, float] = (0.2, 2.0)
+    # a step that takes out less than this fraction of the rest error is no way in: the
+    # link is left to the caller (re-plan around where friction holds it)
+    min_progress: float = 0.25
 
 
 STEPPING = SteppingTuning()
@@ -75,7 +81,7 @@ class StepGain:
         (q0, q_pred), self._pending = self._pending, None
         tn = self.tuning
         d_pred = (q_pred - q0) / self.value
-        if abs(d_pred) * self.value < tn.gain_min_move:
+        if not tn.gain_min_move <= abs(d_pred) * self.value <= tn.gain_max_move:
             return
         a = tn.gain_filter
         g = (1 - a) * self.value + a * (qB - q0) / d_pred
@@ -83,24 +89,48 @@ class StepGain:
 
 
 def candidate(predict: CyclePredictor, qB: float, wB: float, v: float, qB_d: float,
-              gain: float = 1.0, tuning: SteppingTuning = STEPPING) -> Step:
+              gain: float = 1.0, tuning: SteppingTuning = STEPPING,
+              past: float = 0.0) -> Step:
     """The cycle of peak v started now (v = 0: a coast to rest), scored; its displacements
-    scaled by the learnt gain."""
+    scaled by the learnt gain.  ``past``: the sign of a rest error no step brings back from
+    (:func:`push_direction`), which costs the way round."""
     q_end, q_rest = predict.rest(qB, wB, v)
     q_end, q_rest = qB + gain * (q_end - qB), qB + gain * (q_rest - qB)
     e = float(wrap_angle(q_rest - qB_d))
     travel = abs(q_end - qB) + abs(q_rest - q_end)
+    if past and e * past > 0:
+        travel += 2 * math.pi
     return Step(v, e, abs(e) + tuning.travel_error * travel)
 
 
+def push_direction(predict: CyclePredictor, qB_d: float, v_max: float,
+                   tuning: SteppingTuning = STEPPING) -> float:
+    """+1 or -1 when every step from rest at q_B^d moves the link that way (near q_B^d the
+    coupling has one sign), 0 when steps go both ways: a rest point past q_B^d in the
+    pushed direction is not stepped back from."""
+    moves = [predict.rest(qB_d, 0.0, v_max * (k + 1) / tuning.grid)[1] - qB_d
+             for k in range(tuning.grid)]
+    moves = [m for m in moves if abs(m) > 1e-9]
+    if moves and all(m > 0 for m in moves):
+        return 1.0
+    if moves and all(m < 0 for m in moves):
+        return -1.0
+    return 0.0
+
+
 def plan_step(predict: CyclePredictor, qB: float, wB: float, qB_d: float, v_max: float,
-              gain: float = 1.0, tuning: SteppingTuning = STEPPING) -> tuple[Step, Step]:
+              gain: float = 1.0, tuning: SteppingTuning = STEPPING,
+              past: float = 0.0) -> tuple[Step, Step]:
     """(the best-scored cycle started now, the coast) -- the caller drives the first when it
     scores better than the second."""
     def cand(v: float) -> Step:
-        return candidate(predict, qB, wB, v, qB_d, gain, tuning)
+        return candidate(predict, qB, wB, v, qB_d, gain, tuning, past)
 
     coast = cand(0.0)
+    if past * coast.error > 0:
+        past = 0.0          # past already: every way in is the way round alike
+        coast = cand(0.0)
+
     cands = [cand(v_max * (k + 1) / tuning.grid) for k in range(tuning.grid)]
     refined = []
     for a, b in zip(cands, cands[1:]):
