@@ -14,8 +14,9 @@ with t0 = a3bar / M_BB, t1 = a2bar cos(qB_offset) / M_BB, t2 = -a2bar sin(qB_off
 s the axes' sign (geometry, not masses) and c = F_c / M_BB the free joint's Coulomb
 deceleration.  Every sample of phase 2 is one equation in (t0, t1, t2, beta, c) -- the
 Coulomb column only where the link slides one way over the whole sample (at rest the
-friction is whatever holds it, not F_c); the least-squares estimate with the model as prior
-is a plain 5 x 5 solve, refreshed at every decision.
+friction is whatever holds it, not F_c, so those rows stay out of that fit); the
+least-squares estimate with the model as prior is a plain 5 x 5 solve, refreshed at every
+decision, and with no significant c it is the 4 x 4 solve over every row.
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ class IdentificationTuning:
     # frictionless joint's estimate is noise about 0, and predicting with it changes nothing
     # but the bits
     coulomb_significance: float = 4.0
+    # ... and at least this large [rad/s^2]: less changes a 0.4 rad/s approach by 5 % over a
+    # 1 s cycle, within the coupling's own error (COM-error draws of a frictionless joint
+    # read up to 1e-3 "significant" under the 2R reduction's misfit)
+    coulomb_min: float = 0.05
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
@@ -91,8 +96,12 @@ class CouplingIdentifier:
                         tuning.prior_coupling * model.ratio, tuning.prior_beta,
                         tuning.prior_coulomb])
         std = np.maximum(std, 1e-12)
+        # two fits: every row in (t0, t1, t2, beta), and the rows where the link slides in
+        # (t0, t1, t2, beta, c) -- a link at rest is held by whatever friction it takes
         self._info = np.diag(1.0 / std**2)
         self._rhs = self._info @ prior
+        self._info4 = self._info[:4, :4].copy()
+        self._rhs4 = self._rhs[:4].copy()
         self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / period**2)
         self._slide = max(tuning.slide_velocity, tuning.slide_velocity_std * velocity_std)
         self._last: tuple[float, float, float, float] | None = None
@@ -112,31 +121,38 @@ class CouplingIdentifier:
         qm = 0.5 * (qBa + qB)
         s = self.model.sign
         c, sn = math.cos(qm), math.sin(qm)
-        sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
         phi = np.array([-a, -(c * a + s * sn * v2), -(sn * a - s * c * v2),
-                        -0.5 * (wBa + wB), -math.copysign(1.0, wB) if sliding else 0.0])
-        if not sliding and abs(wBa) + abs(wB) <= 2 * self._slide:
-            return          # at rest or nearly: friction is whatever holds the link
+                        -0.5 * (wBa + wB)])
         y = (wB - wBa) / h
         w = self._weight
-        self._info += w * np.outer(phi, phi)
-        self._rhs += w * y * phi
+        self._info4 += w * np.outer(phi, phi)
+        self._rhs4 += w * y * phi
         self.excitation += abs(v1_ref - v1_refa) / h
+        sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
+        if sliding or abs(wBa) + abs(wB) > 2 * self._slide:
+            phi5 = np.append(phi, -math.copysign(1.0, wB) if sliding else 0.0)
+            self._info += w * np.outer(phi5, phi5)
+            self._rhs += w * y * phi5
 
     @property
     def identified(self) -> bool:
         return self.excitation >= self.tuning.min_excitation
 
     def theta(self) -> np.ndarray:
-        """(t0, t1, t2, beta, c), the posterior mean -- with c held at 0 unless it is
-        coulomb_significance posterior std above it (a frictionless joint's c is noise that
-        would take part of beta's column, the two being alike while the link turns one way)."""
+        """(t0, t1, t2, beta, c), the posterior mean: the sliding rows' fit when its c is
+        coulomb_significance posterior std above 0, else every row's fit with c = 0 (a
+        frictionless joint's c is noise that would take part of beta's column, the two
+        being alike while the link turns one way)."""
         full = np.linalg.solve(self._info, self._rhs)
-        std = math.sqrt(float(np.linalg.inv(self._info)[4, 4]))
-        if full[4] > self.tuning.coulomb_significance * std:
+        cov = np.linalg.inv(self._info)
+        std_c, std_beta = math.sqrt(float(cov[4, 4])), math.sqrt(float(cov[3, 3]))
+        # and only with a viscous decay that stays physical: with a quantized encoder's
+        # differenced velocity the two columns traded off, beta -0.75 /s against c 0.18
+        tn = self.tuning
+        if full[4] > max(tn.coulomb_significance * std_c, tn.coulomb_min) and \
+                full[3] > -tn.coulomb_significance * std_beta:
             return full
-        pinned = np.linalg.solve(self._info[:4, :4], self._rhs[:4])
-        return np.append(pinned, 0.0)
+        return np.append(np.linalg.solve(self._info4, self._rhs4), 0.0)
 
     def coupling(self) -> Coupling:
         """The identified coupling (the model's until :attr:`identified`)."""
