@@ -172,6 +172,7 @@ def _expected(name, iface):
     pubs = set(iface["publish"])
     if name == "ftc_sim":
         pubs.discard(qos.TOPIC_TRUTH)          # only with noisy sensors
+    pubs.discard(qos.TOPIC_ROS2_CONTROL_COMMAND)   # only with interface.commands ros2_control
     return pubs, set(iface["subscribe"]), set(iface["reply"]), set(iface["request"])
 
 

@@ -37,6 +37,7 @@
         <profile ns="/" node="ftc_controller">
           <topics publish="ALLOW">
             <topic>/diagnostics</topic>
+            <topic>/effort_controller/commands</topic>
             <topic>/ftc/effort_command</topic>
             <topic>/parameter_events</topic>
             <topic>/rosout</topic>

@@ -27,14 +27,16 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
+from ftc_core.params import ParameterError
 from ftc_core.detector import Detection
 from ftc_core.rewind import Rewindable
 from ftc_ros import qos
-from ftc_ros.mapping import (effort_command_to_msg, fault_from_msg, faults_known_from_msg,
+from ftc_ros.mapping import (MessageError, command_order, effort_array_to_msg,
+                             effort_command_to_msg, fault_from_msg, faults_known_from_msg,
                              joint_state_from_msg, step_of, summary_to_values,
                              verdict_from_msg)
 from ftc_ros.node_kit import INF, FtcNode, RetryingCall, StepBuffer
@@ -79,6 +81,7 @@ class ControllerNode(FtcNode):
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
+        self.pub_array, self.array_order = self._ros2_control_commands()
         self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
         self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
@@ -86,6 +89,21 @@ class ControllerNode(FtcNode):
         self.brake_client = self.create_client(SetBool, qos.SERVICE_BRAKES)
         wall_timer(self, WATCHDOG_S, self._watchdog)
         self.get_logger().info(f"ftc_controller: {p['sim.mode']}, phase-2 law {p['phase2.law']}")
+
+    def _ros2_control_commands(self):
+        """interface.commands ros2_control: the effort controller's publisher and joint
+        order (ParameterError, the node does not start, on joints that are not the arm's)."""
+        p = self.p
+        if p["interface.commands"] != "ros2_control":
+            return None, None
+        try:
+            order = command_order(self.names, p["interface.command_joints"])
+        except ValueError as exc:
+            raise ParameterError("interface.command_joints", str(exc)) from None
+        topic = p["interface.command_topic"]
+        self.get_logger().info(f"commanding {topic} (std_msgs/Float64MultiArray, joints "
+                               f"{[self.names[i] for i in order]})")
+        return self.create_publisher(Float64MultiArray, topic, qos.ROS2_CONTROL_COMMAND), order
 
     @property
     def ctrl(self):
@@ -274,6 +292,17 @@ class ControllerNode(FtcNode):
 
     def _publish_answer(self, k: int, msg: JointState) -> None:
         self.pending.discard(k)
+        if self.pub_array is not None:
+            # the plant's first: the record on /ftc/effort_command is what the supervisor
+            # judges the next state with
+            tau = np.asarray(msg.effort, dtype=float)
+            if self.p["interface.gravity_compensated"] and k in self.states:
+                tau = tau - self.ctrl.robot.gravity(self.states[k][1])
+            try:
+                self.pub_array.publish(effort_array_to_msg(tau, self.array_order))
+            except MessageError as exc:
+                # the effort controller would drop it and hold the last command
+                self.diag.warn(exc.kind, f"command for {k * self.h:.3f} s not sent: {exc}")
         self.pub_cmd.publish(msg)
         self.answers[k] = msg
         for buf in (self.states, self.verdicts, self.answers):

@@ -25,7 +25,7 @@ class ParameterError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class ParamSpec:
     name: str
-    kind: str            # "double" | "int" | "bool" | "string" | "double[]"
+    kind: str            # "double" | "int" | "bool" | "string" | "double[]" | "string[]"
     default: Any
     description: str
     check: Callable[[Any], str | None] | None = None
@@ -292,6 +292,23 @@ SPECS: tuple[ParamSpec, ...] = (
               "/diagnostics and ignored)", _nonempty),
     ParamSpec("interface.controller_node", "string", "ftc_controller",
               "the node allowed to publish /ftc/effort_command", _nonempty),
+    ParamSpec("interface.commands", "string", "ftc",
+              "how the controller commands the arm: 'ftc' (sensor_msgs/JointState on "
+              "/ftc/effort_command, what ftc_sim reads) or 'ros2_control' (also "
+              "std_msgs/Float64MultiArray on interface.command_topic, what an "
+              "effort_controllers/JointGroupEffortController reads); /ftc/effort_command "
+              "stays the supervisor's record of each answer either way",
+              _one_of(("ftc", "ros2_control"))),
+    ParamSpec("interface.command_topic", "string", "/effort_controller/commands",
+              "ros2_control commands: the effort controller's command topic", _nonempty),
+    ParamSpec("interface.gravity_compensated", "bool", False,
+              "ros2_control commands: the arm's effort interface adds gravity itself (a "
+              "Franka's does): the commands sent there leave the model's g(q) of the state "
+              "answered out; /ftc/effort_command keeps the whole torque"),
+    ParamSpec("interface.command_joints", "string[]", [],
+              "ros2_control commands: the effort controller's joints, in its order (its "
+              "'joints' parameter; []: the URDF's joint order); every actuated joint of the "
+              "arm once"),
     ParamSpec("interface.supervisor_node", "string", "ftc_supervisor",
               "the node allowed to publish /ftc/supervisor/step and /ftc/fault", _nonempty),
 )
@@ -334,6 +351,10 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
             if not isinstance(value, str):
                 raise TypeError
             out = value
+        elif spec.kind == "string[]":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) for x in value):
+                raise TypeError
+            out = list(value)
         else:
             if not isinstance(value, (list, tuple)) or any(
                     isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
@@ -502,7 +523,7 @@ def markdown_table() -> str:
         if isinstance(v, str):
             return f"`{v!r}`" if v else "`''`"
         if isinstance(v, list):
-            return "`[" + ", ".join(f"{x:g}" for x in v) + "]`"
+            return "`[" + ", ".join(x if isinstance(x, str) else f"{x:g}" for x in v) + "]`"
         return f"`{v:g}`" if isinstance(v, float) else f"`{v}`"
     lines = ["| parameter | type | default | meaning [unit] |", "|---|---|---|---|"]
     for s in SPECS:

@@ -13,7 +13,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 
 from ftc_core.controller import ControllerSummary, Phase, ReplanResult
 from ftc_core.detector import Detection
@@ -146,6 +146,48 @@ def effort_command_to_msg(t: float, tau: np.ndarray, names: Sequence[str] = JOIN
     msg.name = list(names)
     msg.effort = np.asarray(tau, dtype=float).tolist()
     return msg
+
+
+def command_order(names: Sequence[str], command_joints: Sequence[str]) -> np.ndarray:
+    """The index into ``names`` (the arm's joints) of each of an effort controller's
+    ``command_joints`` ([]: the arm's own order).  Raises ValueError unless they are the
+    arm's joints, each once: a JointGroupEffortController with other joints would
+    reject every command of the wrong length or drive the wrong joints."""
+    if not command_joints:
+        return np.arange(len(names))
+    if len(set(command_joints)) != len(command_joints):
+        raise ValueError(f"interface.command_joints names a joint twice: {list(command_joints)}")
+    unknown = [j for j in command_joints if j not in names]
+    missing = [n for n in names if n not in command_joints]
+    if unknown or missing:
+        raise ValueError(f"interface.command_joints must be the arm's joints {list(names)} "
+                         f"in any order (unknown {unknown}, missing {missing})")
+    index = {n: i for i, n in enumerate(names)}
+    return np.array([index[j] for j in command_joints])
+
+
+def effort_array_to_msg(tau: np.ndarray, order: np.ndarray) -> Float64MultiArray:
+    """The command as a forward_command_controller takes it: ``data[i]`` the effort of its
+    joints[i] (``order`` from :func:`command_order`), no layout.  Raises MessageError on a
+    non-finite effort: the controller drops any message with a NaN, holding the last one."""
+    a = np.asarray(tau, dtype=float)[order]
+    if not np.isfinite(a).all():
+        raise MessageError("non_finite", f"effort command is not finite: {a.tolist()}")
+    return Float64MultiArray(data=a.tolist())
+
+
+def effort_array_from_msg(msg: Float64MultiArray, order: np.ndarray) -> np.ndarray:
+    """The arm-order efforts of an effort controller's command (the inverse of
+    :func:`effort_array_to_msg`); MessageError on a wrong length or a non-finite entry."""
+    if len(msg.data) != len(order):
+        raise MessageError("wrong_length",
+                           f"effort command has {len(msg.data)} entries for {len(order)} joints")
+    a = np.asarray(msg.data, dtype=float)
+    if not np.isfinite(a).all():
+        raise MessageError("non_finite", f"effort command is not finite: {a.tolist()}")
+    out = np.empty(len(order))
+    out[order] = a
+    return out
 
 
 def effort_command_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES

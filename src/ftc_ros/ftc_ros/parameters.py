@@ -7,12 +7,14 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ftc_core.params import SPECS, SPEC_BY_NAME, ParameterError, Params, check_consistency, coerce
 
 _TYPES = {"double": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "string": ParameterType.PARAMETER_STRING,
-          "double[]": ParameterType.PARAMETER_DOUBLE_ARRAY}
+          "double[]": ParameterType.PARAMETER_DOUBLE_ARRAY,
+          "string[]": ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def declare_all(node: Node, runtime: tuple[str, ...] = ()) -> Params:
@@ -24,13 +26,16 @@ def declare_all(node: Node, runtime: tuple[str, ...] = ()) -> Params:
     for s in SPECS:
         desc = ParameterDescriptor(description=s.description, type=_TYPES[s.kind],
                                    read_only=s.name not in runtime)
+        # an empty list says no type to rclpy: declared by type, unset means the default
+        default = Parameter.Type.STRING_ARRAY if s.kind == "string[]" and not s.default \
+            else s.default
         try:
-            p = node.declare_parameter(s.name, s.default, desc)
+            p = node.declare_parameter(s.name, default, desc)
         except InvalidParameterTypeException as exc:
             raise ParameterError(s.name, f"expected {s.kind}: {exc}") from None
         except ParameterException as exc:
             raise ParameterError(s.name, str(exc)) from None
-        values[s.name] = p.value
+        values[s.name] = s.default if p.value is None else p.value
     return Params.defaults().updated(values)
 
 

@@ -45,6 +45,8 @@ def ros_args(params_file: str, overrides: dict | None = None, sim_time: bool = F
     for k, v in (overrides or {}).items():
         if isinstance(v, bool):
             v = str(v).lower()
+        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, str) for x in v):
+            v = "[" + ",".join(v) + "]"
         elif isinstance(v, (list, tuple)):
             v = "[" + ",".join(repr(float(x)) for x in v) + "]"
         args += ["-p", f"{k}:={v}"]

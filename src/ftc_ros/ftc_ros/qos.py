@@ -32,6 +32,11 @@ DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                          durability=DurabilityPolicy.VOLATILE)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# ros2_control's forward_command_controller subscribes with SystemDefaultsQoS: reliable,
+# volatile, depth 10; a command is meant for now, never for a late joiner
+ROS2_CONTROL_COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
 ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -39,6 +44,8 @@ ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 TOPIC_STATE = "/joint_states"
 TOPIC_TRUTH = "/ftc/sim/ground_truth"   # the true state, published when the sensors are noisy
 TOPIC_COMMAND = "/ftc/effort_command"
+# an effort controller's commands (interface.commands ros2_control; interface.command_topic)
+TOPIC_ROS2_CONTROL_COMMAND = "/effort_controller/commands"
 TOPIC_FAULT = "/ftc/fault"
 TOPIC_VERDICT = "/ftc/supervisor/step"
 TOPIC_DIAGNOSTICS = "/diagnostics"
@@ -55,7 +62,7 @@ INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
                             TOPIC_ROBOT_DESCRIPTION),
                 "subscribe": (TOPIC_COMMAND, TOPIC_VERDICT),
                 "reply": (SERVICE_BRAKES,), "request": ()},
-    "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_DIAGNOSTICS),
+    "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_DIAGNOSTICS),
                        "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK),
                        "reply": (SERVICE_REPLAN,), "request": (SERVICE_BRAKES,)},
     "ftc_supervisor": {"publish": (TOPIC_VERDICT, TOPIC_FAULT, TOPIC_DIAGNOSTICS),
