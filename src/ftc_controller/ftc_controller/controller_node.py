@@ -21,7 +21,9 @@ the sim brakes after sim.command_timeout) and says so on /diagnostics.
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from functools import partial
+import sys
 import time
 
 import numpy as np
@@ -32,6 +34,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
 from ftc_core.params import ParameterError
+from ftc_core.controller import plan_or_error
 from ftc_core.detector import Detection
 from ftc_core.rewind import Rewindable
 from ftc_ros import qos
@@ -78,6 +81,17 @@ class ControllerNode(FtcNode):
         self.last_state_wall: float | None = None
         self.stale_reported = False
         self.brakes_called = False
+        # realtime: the re-plan runs in a worker thread while every state is answered
+        self.async_replan = not self.lockstep and p["control.async_replan"]
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ftc_replan") \
+            if self.async_replan else None
+        if self.async_replan:
+            # the plan's Python holds the GIL: hand it back to the control loop within a
+            # quarter period (the interpreter's default is 5 ms)
+            sys.setswitchinterval(min(sys.getswitchinterval(), self.h / 4))
+        self._plan: Future | None = None
+        self.last_answer_wall: float | None = None
+        self.unanswered = 0          # realtime: control periods that passed with no answer
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
@@ -142,10 +156,32 @@ class ControllerNode(FtcNode):
                 else:
                     k = max(self.states)  # realtime: re-plan from where the arm is now
             t, q, v = self.states[k]
-            self.rew.call("on_fault", joint, t, q, v, mode)
+            if self.async_replan:
+                if self._plan is not None:
+                    return False                        # one plan at a time, in order
+                if self.rew.call("begin_fault", joint, t, q, v, mode) is None:
+                    self._plan = self._pool.submit(plan_or_error, self.ctrl.plan_inputs())
+                    self.get_logger().info(f"re-planning for {self.names[joint]} beside the "
+                                           "control loop")
+                    return False
+            else:
+                self.rew.call("on_fault", joint, t, q, v, mode)
             self.handled += 1
             self._report_replan()
         return True
+
+    def _collect_plan(self, k: int) -> None:
+        """A plan computed beside the loop has come in: the recovery starts from state k."""
+        fut = self._plan
+        if fut is None or not fut.done():
+            return
+        self._plan = None
+        rp = fut.result()
+        if self.ctrl.planning is not None:    # not stopped meanwhile (a second failure)
+            t, q, v = self.states[k]
+            self.rew.call("finish_fault", t, q, v, rp)
+        self.handled += 1
+        self._report_replan()
 
     def _report_replan(self) -> None:
         rr = self.ctrl.replan_result
@@ -280,6 +316,7 @@ class ControllerNode(FtcNode):
             return
         if not self._resynced():
             return
+        self._collect_plan(k)
         if self.handled < len(self.faults):
             self._handle_faults(k)
         t, q, v = self.states[k]
@@ -292,6 +329,15 @@ class ControllerNode(FtcNode):
 
     def _publish_answer(self, k: int, msg: JointState) -> None:
         self.pending.discard(k)
+        if not self.lockstep:
+            # periods the plant held the last torque because none came (a blocked callback
+            # answers the states queued meanwhile in a burst, each too late)
+            now = time.monotonic()
+            if self.last_answer_wall is not None:
+                # a gap of n periods (3/4 of a period of jitter forgiven) left n - 1 of them
+                # with the last torque
+                self.unanswered += max(0, int((now - self.last_answer_wall) / self.h + 0.25) - 1)
+            self.last_answer_wall = now
         if self.pub_array is not None:
             # the plant's first: the record on /ftc/effort_command is what the supervisor
             # judges the next state with
@@ -344,7 +390,9 @@ class ControllerNode(FtcNode):
             level = self.diag.WARN
         if changed or force or stamp is not None:
             message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
-            self.diag.publish(level, message, summary_to_values(s, names=self.names), stamp=stamp)
+            values = summary_to_values(s, names=self.names)
+            values["periods_without_command"] = self.unanswered
+            self.diag.publish(level, message, values, stamp=stamp)
 
 
 def main(argv=None) -> int:

@@ -104,6 +104,16 @@ class RecoveryPlan:
     coupling: Coupling
 
 
+def plan_or_error(inputs: tuple) -> RecoveryPlan | PlanningError:
+    """:func:`plan_recovery` of ``FaultTolerantController.plan_inputs()``, or the
+    PlanningError that says why there is no plan (for :meth:`~FaultTolerantController.
+    finish_fault`; safe in another thread: the inputs carry their own robot data)."""
+    try:
+        return plan_recovery(*inputs)
+    except PlanningError as exc:
+        return exc
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerSummary:
     """What the controller is doing, frozen: results, /diagnostics and the demo read this."""
@@ -211,6 +221,7 @@ class FaultTolerantController:
         self.cycles = 0
         self.landed_at: float | None = None
         self.replan_result: ReplanResult | None = None
+        self.planning: tuple[int, np.ndarray] | None = None   # (joint, q) while a plan is due
         self.events: list[tuple[float, str]] = [(0.0, Phase.NOMINAL.value)]
         self._history: AppendLog = AppendLog()    # (t, q_B, w_B, at_rest)
         self._phase1_from: float | None = None   # the time phase 1's profile starts from
@@ -250,6 +261,8 @@ class FaultTolerantController:
         """The phase as published: the state, and in phase 2 its cycle label."""
         if self.phase is Phase.PHASE2 and self.cycle_label:
             return f"phase2 {self.cycle_label}"
+        if self.planning is not None:
+            return f"{self.phase.value} (re-planning)"
         return self.phase.value
 
     @property
@@ -283,7 +296,27 @@ class FaultTolerantController:
     # ----------------------------------------------------------------- replan
     def on_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
                  mode: str = "free_swinging") -> ReplanResult:
-        """Re-plan after a failure of ``joint`` (0-based) detected at t."""
+        """Re-plan after a failure of ``joint`` (0-based) detected at t: :meth:`begin_fault`,
+        the plan, :meth:`finish_fault`, all at t."""
+        decided = self.begin_fault(joint, t, q, v, mode)
+        if decided is not None:
+            return decided
+        return self.finish_fault(t, q, v, plan_or_error(self.plan_inputs()))
+
+    def plan_inputs(self) -> tuple:
+        """The arguments of :func:`~ftc_core.replan.plan_recovery` for the failure being
+        planned for (a robot with its own data: the plan may run in another thread)."""
+        joint, q = self.planning
+        return (self.robot.with_own_data(), self.cfg.p_desired, joint, q.copy(),
+                self.cfg.driving_joint)
+
+    def begin_fault(self, joint: int, t: float, q: np.ndarray, v: np.ndarray,
+                    mode: str = "free_swinging") -> ReplanResult | None:
+        """What a failure of ``joint`` detected at t changes at once: the joint is free (the
+        feedback linearization treats it as passive from this step on) and the actuated
+        joints keep their reference.  The result when nothing is to be planned (a re-send,
+        a second failure, a mode the method does not recover); None when a plan is due
+        (:meth:`plan_inputs`, then :meth:`finish_fault`)."""
         names = self.robot.joint_names
         if self.delay is not None and joint not in self.delay.failed:
             self.delay.failed.append(joint)
@@ -309,10 +342,18 @@ class FaultTolerantController:
             return self._stop(t, q, Phase.HOLDING, "unsupported_mode",
                               f"{names[joint]} fault mode {mode!r}: the two-phase method "
                               "is for free-swinging failures; holding the actuated joints")
-        try:
-            rp = plan_recovery(self.robot, self.cfg.p_desired, joint, q, self.cfg.driving_joint)
-        except PlanningError as exc:
-            return self._stop(t, q, Phase.HOLDING, exc.reason, str(exc))
+        self.planning = (joint, np.array(q, dtype=float))
+        return None
+
+    def finish_fault(self, t: float, q: np.ndarray, v: np.ndarray,
+                     rp: RecoveryPlan | PlanningError) -> ReplanResult:
+        """Start the recovery from the state at t (the detection's, or the one when a plan
+        computed beside the control loop came in): phase 1 from where the arm is."""
+        joint = self.planning[0]
+        self.planning = None
+        names = self.robot.joint_names
+        if isinstance(rp, PlanningError):
+            return self._stop(t, q, Phase.HOLDING, rp.reason, str(rp))
         plan, nz, coupling = rp.final, rp.driving_joint, rp.coupling
         self.q_desired = plan.q_desired
         self.nz = nz

@@ -127,6 +127,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "right after it, as ftc_sim's; ros2_control: 1 or more): the controller answers "
               "the state predicted for then with the commands in flight (a Smith predictor)",
               lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
+    ParamSpec("control.replan_latency", "double", 0.0,
+              "offline runs: the re-plan after a failure lands this long after the detection "
+              "(as in realtime, where it is computed beside the control loop; meanwhile the "
+              "actuated joints keep their reference, the failed joint free) [s]", _nonneg),
+    ParamSpec("control.async_replan", "bool", True,
+              "realtime: compute the re-plan in a worker thread while the controller keeps "
+              "commanding every period (false: in the state's callback, which holds the "
+              "control loop for its 0.1-0.5 s)"),
     ParamSpec("control.hold_pole", "double", 0.5,
               "the joint feedback's pole while gravity holds the free link with noisy sensors "
               "(softer: less jitter, more lag; docs/tuning.md); a quantized encoder keeps "

@@ -5,7 +5,10 @@ measured, the detector sees it with the torque held over the previous interval, 
 re-plans the controller at that same sample, and the controller's torque is held until k+1.
 With ``sim.command_delay_steps`` d the plant holds the answer to k - d instead and says
 nothing of it: the detector judges with the answer to k - 1, its thresholds covering the
-spread of the answers that may be in effect (``supervisor.command_delay``).
+spread of the answers that may be in effect (``supervisor.command_delay``).  With
+``control.replan_latency`` the re-plan after a failure lands that long after its detection,
+as it does in realtime where it is computed beside the control loop: meanwhile the actuated
+joints keep their reference with the failed joint free.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from . import build
-from .controller import FaultTolerantController
+from .controller import FaultTolerantController, plan_or_error
 from .detector import Detection, command_spread, judge
 from .params import Params
 from .results import Trajectory, build_result
@@ -53,6 +56,8 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
     detection = None
     delay, window = p["sim.command_delay_steps"], p["supervisor.command_delay"]
     sent: list[np.ndarray] = []           # the answer to each state
+    latency = int(round(p["control.replan_latency"] / h))
+    due: tuple[int, object] | None = None   # (step, plan) of a re-plan still on its way
     for k in range(n_steps + 1):
         m = arm.measure()
         t, q_m, v_m = m.t, m.q, m.v
@@ -65,7 +70,13 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
             r, d = judge(observer, isolator, t, q_m, v_m, tau)
         if d is not None:
             detection = detection or d
-            ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)
+            if latency and ctrl.begin_fault(d.joint, t, q_m, v_m, d.mode) is None:
+                due = (k + latency, plan_or_error(ctrl.plan_inputs()))
+            elif not latency:
+                ctrl.on_fault(d.joint, t, q_m, v_m, d.mode)
+        if due is not None and k >= due[0]:
+            ctrl.finish_fault(t, q_m, v_m, due[1])
+            due = None
         if k == k_restart:
             ctrl = build.controller(p, model)
             for known in isolator.detections:

@@ -1,0 +1,55 @@
+"""The control loop never blocks on the re-plan (issue 37, goal 4): the plan is computed
+beside it while every state is answered, the failed joint free and the actuated joints on
+their reference; the recovery starts from where the arm is when the plan comes in."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core.params import load
+from ftc_core.scenario import run_offline
+
+from ros_graph import CONFIG, Graph
+
+
+@pytest.mark.parametrize("latency", [0.2, 0.5])
+def test_a_re_plan_that_lands_late_still_recovers_the_paper_run(latency):
+    p = load(CONFIG).updated({"control.replan_latency": latency})
+    out = run_offline(p)
+    res, tr = out.result, out.traj
+    assert res["recovered"], res["parked"]
+    k_d = int(round(res["fault"]["detected_at"] / 0.01))
+    n_lat = int(round(latency / 0.01))
+    # while it is on its way: the failed joint gets no torque, the others are commanded
+    waiting = tr.phase[k_d:k_d + n_lat]
+    assert set(waiting) == {"nominal (re-planning)"}, set(waiting)
+    assert tr.phase[k_d + n_lat] == "phase1"
+    assert np.all(tr.tau_cmd[k_d:k_d + n_lat, 4] == 0.0)
+    assert np.all(np.abs(tr.tau_cmd[k_d:k_d + n_lat, :4]).max(axis=1) > 0)
+
+
+def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, list]:
+    tmp_path.mkdir()
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.time": 1.0,
+                         "control.async_replan": async_replan})
+    try:
+        assert g.mon.spin_until(lambda: bool(g.mon.faults), 30.0), g.logs()
+        assert g.mon.spin_until(
+            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
+        g.mon.spin_until(lambda: g.mon.last_time() >= 2.0, 10.0)
+        n = int(g.mon.diag["ftc_controller"]["periods_without_command"])
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    return n, g.mon.faults
+
+
+@pytest.mark.realtime
+def test_in_realtime_every_period_is_commanded_through_the_re_plan(tmp_path):
+    n_async, faults = _uncommanded(tmp_path / "async", True)
+    n_block, _ = _uncommanded(tmp_path / "blocking", False)
+    assert [(d.joint, d.mode) for d in faults] == [(4, "free_swinging")]
+    # blocking, the 0.1-0.5 s re-plan leaves 10-50 periods with the last torque; beside the
+    # loop none (a late tick on a busy machine, or the plan's share of the GIL, may cost one)
+    assert n_async <= 3 and n_block >= 10, (n_async, n_block)
