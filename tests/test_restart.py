@@ -376,3 +376,30 @@ def test_in_the_first_steps_a_command_is_waited_for_through_the_fast_re_offers()
         assert 4 not in node.verdicts
         state(4)                                  # given up only now
         assert 4 in node.verdicts and node.diag.counts["lost_command"] == 1
+
+
+def test_second_failure_calls_the_labs_own_stop_when_configured(tmp_path):
+    """interface.safe_stop trigger: a stack with no ftc_sim brakes (issue 37, goal 5) has its
+    own stop service called once, and the actuated joints held; ftc_sim's brakes are not."""
+    from std_srvs.srv import Trigger
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
+            "fault.second_joint": 1, "fault.second_time": 10.0,
+            "interface.safe_stop": "trigger", "interface.brakes_service": "/lab/stop"}
+    g = Graph(tmp_path, over)
+    calls = []
+
+    def stop(request, response):
+        calls.append(1)
+        response.success, response.message = True, "fallback controller active"
+        return response
+    try:
+        g.mon.node.create_service(Trigger, "/lab/stop", stop)
+        _spin_to(g, 11.0)
+        assert g.mon.spin_until(
+            lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "stopped", 10.0), \
+            g.mon.diag
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0}, codes
+    assert calls == [1]
+    assert "brakes engaged" not in g.logs() and "fallback controller active" in g.logs()

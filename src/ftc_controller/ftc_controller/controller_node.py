@@ -100,7 +100,9 @@ class ControllerNode(FtcNode):
         self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
         self.create_service(Trigger, qos.SERVICE_REPLAN, self._on_replan)
-        self.brake_client = self.create_client(SetBool, qos.SERVICE_BRAKES)
+        stop = p["interface.safe_stop"]
+        self.brake_client = None if stop == "hold" else self.create_client(
+            SetBool if stop == "brakes" else Trigger, p["interface.brakes_service"])
         wall_timer(self, WATCHDOG_S, self._watchdog)
         self.get_logger().info(f"ftc_controller: {p['sim.mode']}, phase-2 law {p['phase2.law']}")
 
@@ -360,6 +362,11 @@ class ControllerNode(FtcNode):
         """Safe stop: brakes on before this step's command goes out (lockstep: before the
         sim computes the next step), so the stop is the same in every run."""
         self.brakes_called = True
+        if self.brake_client is None:
+            self.get_logger().error("safe stop: holding the actuated joints "
+                                    "(interface.safe_stop hold)")
+            self._publish_answer(k, msg)
+            return
         self.pending.add(k)
 
         def done(res):
@@ -372,7 +379,9 @@ class ControllerNode(FtcNode):
             self._publish_answer(k, msg)
 
         # one attempt: a stop must not wait; without brakes the actuated joints still hold
-        RetryingCall(self, self.brake_client, lambda: SetBool.Request(data=True), done, give_up,
+        request = (lambda: SetBool.Request(data=True)) if self.p["interface.safe_stop"] == \
+            "brakes" else Trigger.Request
+        RetryingCall(self, self.brake_client, request, done, give_up,
                      retry_delay=0.0, max_attempts=1).start()
 
     def heartbeat(self) -> None:

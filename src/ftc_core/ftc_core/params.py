@@ -313,6 +313,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "ros2_control commands: the arm's effort interface adds gravity itself (a "
               "Franka's does): the commands sent there leave the model's g(q) of the state "
               "answered out; /ftc/effort_command keeps the whole torque"),
+    ParamSpec("interface.safe_stop", "string", "brakes",
+              "a second failure's safe stop: 'brakes' (std_srvs/SetBool true on "
+              "interface.brakes_service, ftc_sim's by default), 'trigger' (std_srvs/Trigger on "
+              "it: a lab's own stop, e.g. a switch to a fallback controller) or 'hold' (no "
+              "call); the controller holds the actuated joints in every case",
+              _one_of(("brakes", "trigger", "hold"))),
+    ParamSpec("interface.brakes_service", "string", "/ftc_sim/brakes",
+              "the safe stop's service (interface.safe_stop brakes or trigger)", _nonempty),
     ParamSpec("interface.command_joints", "string[]", [],
               "ros2_control commands: the effort controller's joints, in its order (its "
               "'joints' parameter; []: the URDF's joint order); every actuated joint of the "
