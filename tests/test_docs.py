@@ -46,3 +46,28 @@ def test_the_readmes_campaign_table_is_the_committed_results():
     for seed, records in campaign_table.seeds().items():
         assert len(records) == 340, seed                 # the whole spec, every row
         assert (campaign_table.RESULTS / f"robustness-seed{seed}.md").exists()
+
+
+def _table_cells(lines) -> dict:
+    cells = {}
+    for line in lines:
+        parts = [c.strip() for c in line.split(" | ")]
+        if len(parts) >= 2 and not set(parts[0]) <= {"-", "+"}:
+            cells[parts[0]] = parts[1]
+    return cells
+
+
+def test_the_readmes_quick_start_output_is_what_the_code_computes(paper_run):
+    """The demo's table in the README, row by row, against the paper run computed now (the
+    lockstep run over DDS equals it to 1e-9; rows at round-off level are not compared)."""
+    from ftc_core.cli import result_table
+    text = (ROOT / "README.md").read_text()
+    block = text.split("$ make demo\n", 1)[1].split("```", 1)[0].splitlines()
+    readme = _table_cells(block)
+    now = _table_cells(result_table(paper_run.result).splitlines())
+    for row in ("fault", "detected", "q^d [rad]", "a2bar/a3bar", "qB_offset [rad]",
+                "identified on line", "|qA - qA^d| at T1 [rad]", "phase-2 law / driver",
+                "landed at [s] / cycles", "peak |tau| [N m]", "converged (t_f sample)"):
+        assert readme[row] == now[row], (row, readme[row], now[row])
+    assert readme["recovered (parked 3 s)"].startswith("True") and \
+        now["recovered (parked 3 s)"].startswith("True")

@@ -22,7 +22,8 @@ from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, Predi
                      SampledCyclePredictor, coupling_constants, fit_coast)
 from .phase2.gravity_hold import GravityHold
 from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
-from .profiles import Fig2Profile, Phase2Segment, Profile, QuinticProfile, cyclic_profile
+from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
+                       SegmentKind, cyclic_profile)
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
                      plan_final_configuration, plan_held_configuration)
 from .rewind import AppendLog
@@ -503,10 +504,10 @@ class FaultTolerantController:
         if not self.segments or t >= self.segments[-1].t1 - 1e-9:
             last = self.segments[-1] if self.segments else None
             self._transfer = None
-            if last is not None and (last.v_max > 0 or last.kind == "transfer") \
+            if last is not None and (last.v_max > 0 or last.kind is SegmentKind.TRANSFER) \
                     and self.cfg.observe > 0:
                 # the driver just stopped: watch the free link a moment before deciding
-                self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
+                self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, SegmentKind.OBSERVE)]
                 return self._hold_driving(t, q, v)
             if self.held_replans:
                 if self._held_decide(t, q, v):
@@ -540,12 +541,13 @@ class FaultTolerantController:
                 # at rest far from the target and the law would leave it there: a link that
                 # friction holds shows itself in one cycle (seen: a campaign draw that sat
                 # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
-                self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe, "probe")]
+                self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe,
+                                                       SegmentKind.PROBE)]
             if drive and self.watch is not None:
                 self.watch.cycle_started(self.law.predict(
                     qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
             kinds = {s.kind for s in self.segments}
-            if kinds & {"landing", "cycle", "braking", "probe", "step"}:
+            if kinds & DRIVEN:
                 self.cycles += 1
             if self.law.landed:
                 if self.landed_at is None:
@@ -601,7 +603,7 @@ class FaultTolerantController:
         self.law.landed = False
         self._transfer = QuinticProfile(q_now[act].copy(), np.zeros(len(act)), np.zeros(len(act)),
                                         plan.q_desired[act].copy(), t, t + tr.duration)
-        self.segments = [Phase2Segment(t, tr.duration, 0.0, "transfer")]
+        self.segments = [Phase2Segment(t, tr.duration, 0.0, SegmentKind.TRANSFER)]
         self.held_replans += 1
         self.held_note = (f"{where}: q^d re-planned around it (g_B = 0 in place of h = 0), "
                           f"{tr.duration:.1f} s transfer at <= {allowed:.2g} N m on it "
@@ -635,7 +637,7 @@ class FaultTolerantController:
         band = tn.release_tol_q if self.phase is Phase.LANDED else 1.0
         rest = self.watch.rest
         if err < band * cfg.tol_q and abs(v[B]) < rest:
-            self.segments = [Phase2Segment(t, cfg.T, 0.0, "hold")]
+            self.segments = [Phase2Segment(t, cfg.T, 0.0, SegmentKind.HOLD)]
             self.law.landed = True
             if self.landed_at is None:
                 self.landed_at = t
@@ -645,7 +647,7 @@ class FaultTolerantController:
         if abs(v[B]) < rest and self.held_replans < HELD.max_replans and \
                 self._start_held(t, q):
             return True
-        self.segments = [Phase2Segment(t, cfg.T, 0.0, "hold")]
+        self.segments = [Phase2Segment(t, cfg.T, 0.0, SegmentKind.HOLD)]
         self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (hold)")
         return False
 
@@ -750,7 +752,7 @@ class FaultTolerantController:
         gh.release(t)
         self.pfl.set_pole(self.cfg.pole)
         self.law.landed = False
-        self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, "observe")]
+        self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, SegmentKind.OBSERVE)]
 
     def _gravity_note(self) -> str:
         return self.gravity_hold.note() if self.gravity_hold is not None else ""

@@ -7,6 +7,7 @@ over a sampling interval (what a zero-order-hold controller must realise).
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 
 import numpy as np
@@ -123,6 +124,24 @@ def _segment_starts(v_max: float, T: float) -> tuple[tuple[float, float], ...]:
     return tuple(out)
 
 
+class SegmentKind(enum.StrEnum):
+    """What a phase-2 segment is for (its value is the text of the controller's label)."""
+
+    CYCLE = "cycle"          # a Fig. 3 cycle shaping qdot_B
+    LANDING = "landing"      # the cycle solved to end at (q_B^d, 0)
+    BRAKING = "braking"      # a cycle that only slows the free link
+    STEP = "step"            # friction: a cycle that moves the link's rest point
+    PROBE = "probe"          # a small cycle that shows whether friction holds the link
+    COAST = "coast"          # the driver at rest, the free link coasting
+    OBSERVE = "observe"      # the driver just stopped: the free link watched a moment
+    HOLD = "hold"            # landed (or held by friction): the final configuration held
+    TRANSFER = "transfer"    # the actuated joints moving to a q^d re-planned around a held link
+
+
+DRIVEN = frozenset({SegmentKind.CYCLE, SegmentKind.LANDING, SegmentKind.BRAKING,
+                    SegmentKind.STEP, SegmentKind.PROBE})
+
+
 @dataclasses.dataclass
 class Phase2Segment:
     """One planned piece of phase 2: a cycle of peak v (v = 0: coast) from t0 for T seconds."""
@@ -130,7 +149,7 @@ class Phase2Segment:
     t0: float
     T: float
     v_max: float
-    kind: str = "cycle"  # "cycle" | "coast"
+    kind: SegmentKind = SegmentKind.CYCLE
 
     @property
     def t1(self) -> float:

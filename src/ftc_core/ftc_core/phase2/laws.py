@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..profiles import Phase2Segment
+from ..profiles import Phase2Segment, SegmentKind
 from ..robot import wrap_angle
 from .coupling import Coupling, eq32_delta
 from .predictor import ContinuousCyclePredictor, CyclePredictor
@@ -73,7 +73,7 @@ class PaperLaw(Phase2Law):
         unit = eq32_delta(self.c, qB, 1.0, T)           # eq. 18 per unit v^2
         v2 = d_w / unit if abs(unit) > 1e-15 else -1.0
         v = math.sqrt(min(v2, cfg.v_max**2)) if v2 > 0 else 0.0
-        return [Phase2Segment(t, T, v, "cycle" if v > 0 else "coast")]
+        return [Phase2Segment(t, T, v, SegmentKind.CYCLE if v > 0 else SegmentKind.COAST)]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -412,9 +412,9 @@ class PredictiveLaw(Phase2Law):
             if (abs(wB) < tn.crawl_fraction * self.w_app and tau > tn.crawl_max_coast_cycles * T
                     or self._speed_up_pays(qB, wB)):
                 return None  # a crawl far from the target: speed up first (shaping)
-            return [Phase2Segment(t, T, 0.0, "coast")]
-        segs = [Phase2Segment(t, tau, 0.0, "coast")] if tau > 0 else []
-        return segs + [Phase2Segment(t + tau, T, v, "landing")]
+            return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
+        segs = [Phase2Segment(t, tau, 0.0, SegmentKind.COAST)] if tau > 0 else []
+        return segs + [Phase2Segment(t + tau, T, v, SegmentKind.LANDING)]
 
     # ---------------------------------------------------------------- decision
     def decide(self, t, qB, wB):
@@ -430,7 +430,7 @@ class PredictiveLaw(Phase2Law):
                 s.v_max > 0 and s.t1 > self.deadline + 1e-9 for s in segs):
             # a cycle still running at t_f leaves the free link mid-swing (a braking cycle
             # begun 0.13 s before t_f ended a COM-error run at 0.09 rad/s): none is started
-            segs = [Phase2Segment(t, self.cfg.T, 0.0, "coast")]
+            segs = [Phase2Segment(t, self.cfg.T, 0.0, SegmentKind.COAST)]
             if not self.note:
                 self.note = (f"not landed by t = {t:.2f} s: no cycle fits before t_f = "
                              f"{self.deadline:.2f} s (|q_B - q_B^d| = "
@@ -444,7 +444,7 @@ class PredictiveLaw(Phase2Law):
             w1 = self.predict(qB, wB, s.v_max, tau)[1]
             if self._unbrakable is not None and abs(w1) < abs(wB) and \
                     abs(wB) >= self.tuning.contrary_speed_fraction * self._unbrakable:
-                segs, drive = [Phase2Segment(t, self.cfg.T, 0.0, "coast")], []
+                segs, drive = [Phase2Segment(t, self.cfg.T, 0.0, SegmentKind.COAST)], []
         if drive:
             self.cycles_driven += 1
             if self.predict.identified:
@@ -476,7 +476,8 @@ class PredictiveLaw(Phase2Law):
 
     def _decide(self, t, qB, wB):
         segs = self._decide_alone(t, qB, wB)
-        if self.capture is None or self.landed or any(s.kind in ("landing", "step") for s in segs) \
+        own_way_in = any(s.kind in (SegmentKind.LANDING, SegmentKind.STEP) for s in segs)
+        if self.capture is None or self.landed or own_way_in \
                 or not self._ends_past_target(t, qB, wB, segs):
             return segs
         return self._brake_to_capture(t, qB, wB) or segs
@@ -500,7 +501,7 @@ class PredictiveLaw(Phase2Law):
                 self.landed and abs(err) < tn.release_tol_q * cfg.tol_q
                 and abs(wB) < tn.release_tol_w * cfg.tol_w):
             self.landed = True
-            return [Phase2Segment(t, T, 0.0, "hold")]
+            return [Phase2Segment(t, T, 0.0, SegmentKind.HOLD)]
         self.landed = False
         if self.predict.coulomb > 0.0:
             return self._friction_step(t, qB, wB, err)
@@ -517,7 +518,8 @@ class PredictiveLaw(Phase2Law):
                          f"|qdot_B| = {abs(wB):.3g} rad/s)")
         if wB * self.s_a > 0 and in_window:
             plan = self._landing_plan(t, qB, wB)
-            if plan is not None and (not settling or any(p.kind == "landing" for p in plan)):
+            if plan is not None and (not settling or any(p.kind is SegmentKind.LANDING
+                                                         for p in plan)):
                 return plan
         if settling:
             return self._settle(t, qB, wB)
@@ -528,7 +530,7 @@ class PredictiveLaw(Phase2Law):
             ahead = abs(self._target_ahead(qB, wB) - qB)
             if ahead > tn.near_target_cycles * abs(wB) * T:
                 if abs(wB) >= tn.crawl_fraction * self.w_app and not self._speed_up_pays(qB, wB):
-                    return [Phase2Segment(t, T, 0.0, "coast")]
+                    return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
                 # a crawl far from the target: fall through and speed up toward w_app
             else:
                 # near the target, no landing: slow down -- to a speed from which a staged
@@ -558,17 +560,17 @@ class PredictiveLaw(Phase2Law):
             wB * w_goal > 0 and wB * self.s_a > 0 and (
                 self.deadline is None or t + 2 * math.pi / self.w_app <= self.deadline - T))
         if v is not None and v > 0 and not (speed_up_late and abs(w_goal) > abs(wB)):
-            return [Phase2Segment(t, T, v, "cycle")]
+            return [Phase2Segment(t, T, v, SegmentKind.CYCLE)]
         if abs(err) < tn.hold_tol_q * cfg.tol_q and abs(wB) < tn.hold_tol_w * cfg.tol_w:
             # a residual the coupling cannot take out here without a long excursion: it is
             # far inside the task tolerance, so hold rather than undo the landing
             self.landed = True
-            return [Phase2Segment(t, T, 0.0, "hold")]
+            return [Phase2Segment(t, T, 0.0, SegmentKind.HOLD)]
         if late or abs(err) < tn.no_excursion_tol_q * cfg.tol_q and (
                 wB * self.s_a <= 0 or abs(err) < tn.no_excursion_past_tol_q * cfg.tol_q):
             # near the target an excursion (speeding the link up to go round again) would
             # only make things worse: coast, re-measure, brake when the coupling allows
-            return [Phase2Segment(t, T, 0.0, "coast")]
+            return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
         if abs(wB) < tn.at_rest_velocity or (abs(wB) < tn.crawl_fraction * self.w_app and (
                 abs(self._target_ahead(qB, wB) - qB) > math.pi or self._stops_short(qB, wB))):
             # at rest, or crawling away from the target (an overshoot at a creep), where the
@@ -579,8 +581,8 @@ class PredictiveLaw(Phase2Law):
             k = self.c.authority(qB, T)
             v = self.solve_velocity(qB, wB, math.copysign(self.w_app, k))
             if v is not None and v > 0:
-                return [Phase2Segment(t, T, v, "cycle")]
-        return [Phase2Segment(t, T, 0.0, "coast")]
+                return [Phase2Segment(t, T, v, SegmentKind.CYCLE)]
+        return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
 
     def _friction_step(self, t, qB, wB, err):
         """Coulomb friction stops the link within a cycle: step its rest point toward q_B^d
@@ -599,8 +601,8 @@ class PredictiveLaw(Phase2Law):
             # coming to rest within half the task tolerance: stiction parks it there (a
             # step from there is near the stick threshold, where its move is least certain)
             self.landed = True
-            return [Phase2Segment(t, cfg.T, 0.0, "hold")]
-        coast = [Phase2Segment(t, cfg.T, 0.0, "coast")]
+            return [Phase2Segment(t, cfg.T, 0.0, SegmentKind.HOLD)]
+        coast = [Phase2Segment(t, cfg.T, 0.0, SegmentKind.COAST)]
         if self.deadline is not None and t + cfg.T > self.deadline - cfg.park_time + 1e-9:
             if not self.note:
                 self.note = (f"not landed by t = {t:.2f} s: no step ends {cfg.park_time:g} s "
@@ -608,7 +610,7 @@ class PredictiveLaw(Phase2Law):
             return coast
         if step.score < stay.score:
             self.step_gain.started(qB, self.qB_d + step.error)
-            return [Phase2Segment(t, cfg.T, step.v, "step")]
+            return [Phase2Segment(t, cfg.T, step.v, SegmentKind.STEP)]
         return coast
 
     def _brake_to_capture(self, t, qB, wB):
@@ -630,7 +632,7 @@ class PredictiveLaw(Phase2Law):
         q1, w1 = self.predict(qB, wB, v)
         if abs(float(wrap_angle(q1 - self.qB_d))) < tn.capture_margin_q * cq and \
                 abs(w1) < tn.capture_margin_w * cw:
-            return [Phase2Segment(t, self.cfg.T, v, "braking")]
+            return [Phase2Segment(t, self.cfg.T, v, SegmentKind.BRAKING)]
         return None
 
     def _settle(self, t, qB, wB):
@@ -654,11 +656,11 @@ class PredictiveLaw(Phase2Law):
             if "no cycle driven" not in self.note:
                 self.note += ("; no cycle driven in phase 2 and the link no faster than phase 2 "
                               "found it: not braked (the cycle's effect is not measured)")
-            return [Phase2Segment(t, T, 0.0, "coast")]
+            return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
         if abs(wB) >= self.cfg.tol_w and not self._settle_gave_up:
             v = self.solve_velocity(qB, wB, 0.0)
             if v is not None and v > 0:
                 self._settle_from = abs(wB)
-                return [Phase2Segment(t, T, v, "braking")]
-        return [Phase2Segment(t, T, 0.0, "coast")]
+                return [Phase2Segment(t, T, v, SegmentKind.BRAKING)]
+        return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
 
