@@ -93,3 +93,23 @@ def test_no_node_knows_it_may_be_composed():
     for m, deps in _graph().items():
         if not m.startswith("ftc_compose"):
             assert not any(d.startswith("ftc_compose") for d in deps), (m, deps)
+
+
+def test_the_core_configs_take_their_defaults_from_the_parameter_table():
+    """One source of defaults: a ControllerConfig (and its phase-2 and filter configs) made
+    with no arguments but the scenario's is what the default parameters build."""
+    import dataclasses
+
+    from ftc_core import build
+    from ftc_core.controller import ControllerConfig
+    from ftc_core.params import Params
+    built = build.controller_config(Params.defaults())
+    scenario = {"q0", "q_nominal_goal", "p_desired", "settle_at", "deadline", "driving_joint",
+                "velocity_std", "hold_dither", "estimator"}
+    own = ControllerConfig(q0=built.q0, q_nominal_goal=built.q_nominal_goal,
+                           p_desired=built.p_desired)
+    for f in dataclasses.fields(ControllerConfig):
+        if f.name not in scenario:
+            assert getattr(own, f.name) == getattr(built, f.name), f.name
+    est = dataclasses.replace(built.estimator, position_std=0.0, velocity_std=0.0)
+    assert est == type(est)()

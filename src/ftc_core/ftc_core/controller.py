@@ -22,6 +22,7 @@ from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, Predi
                      SampledCyclePredictor, coupling_constants, fit_coast)
 from .phase2.gravity_hold import GravityHold
 from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
+from .params import default
 from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
                        SegmentKind, cyclic_profile)
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
@@ -64,26 +65,29 @@ class ControllerConfig:
     q0: np.ndarray
     q_nominal_goal: np.ndarray
     p_desired: np.ndarray
-    period: float = 0.01
-    T1: float = 5.0                  # phase 1 ends T1 after the start (paper), or later:
-    phase1_min_remaining: float = 2.0  # ... at least this long after the detection
+    period: float = default("control.period")
+    T1: float = default("phase1.duration")   # phase 1 ends T1 after the start, or later:
+    # ... at least this long after the detection
+    phase1_min_remaining: float = default("phase1.min_remaining")
     phase2: Phase2Config = dataclasses.field(default_factory=Phase2Config)
-    law: str = "predictive"
+    law: str = default("phase2.law")
     driving_joint: int | None = None  # 0-based; None = automatic
-    pole: float = 0.5
-    hold_pole: float = 0.5            # the joint feedback's pole during the gravity hold
+    pole: float = default("control.pole")
+    hold_pole: float = default("control.hold_pole")   # the feedback's pole in the gravity hold
     hold_dither: float = 0.0          # ... and the held joints' dither, peak [rad] (0: none)
     observe: float = 0.1              # rest after each cycle before the next decision [s]
-    integral_time: float = 0.3        # integral action on the joint feedback (0: off) [s]
+    # integral action on the joint feedback (0: off) [s]
+    integral_time: float = default("control.integral_time")
     estimator: EstimatorConfig = EstimatorConfig()   # off unless sensor noise is configured
     settle_at: float | None = None    # predictive law: from then on only brake (None: never)
     deadline: float | None = None     # the task's end t_f: no excursion that ends after it
-    identify: bool = True             # predictive law: identify the coupling on line
-    hold_replan: bool = True          # predictive law: re-plan around a link friction holds
-    gravity_hold: bool = True         # predictive law: hold the landed link by a tilt
-    disturbance_gain: float = 0.0     # the disturbance observer's gain [1/s] (0: off)
+    identify: bool = default("phase2.identify")          # identify the coupling on line
+    hold_replan: bool = default("phase2.hold_replan")    # re-plan around a held link
+    gravity_hold: bool = default("phase2.gravity_hold")  # hold the landed link by a tilt
+    disturbance_gain: float = default("control.disturbance_gain")   # [1/s] (0: off)
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
-    command_delay: int = 0            # periods from a state to when its answer acts (delay.py)
+    # periods from a state to when its answer acts (delay.py)
+    command_delay: int = default("control.command_delay")
 
 
 @dataclasses.dataclass(frozen=True)

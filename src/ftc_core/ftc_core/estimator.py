@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from .hold_prediction import rk4_hold
+from .params import default
 from .robot import Robot
 
 
@@ -26,18 +27,21 @@ from .robot import Robot
 class EstimatorConfig:
     position_std: float = 0.0     # sensor noise on q the filter assumes [rad]
     velocity_std: float = 0.0     # ... on qdot [rad/s]
-    accel_std: float = 1e-4       # the model's acceleration error at rest [rad/s^2] ...
-    accel_relative: float = 0.2   # ... plus this fraction of the predicted acceleration
+    # the model's acceleration error at rest [rad/s^2] ...
+    accel_std: float = default("estimator.accel_std")
+    # ... plus this fraction of the predicted acceleration
+    accel_relative: float = default("estimator.accel_relative")
     quantization: float = 0.0     # the encoder's resolution [rad] (0: not rounded)
-    coupled: bool = False         # one filter over all joints (CoupledJointStateEstimator)
+    # one filter over all joints (CoupledJointStateEstimator)
+    coupled: bool = default("estimator.coupled")
     # the coupled filter scales each joint's acceleration error by s in [adapt_min, 1],
     # learnt from its innovations (1: not adapted); ... over about this time [s]
-    adapt_min: float = 1.0
+    adapt_min: float = default("estimator.adapt_min")
     adapt_time: float = 1.0
     # the controller's estimate of what its model leaves out (its disturbance observer),
     # low-passed over this time [s], taken into the prediction (0: not): with model error the
     # prediction is otherwise off by M^-1 d, seconds of it on a held arm
-    disturbance_time: float = 0.0
+    disturbance_time: float = default("estimator.disturbance_time")
 
     @property
     def enabled(self) -> bool:

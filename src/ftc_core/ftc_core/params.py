@@ -331,6 +331,12 @@ SPECS: tuple[ParamSpec, ...] = (
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 
 
+def default(name: str) -> Any:
+    """The parameter's default: what a core config class uses for its own defaults, so the
+    table is the one source of them."""
+    return SPEC_BY_NAME[name].default
+
+
 def _yaml_float(x: Any) -> Any:
     """PyYAML reads 5e-5 (no dot) as a string; ROS's parser reads it as a double."""
     if isinstance(x, str):
