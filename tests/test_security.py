@@ -41,6 +41,12 @@ def test_allowed_publishers_follow_the_interface_table_and_the_parameters():
     for node, iface in qos.INTERFACES.items():     # every topic a node reads has an owner
         for topic in iface["subscribe"]:
             assert topic in allowed, (node, topic)
+    # a ros2_control stack: states from the broadcaster, the clock from the simulator
+    stack = allowed_publishers(p.updated({"interface.state_node": "joint_state_broadcaster",
+                                          "interface.clock_node": "mujoco_sim"}))
+    assert stack[qos.TOPIC_STATE] == ("joint_state_broadcaster",)
+    assert stack[qos.TOPIC_CLOCK] == ("mujoco_sim",)
+    assert stack[qos.TOPIC_TRUTH] == ("ftc_sim",)
 
 
 def _offline(t_f=T_F):

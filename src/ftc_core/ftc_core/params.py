@@ -298,6 +298,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("interface.sim_node", "string", "ftc_sim",
               "the node allowed to publish /joint_states and /clock (others are named on "
               "/diagnostics and ignored)", _nonempty),
+    ParamSpec("interface.state_node", "string", "",
+              "the node allowed to publish /joint_states, where it is not interface.sim_node "
+              "(a ros2_control stack: joint_state_broadcaster; '': interface.sim_node)"),
+    ParamSpec("interface.clock_node", "string", "",
+              "the node allowed to publish /clock, where it is not interface.sim_node (a "
+              "simulator under ros2_control; '': interface.sim_node)"),
     ParamSpec("interface.controller_node", "string", "ftc_controller",
               "the node allowed to publish /ftc/effort_command", _nonempty),
     ParamSpec("interface.commands", "string", "ftc",

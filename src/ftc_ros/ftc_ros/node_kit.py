@@ -45,6 +45,11 @@ def allowed_publishers(p) -> dict[str, tuple[str, ...]]:
     for node, iface in qos.INTERFACES.items():
         for topic in iface["publish"]:
             out[topic] = out.get(topic, ()) + (name[node],)
+    # a ros2_control stack: the broadcaster's /joint_states, the simulator's /clock
+    for topic, key in ((qos.TOPIC_STATE, "interface.state_node"),
+                       (qos.TOPIC_CLOCK, "interface.clock_node")):
+        if p[key]:
+            out[topic] = (p[key],)
     return out
 
 

@@ -596,7 +596,7 @@ class PredictiveLaw(Phase2Law):
         # gets on: re-plan around where friction holds it rather than go round (a way round
         # at the speeds it takes slides too far to predict)
         self.wants_rest_replan = past * stay.error > 0 or abs(stay.error) - abs(step.error) \
-            < STEPPING.min_progress * abs(stay.error)
+            < STEPPING.min_progress * abs(stay.error) or abs(stay.error) < STEPPING.replan_within
         if abs(stay.error) < tn.hold_tol_q * cfg.tol_q:
             # coming to rest within half the task tolerance: stiction parks it there (a
             # step from there is near the stick threshold, where its move is least certain)

@@ -47,6 +47,10 @@ class SteppingTuning:
     # a step that takes out less than this fraction of the rest error is no way in: the
     # link is left to the caller (re-plan around where friction holds it)
     min_progress: float = 0.25
+    # ... and once the link rests this close [rad] to q_B^d: the last few millimetres are
+    # steps near the stick threshold, each move least certain, while a re-plan around the
+    # link is exact (lab-arm draws ended 2-8 mrad off, stepping until the time ran out)
+    replan_within: float = 0.05
 
 
 STEPPING = SteppingTuning()
