@@ -113,6 +113,26 @@ def test_no_authority_gives_up_with_the_reason(robot, q_d):
     assert gh.failed and "no gravity hold" in gh.note() and not gh.available
 
 
+def test_a_hold_that_does_not_move_the_link_gives_up(robot, q_d):
+    """Friction the hold does not know: 5 s after its response was measured the link is as
+    far off as it was, so the hold says so and hands the link back to the law."""
+    gh = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+    gh.engage(0.0)
+    gh.response = 0.14                      # measured (a friction-held link reads small)
+    far = float(q_d[B]) + 0.42
+    for t in np.arange(0.0, 5.01, 0.01):
+        gh.check_progress(float(t), far)
+    assert gh.failed and "friction holds it" in gh.failed and not gh.available
+    # the same 5 s taking a third of the error out, or a link held within 0.05 rad: kept
+    for start, end in ((0.42, 0.28), (0.04, 0.04)):
+        ok = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+        ok.engage(0.0)
+        ok.response = 1.0
+        for t in np.arange(0.0, 5.01, 0.01):
+            ok.check_progress(float(t), float(q_d[B]) + start + (end - start) * t / 5.0)
+        assert not ok.failed and ok.available
+
+
 # a COM-error campaign draw (robustness.yaml, seed 11, index 9): the law's cycles miss it;
 # without the hold it settles 1.3e-3 rad off, still at 1.1e-4 rad/s
 COM_DRAW = {"fault.time": 3.12, "model.com_error": 0.01, "model.com_error_seed": 894680,

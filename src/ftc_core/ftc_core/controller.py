@@ -482,6 +482,7 @@ class FaultTolerantController:
             return self._transfer_step(t, q, v)
         gh = self.gravity_hold
         if gh is not None and gh.engaged_at is not None:
+            gh.check_progress(t, float(q[B]))
             if gh.keeps(float(q[B]), float(v[B])):
                 return self._gravity_step(t, q, v)
             # knocked out of its reach: the law decides again (from the next decision)

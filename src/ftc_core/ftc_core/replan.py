@@ -16,6 +16,10 @@ import pinocchio as pin
 from .robot import Robot
 
 RESIDUAL_TOL = 1e-10
+# a held link's plan pins q_B where friction left it: with it g_B = 0 and p^d meet only to a
+# few 1e-10 m from some starts (a worn-arm draw's best was 3.1e-10 m, refused); 1 um is
+# still 500x inside the task's 0.5 mm
+HELD_RESIDUAL_TOL = 1e-6
 VERTICAL_TOL = 1e-9
 
 
@@ -352,12 +356,12 @@ def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: i
         # the free joint is where it is: only the others must be inside their limits
         inside = all(robot.lower[j] - 1e-9 <= q[j] <= robot.upper[j] + 1e-9
                      for j in range(robot.nv) if j != B)
-        if rg <= 1e-9 and rp <= RESIDUAL_TOL and inside:
+        if rg <= 1e-9 and rp <= HELD_RESIDUAL_TOL and inside:
             sols.append(q)
     name = robot.joint_names[B]
     if not sols:
         found = ("it is reached with no gravity torque on the link only outside the other "
-                 "joints' limits" if best_miss <= RESIDUAL_TOL else
+                 "joints' limits" if best_miss <= HELD_RESIDUAL_TOL else
                  f"the nearest of {len(seeds)} starts with no gravity torque on it misses "
                  f"by {best_miss * 1e3:.3g} mm" if np.isfinite(best_miss) else
                  f"none of {len(seeds)} starts found a configuration with no gravity torque on "

@@ -120,6 +120,13 @@ class GravityHoldTuning:
     # 12, both with the soft joint pole); ... ramped in over this time [s]
     dither_hz: tuple[float, float, float] = (1.0, 1.37, 1.81)
     dither_ramp: float = 1.0
+    # the hold gives up when, this long [s] after its response was measured, the link is
+    # still this fraction or more of its error then: friction it does not know holds the
+    # link (a worn-arm draw engaged at phase 2's start sat 0.42 rad off for 23 s, the
+    # response measured 0.14 x the model's); a hold that works takes out a third of it
+    stall_time: float = 5.0
+    stall_fraction: float = 0.9
+    stall_min_error: float = 0.05    # [rad]: a link held this close is the hold working
 
 
 GRAVITY_HOLD = GravityHoldTuning()
@@ -198,6 +205,7 @@ class GravityHold:
         self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
         self.u = 0.0
+        self._measured_at: tuple[float, float] | None = None   # (t, |q_B - q_B^d|) then
         self._ramp = (0.0, 0.0)    # (since when, from which u) the PID's output is blended in
         self.dither = dither
         self._dither_d = (dither_directions(robot, q_d, joint, active, len(tuning.dither_hz))
@@ -224,6 +232,23 @@ class GravityHold:
         """(|q_B - q_B^d|, |qdot_B|) below which :meth:`captures` takes over."""
         return self.tuning.capture_q, self.tuning.capture_w
 
+    def check_progress(self, t: float, qB: float) -> None:
+        """Give up (``failed``, the reason) on a hold that has not moved the link: see
+        GravityHoldTuning.stall_time."""
+        if self.response is None or self.failed:
+            return
+        err = abs(float(wrap_angle(qB - self.qB_d)))
+        if self._measured_at is None:
+            self._measured_at = (t, err)
+            return
+        t0, e0 = self._measured_at
+        tn = self.tuning
+        if t - t0 >= tn.stall_time:
+            if err > tn.stall_fraction * e0 and err > tn.stall_min_error:
+                self.failed = (f"the gravity hold left the link {err:.3g} rad off "
+                               f"({e0:.3g} at {t0:.2f} s): friction holds it, no gravity hold")
+            self._measured_at = (t, err)
+
     def keeps(self, qB: float, wB: float) -> bool:
         """Still within reach once engaged."""
         tn = self.tuning
@@ -238,6 +263,7 @@ class GravityHold:
             self.integral = 0.0
             self._ramp = (t, 0.0)
             self._dither_t0 = None
+            self._measured_at = None
 
     def release(self, t: float) -> None:
         if self.engaged_at is not None:
