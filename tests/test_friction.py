@@ -6,6 +6,8 @@ import pytest
 from ftc_core.plant import Plant
 from ftc_core.robot import Robot, RobotConfig
 
+from campaign_draws import campaign_draw
+
 Q0 = np.array([0.1, 1.2, 0.3, 1.5707963, 0.9, 0.6])
 COULOMB = 0.004          # [N m] on joint 5: the lab arm's largest
 
@@ -49,16 +51,7 @@ def test_the_knee_must_be_positive():
 # a worn-arm campaign draw (robustness.yaml's worn arm, seed 11, index 0): encoder noise
 # 1e-5 rad / 1e-4 rad/s, masses up to 10 % and COMs 5 mm off, viscous friction on every
 # joint, 7.2 mN m of Coulomb friction on the free joint, failure between control samples
-WORN_DRAW = {
-    "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.015, 0.001],
-    "fault.time": 1.3438988406656946, "model.com_error": 0.005, "model.com_error_seed": 883161,
-    "model.mass_scale": [1.0983000747136875, 1.0540447481165265, 1.0385509387754237,
-                         1.0396488932251156, 0.9884382032576046, 0.9136139511480135],
-    "robot.coulomb": [0, 0, 0, 0, 0.007225899165121173, 0],
-    "robot.viscous": [5.212109846724636e-05, 9.928579037832675e-05, 2.6023417766465164e-05,
-                      5.830583735020299e-05, 3.5030700852889106e-05, 2.4904608377962626e-05],
-    "scenario.p_desired": [0.615376, 0.060505, -0.405828],
-    "sim.noise_position": 1e-05, "sim.noise_seed": 509749, "sim.noise_velocity": 0.0001}
+WORN_DRAW = campaign_draw("worn arm", 0)
 
 
 def test_a_worn_arm_draw_lands_and_stays_parked(paper_params):

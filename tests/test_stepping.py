@@ -17,6 +17,8 @@ from ftc_core.phase2.stepping import STEPPING, StepGain, candidate, plan_step, p
 from ftc_core.profiles import cyclic_profile
 from ftc_core.scenario import run_offline
 
+from campaign_draws import campaign_draw
+
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 H = 0.01
@@ -159,39 +161,14 @@ def test_the_step_gain_learns_measured_over_predicted_moves():
     assert g.value == pytest.approx(0.625)
 
 
-# a "lab arm" draw of the robustness campaign (seed 11, index 1): noise, masses and COMs off,
-# viscous friction on every joint, 3.5 mN m of Coulomb friction on q5, a 0.36 kg tool.
-# Before friction was identified and stepped it ended 2.06 rad off q_B^d.
-LAB_ARM = {
-    "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.006, 0.001],
-    "fault.time": 3.6231377432858816, "model.com_error": 0.002,
-    "model.com_error_seed": 926675,
-    "model.mass_scale": [0.9564122960077766, 1.0100780237486684, 1.0448366778762832,
-                         1.0365076558800752, 1.0006787595306792, 1.0363732529840781],
-    "robot.coulomb": [0, 0, 0, 0, 0.0035007974604640444, 0],
-    "robot.tool_mass": 0.35544394779411054,
-    "robot.viscous": [2.4095527035171973e-05, 1.51334860985203e-05, 3.0450472943962027e-05,
-                      4.146294517963774e-05, 3.8770313111386655e-05, 4.381660438599633e-06],
-    "scenario.p_desired": [0.603627, 0.194811, -0.403886],
-    "sim.noise_position": 1e-06, "sim.noise_seed": 553774, "sim.noise_velocity": 1e-05,
-}
-
-
-# another (index 18): 2.0 mN m on q5 and a 0.30 kg tool; phase 2 finds the link at rest 0.29
-# rad from q_B^d where a step moves it ~2 mrad: it is re-planned around where friction holds
-# it.  Before, it stepped a few mrad a cycle and ended 0.25 rad off.
-LAB_ARM_HELD = {
-    "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.006, 0.001],
-    "fault.time": 4.455553530804382, "model.com_error": 0.002, "model.com_error_seed": 298339,
-    "model.mass_scale": [0.970760353687195, 1.0093179180934901, 0.9763827985688418,
-                         0.9544164726715119, 0.9871983251724937, 0.9918045071127592],
-    "robot.coulomb": [0, 0, 0, 0, 0.0020303592754040093, 0],
-    "robot.tool_mass": 0.30308255894298425,
-    "robot.viscous": [4.2336946079121426e-05, 2.843882383392953e-05, 3.744734189165169e-05,
-                      2.124120534165628e-05, 4.0370952438430324e-05, 3.17888074329648e-05],
-    "scenario.p_desired": [0.624411, 0.017597, -0.399108],
-    "sim.noise_position": 1e-06, "sim.noise_seed": 771016, "sim.noise_velocity": 1e-05,
-}
+# two "lab arm" draws of the robustness campaign (seed 11): noise, masses and COMs off,
+# viscous friction on every joint, Coulomb friction on q5 and a tool.  Index 1 (3.5 mN m,
+# 0.36 kg) is stepped in; before friction was identified and stepped it ended 2.06 rad off
+# q_B^d.  Index 18 (2.0 mN m, 0.30 kg): phase 2 finds the link at rest 0.29 rad off, where a
+# step moves it ~2 mrad, and re-plans around where friction holds it; before, it stepped a
+# few mrad a cycle and ended 0.25 rad off.
+LAB_ARM = campaign_draw("lab arm", 1)
+LAB_ARM_HELD = campaign_draw("lab arm", 18)
 
 
 @pytest.mark.parametrize("draw", [LAB_ARM, LAB_ARM_HELD], ids=["stepped", "held"])

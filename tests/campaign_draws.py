@@ -1,0 +1,17 @@
+"""Draws of the shipped robustness campaign, for tests that run one of them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ftc_core.campaign.spec import draw_overrides, load_spec
+from ftc_core.params import load
+
+SPEC = Path(__file__).resolve().parents[1] / "config" / "campaigns" / "robustness.yaml"
+
+
+def campaign_draw(variation: str, index: int, seed: int = 11) -> dict:
+    """The overrides of one scenario of robustness.yaml, as ftc_campaign draws it."""
+    spec = load_spec(str(SPEC))
+    v = next(v for v in spec.variations if v.name == variation)
+    return draw_overrides(load(spec.base), {**spec.common, **v.params}, seed, variation, index)
