@@ -289,3 +289,18 @@ def test_a_worker_killed_mid_campaign_loses_nothing(tmp_path, reference):
             if p.poll() is None:
                 p.send_signal(signal.SIGKILL)
             p.wait(timeout=30)
+
+
+@pytest.mark.parametrize("name", ["robustness", "ur5", "ur10", "panda", "periods"])
+def test_every_shipped_campaign_spec_draws_its_scenarios(name):
+    """The specs in config/campaigns load, every draw passes the parameter table, and the
+    failure times are drawn off the control grid."""
+    import pathlib
+
+    from ftc_core.campaign.spec import load_spec
+    root = pathlib.Path(__file__).resolve().parents[1]
+    spec = load_spec(str(root / "config" / "campaigns" / f"{name}.yaml"))
+    scenarios = spec.scenarios()
+    assert len(scenarios) == sum(v.count for v in spec.variations) >= 40
+    times = [s.overrides["fault.time"] for s in scenarios]
+    assert all(abs(t * 100 - round(t * 100)) > 1e-6 for t in times)
