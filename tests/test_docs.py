@@ -43,6 +43,8 @@ def test_the_readmes_campaign_table_is_the_committed_results():
     text = (ROOT / "README.md").read_text()
     assert campaign_table.seeds(), "no committed campaign results"
     assert campaign_table.render(text) == text, "run tools/campaign_table.py"
+    results = campaign_table.RESULTS_MD.read_text()
+    assert campaign_table.render_results(results) == results, "run tools/campaign_table.py"
     for seed, records in campaign_table.seeds().items():
         assert len(records) == 340, seed                 # the whole spec, every row
         assert (campaign_table.RESULTS / f"robustness-seed{seed}.md").exists()
