@@ -5,7 +5,10 @@ gripper joint appended, frame_id base_link, effort NaN), the latest effort comma
 (at each tick the plant steps on the newest command it has: the answer to the state before,
 at best) and applied ``--delay`` periods later still.  No ftc_sim code, no handshake,
 no marks; the arm is enabled (its clock starts) once it is commanded.  ``--fault-time``:
-joint 5 gives no torque from then on.
+joint 5 gives no torque from then on.  ``--effort-controller``: commands as a
+JointGroupEffortController takes them (std_msgs/Float64MultiArray on
+/effort_controller/commands, its joints in alphabetical order; a wrong length or a NaN
+dropped, the last command held); otherwise ftc's /ftc/effort_command.
 
     python tests/lab_plant.py --delay 1 --fault-time 2.5 --t-final 4 --subscribers 2
 """
@@ -24,6 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from ftc_core.description import load_arm
 
@@ -45,7 +49,20 @@ class LabPlant(Node):
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_state = self.create_publisher(JointState, "/joint_states", qos)
         self.pub_clock = self.create_publisher(Clock, "/clock", qos)
-        self.create_subscription(JointState, "/ftc/effort_command", self._on_command, qos)
+        if args.effort_controller:
+            self.joints = sorted(self.names)
+            self.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                                     self._on_array, qos)
+        else:
+            self.create_subscription(JointState, "/ftc/effort_command", self._on_command, qos)
+
+    def _on_array(self, msg: Float64MultiArray) -> None:
+        data = list(msg.data)
+        if len(data) != len(self.joints) or not np.isfinite(data).all():
+            return
+        by_name = dict(zip(self.joints, data))
+        self.latest = np.array([by_name[n] for n in self.names])
+        self.commanded = True
 
     def _on_command(self, msg: JointState) -> None:
         by_name = dict(zip(msg.name, msg.effort))
@@ -96,6 +113,7 @@ def main() -> int:
     ap.add_argument("--fault-time", type=float, default=float("inf"))
     ap.add_argument("--t-final", type=float, default=4.0)
     ap.add_argument("--subscribers", type=int, default=2)
+    ap.add_argument("--effort-controller", action="store_true")
     args = ap.parse_args()
     rclpy.init()
     node = LabPlant(args)

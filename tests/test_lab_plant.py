@@ -14,15 +14,18 @@ import sys
 
 import pytest
 
+from ftc_core.build import joint_names
+from ftc_core.params import load
 from ftc_ros.procs import NODES
-from ros_graph import Graph
+from ros_graph import CONFIG, Graph
 
 PLANT = os.path.join(os.path.dirname(__file__), "lab_plant.py")
 
 
 @pytest.mark.lab
-@pytest.mark.parametrize("delay", [0, 1])
-def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(tmp_path, delay):
+@pytest.mark.parametrize("delay, commands", [(0, "ftc"), (1, "ftc"), (1, "ros2_control")])
+def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
+        tmp_path, delay, commands):
     """Each command reaches the plant's actuators 1-2 periods after the state it answers (the
     plant steps on the command it holds at its tick: one period, plus ``delay``), and
     nothing says which one was applied.  Judged with the answer to
@@ -32,12 +35,17 @@ def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
     is isolated free-swinging.  (The recovery after it is not asked here: the controller's
     re-plan still holds its loop for ~0.2 s.)"""
     which = tuple(n for n in NODES if n[1] != "ftc_sim")
-    g = Graph(tmp_path, {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
-                         "control.command_delay": 1 + delay, "scenario.t_final": 3.5},
-              which=which)
+    over = {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
+            "control.command_delay": 1 + delay, "scenario.t_final": 3.5,
+            "interface.commands": commands}
+    if commands == "ros2_control":
+        # the effort controller's joints, as a controllers.yaml might list them
+        over["interface.command_joints"] = sorted(joint_names(load(CONFIG)))
+    g = Graph(tmp_path, over, which=which)
     log = open(tmp_path / "lab_plant.log", "w")
     plant = subprocess.Popen([sys.executable, PLANT, "--delay", str(delay), "--fault-time",
-                              "2.5", "--t-final", "3.0", "--subscribers", "2"],
+                              "2.5", "--t-final", "3.0", "--subscribers", "2"]
+                             + (["--effort-controller"] if commands == "ros2_control" else []),
                              env=g.env, stdout=log, stderr=subprocess.STDOUT)
     try:
         # (the monitor reads /joint_states transient_local, which the plant's volatile writer,
