@@ -52,10 +52,11 @@ class IdentificationTuning:
     # frictionless joint's estimate is noise about 0, and predicting with it changes nothing
     # but the bits
     coulomb_significance: float = 4.0
-    # ... and at least this large [rad/s^2]: less changes a 0.4 rad/s approach by 5 % over a
-    # 1 s cycle, within the coupling's own error (COM-error draws of a frictionless joint
-    # read up to 1e-3 "significant" under the 2R reduction's misfit)
-    coulomb_min: float = 0.05
+    # ... and at least this large [rad/s^2]: the 2R reduction's misfit reads as friction on
+    # a frictionless joint (masses 20 % and COMs 1 cm off: 0.08 "significant" after one
+    # cycle, 0 after two), while the lab arm's weakest, 1 mN m on a 5.5e-3 kg m^2 link, is
+    # 0.18
+    coulomb_min: float = 0.15
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
