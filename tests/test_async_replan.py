@@ -37,19 +37,26 @@ def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, list]:
         assert g.mon.spin_until(lambda: bool(g.mon.faults), 30.0), g.logs()
         assert g.mon.spin_until(
             lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
-        g.mon.spin_until(lambda: g.mon.last_time() >= 2.0, 10.0)
+        # the sim reports at every 100th step
+        assert g.mon.spin_until(
+            lambda: int(g.mon.diag.get("ftc_sim", {}).get("step", 0)) >= 200, 10.0), g.logs()
         n = int(g.mon.diag["ftc_controller"]["periods_without_command"])
+        held = int(g.mon.diag["ftc_sim"]["held_steps"])
     finally:
         codes = g.close()
     assert set(codes.values()) == {0} and "Traceback" not in g.logs()
-    return n, g.mon.faults
+    return n, held, g.mon.faults
 
 
 @pytest.mark.realtime
 def test_in_realtime_every_period_is_commanded_through_the_re_plan(tmp_path):
-    n_async, faults = _uncommanded(tmp_path / "async", True)
-    n_block, _ = _uncommanded(tmp_path / "blocking", False)
+    n_async, held_async, faults = _uncommanded(tmp_path / "async", True)
+    n_block, held_block, _ = _uncommanded(tmp_path / "blocking", False)
     assert [(d.joint, d.mode) for d in faults] == [(4, "free_swinging")]
-    # blocking, the 0.1-0.5 s re-plan leaves 10-50 periods with the last torque; beside the
-    # loop none (a late tick, or the plan's share of the GIL, may cost one or two)
-    assert n_async <= 3 and n_block >= 5, (n_async, n_block)
+    # the plant's count (on-time steps run on the answer to an older state) is the truth:
+    # blocking, the 0.1-0.5 s re-plan leaves 10-50 steps on the last torque; in its worker
+    # process none (0-1 measured idle: a message delayed past the next tick)
+    got = (n_async, held_async, n_block, held_block)
+    assert held_async <= 3 and held_block >= 5, got
+    # and the controller's own count says so without the plant's help
+    assert n_async <= 3 and n_block >= 5, got

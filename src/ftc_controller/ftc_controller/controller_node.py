@@ -21,9 +21,8 @@ the sim brakes after sim.command_timeout) and says so on /diagnostics.
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from functools import partial
-import sys
 import time
 
 import numpy as np
@@ -34,7 +33,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
 from ftc_core.params import ParameterError
-from ftc_core.controller import plan_or_error
+from ftc_core.plan_worker import PlanWorker
 from ftc_core.detector import Detection
 from ftc_core.rewind import Rewindable
 from ftc_ros import qos
@@ -81,25 +80,19 @@ class ControllerNode(FtcNode):
         self.last_state_wall: float | None = None
         self.stale_reported = False
         self.brakes_called = False
-        # realtime: the re-plan runs in a worker thread while every state is answered
+        # realtime: the re-plan runs in a worker process while every state is answered
         self.async_replan = not self.lockstep and p["control.async_replan"]
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ftc_replan") \
-            if self.async_replan else None
-        if self.async_replan:
-            # the plan's Python holds the GIL: hand it back to the control loop within a
-            # quarter period (the interpreter's default is 5 ms)
-            sys.setswitchinterval(min(sys.getswitchinterval(), self.h / 4))
+        self._worker = PlanWorker() if self.async_replan else None
         self._plan: Future | None = None
-        self.last_answer_wall: float | None = None
-        self.unanswered = 0          # realtime: control periods that passed with no answer
+        self.unanswered = 0          # realtime: periods a callback kept the loop from answering
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
         self.pub_array, self.array_order = self._ros2_control_commands()
-        self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
-        self.subscribe(Header, qos.TOPIC_VERDICT, self._on_verdict, qos.READER)
-        self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_fault, qos.FAULT)
-        self.create_service(Trigger, qos.SERVICE_REPLAN, self._on_replan)
+        self.subscribe(JointState, qos.TOPIC_STATE, self._timed(self._on_state), qos.READER)
+        self.subscribe(Header, qos.TOPIC_VERDICT, self._timed(self._on_verdict), qos.READER)
+        self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._timed(self._on_fault), qos.FAULT)
+        self.create_service(Trigger, qos.SERVICE_REPLAN, self._timed(self._on_replan))
         stop = p["interface.safe_stop"]
         self.brake_client = None if stop == "hold" else self.create_client(
             SetBool if stop == "brakes" else Trigger, p["interface.brakes_service"])
@@ -137,6 +130,21 @@ class ControllerNode(FtcNode):
         self.get_logger().error(f"supervisor reports {self.names[d.joint]} failed ({d.mode}) "
                                 f"at {d.time:.3f} s")
 
+    def _timed(self, callback):
+        """callback, counting the control periods it keeps the executor from answering: a
+        state that comes in meanwhile waits, and the plant holds the last torque for it (a
+        re-plan run in the callback, or a GIL the worker does not hand back)."""
+        if self.lockstep:
+            return callback
+
+        def timed(*args):
+            t0 = time.monotonic()
+            try:
+                return callback(*args)
+            finally:
+                self.unanswered += int((time.monotonic() - t0) / self.h)
+        return timed
+
     def _handle_faults(self, k_now: int | None = None) -> bool:
         """Re-plan for every known failure, from the state stamped detected_at (or, for a
         failure older than anything this controller has seen -- it joined mid-run -- from the
@@ -162,7 +170,7 @@ class ControllerNode(FtcNode):
                 if self._plan is not None:
                     return False                        # one plan at a time, in order
                 if self.rew.call("begin_fault", joint, t, q, v, mode) is None:
-                    self._plan = self._pool.submit(plan_or_error, self.ctrl.plan_inputs())
+                    self._plan = self._worker.submit(self.ctrl.plan_inputs())
                     self.get_logger().info(f"re-planning for {self.names[joint]} beside the "
                                            "control loop")
                     return False
@@ -178,7 +186,7 @@ class ControllerNode(FtcNode):
         if fut is None or not fut.done():
             return
         self._plan = None
-        rp = fut.result()
+        rp = self._worker.result(fut)
         if self.ctrl.planning is not None:    # not stopped meanwhile (a second failure)
             t, q, v = self.states[k]
             self.rew.call("finish_fault", t, q, v, rp)
@@ -331,15 +339,6 @@ class ControllerNode(FtcNode):
 
     def _publish_answer(self, k: int, msg: JointState) -> None:
         self.pending.discard(k)
-        if not self.lockstep:
-            # periods the plant held the last torque because none came (a blocked callback
-            # answers the states queued meanwhile in a burst, each too late)
-            now = time.monotonic()
-            if self.last_answer_wall is not None:
-                # a gap of n periods (3/4 of a period of jitter forgiven) left n - 1 of them
-                # with the last torque
-                self.unanswered += max(0, int((now - self.last_answer_wall) / self.h + 0.25) - 1)
-            self.last_answer_wall = now
         if self.pub_array is not None:
             # the plant's first: the record on /ftc/effort_command is what the supervisor
             # judges the next state with
@@ -386,6 +385,11 @@ class ControllerNode(FtcNode):
 
     def heartbeat(self) -> None:
         self._publish_status(force=True)
+
+    def close(self) -> None:
+        """At shutdown (ftc_ros.runtime.run): stop the re-plan's worker process."""
+        if self._worker is not None:
+            self._worker.close()
 
     def _publish_status(self, force: bool = False, stamp=None) -> None:
         s = self.ctrl.summary()

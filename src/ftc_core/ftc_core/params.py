@@ -132,7 +132,7 @@ SPECS: tuple[ParamSpec, ...] = (
               "(as in realtime, where it is computed beside the control loop; meanwhile the "
               "actuated joints keep their reference, the failed joint free) [s]", _nonneg),
     ParamSpec("control.async_replan", "bool", True,
-              "realtime: compute the re-plan in a worker thread while the controller keeps "
+              "realtime: compute the re-plan in a worker process while the controller keeps "
               "commanding every period (false: in the state's callback, which holds the "
               "control loop for its 0.1-0.5 s)"),
     ParamSpec("control.hold_pole", "double", 0.5,

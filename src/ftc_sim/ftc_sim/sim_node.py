@@ -142,6 +142,7 @@ class SimNode(FtcNode):
         self.last_cmd_wall = None
         self.late_steps = 0
         self.stale_steps = 0
+        self.held_steps = 0      # realtime: on-time steps run without their state's answer
         self.clamped = 0
         self.brake_hold = False
         self.last_cmd_k = -1
@@ -255,7 +256,8 @@ class SimNode(FtcNode):
         self.diag.publish(self.diag.OK if level is None else level, message,
                           {"mode": self.p["sim.mode"], "step": self.k, "t": self.k * self.h,
                            "finished": self.finished, "late_steps": self.late_steps,
-                           "stale_steps": self.stale_steps, "early_steps": self.early_steps,
+                           "stale_steps": self.stale_steps, "held_steps": self.held_steps,
+                           "early_steps": self.early_steps,
                            "clamped_commands": self.clamped,
                            "brakes": self.arm.brakes_engaged,
                            "achieved_hz": self._achieved_hz(),
@@ -560,6 +562,8 @@ class SimNode(FtcNode):
                 self.late_steps += 1
             if not fresh:
                 self.stale_steps += 1
+            if 0 <= self.last_cmd_k < self.k and not late:
+                self.held_steps += 1
             early, self.early = self.early, None
             command_step = self.last_cmd_k if fresh else None
             if early is not None and early.fits(self.k, tau, self.arm.brakes_engaged):

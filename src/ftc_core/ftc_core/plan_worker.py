@@ -1,0 +1,63 @@
+"""A re-plan computed in another process, beside a realtime control loop.
+
+The plan (:func:`~ftc_core.controller.plan_or_error`, 0.1-0.5 s of Python) run in a thread
+shares the interpreter lock with the loop: a thread switch every few milliseconds still left
+periods unanswered.  A process shares nothing: the loop answers every period while the plan
+runs.  The worker is started from a fork server (a fresh interpreter, not a fork of a process
+whose DDS threads may hold locks) with the planner imported, and warmed by a first call, so
+the first failure does not pay for either.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+import multiprocessing
+import os
+import signal
+
+from ftc_core.controller import RecoveryPlan, plan_or_error
+from ftc_core.replan import PlanningError
+
+PRELOAD = ["ftc_core.controller", "ftc_core.replan"]
+# the worker's niceness: the loop's periods first, but not starved by a busy machine's other
+# work (at 10, two busy cores held a 0.2 s plan past a 3 s run; at 4: 0.3-0.6 s)
+NICE = 4
+
+
+def _ready() -> bool:
+    return True
+
+
+def _in_background() -> None:
+    # a Ctrl-C or a SIGTERM to the group is the node's to handle: it shuts the worker down
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # on a machine with fewer free cores than processes, the loop's periods come first
+    os.nice(NICE)
+
+
+class PlanWorker:
+    """One worker process; :meth:`submit` the controller's ``plan_inputs()``, read the plan
+    (or the PlanningError that says why there is none) from :meth:`result`."""
+
+    def __init__(self) -> None:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
+                                         initializer=_in_background)
+        self._pool.submit(_ready)             # start it now, not at the first failure
+
+    def submit(self, inputs: tuple) -> Future:
+        return self._pool.submit(plan_or_error, inputs)
+
+    @staticmethod
+    def result(fut: Future) -> RecoveryPlan | PlanningError:
+        """The plan of a finished ``fut``; a worker that died is a failed plan, not a crash."""
+        try:
+            return fut.result()
+        except BrokenProcessPool as exc:
+            return PlanningError("worker_died", f"the re-plan's worker process died: {exc}")
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
