@@ -15,6 +15,7 @@
             <topic>/rosout</topic>
           </topics>
           <topics subscribe="ALLOW">
+            <topic>/effort_controller/commands</topic>
             <topic>/ftc/effort_command</topic>
             <topic>/ftc/supervisor/step</topic>
             <topic>/parameter_events</topic>

@@ -168,6 +168,20 @@ SPECS: tuple[ParamSpec, ...] = (
               "advanced more per evaluation lately; false: dopri5 throughout"),
     ParamSpec("sim.mode", "string", "lockstep", "lockstep or realtime",
               _one_of(("lockstep", "realtime"))),
+    ParamSpec("sim.interface", "string", "ftc",
+              "what ftc_sim plays: 'ftc' (its own commands, marked states, the start handshake "
+              "and brakes) or 'ros2_control' (a controller manager's stack, realtime only: "
+              "Float64MultiArray commands on interface.command_topic held until the next, "
+              "/joint_states as joint_state_broadcaster publishes them, /clock every physics "
+              "step, no handshake, no brakes service; docs/ros2_control.md)",
+              _one_of(("ftc", "ros2_control"))),
+    ParamSpec("sim.state_rate", "double", 0.0,
+              "sim.interface ros2_control: joint_state_broadcaster's publish rate [Hz], a "
+              "divisor of the control rate (0: every control period)", _nonneg),
+    ParamSpec("sim.drop_states", "double", 0.0,
+              "sim.interface ros2_control: the fraction of /joint_states samples lost in "
+              "transport, drawn with sim.noise_seed (a test of the readers)",
+              lambda x: None if 0.0 <= x < 1.0 else "must be in [0, 1)"),
     ParamSpec("sim.wait_for_supervisor", "bool", True,
               "lockstep: also wait for the supervisor's verdict before stepping (realtime: "
               "before the clock starts)"),
@@ -183,8 +197,9 @@ SPECS: tuple[ParamSpec, ...] = (
               "realtime: integrate a step when its command arrives and only publish it at the "
               "tick (false: integrate at the tick; docs/tuning.md)"),
     ParamSpec("sim.command_delay_steps", "int", 0,
-              "offline runs (ftc_scenario, campaigns): the plant applies each command this many "
-              "periods late and does not say which it applied, as a ros2_control stack",
+              "offline runs (ftc_scenario, campaigns) and sim.interface ros2_control: the "
+              "plant applies each command this many periods later than it would and does "
+              "not say which it applied",
               lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
@@ -477,6 +492,24 @@ def check_consistency(p: dict[str, Any]) -> None:
         raise ParameterError("fault.second_joint", "must differ from fault.joint")
     if p["phase2.driving_joint"] and p["phase2.driving_joint"] == p["fault.joint"]:
         raise ParameterError("phase2.driving_joint", "must differ from fault.joint")
+    _check_stack(p)
+
+
+def _check_stack(p: dict[str, Any]) -> None:
+    """sim.interface ros2_control: what a controller manager's stack is."""
+    if p["sim.interface"] != "ros2_control":
+        return
+    if p["sim.mode"] != "realtime":
+        raise ParameterError("sim.interface", "a ros2_control stack does not wait for its "
+                             "readers: set sim.mode realtime")
+    if p["interface.commands"] != "ros2_control":
+        raise ParameterError("sim.interface", "a ros2_control stack takes its effort "
+                             "controller's commands: set interface.commands ros2_control")
+    if p["sim.state_rate"] > 0:
+        every = 1.0 / (p["sim.state_rate"] * p["control.period"])
+        if abs(every - round(every)) > 1e-9 or round(every) < 1:
+            raise ParameterError("sim.state_rate", "must divide the control rate "
+                                 f"(1 / control.period = {1 / p['control.period']:g} Hz)")
 
 
 def _flatten(prefix: str, d: Any, out: dict[str, Any]) -> None:

@@ -111,6 +111,25 @@ def joint_state_to_msg(t: float, q: np.ndarray, v: np.ndarray, effort: np.ndarra
     return msg
 
 
+BROADCASTER_FRAME = "base_link"
+
+
+def broadcaster_state_to_msg(t: float, q: np.ndarray, v: np.ndarray,
+                             names: Sequence[str] = JOINT_NAMES) -> JointState:
+    """A /joint_states sample as ros2_control's joint_state_broadcaster publishes it: the
+    joints in alphabetical order, frame_id base_link, effort NaN (no effort state
+    interface), nothing saying which command was applied."""
+    order = sorted(range(len(names)), key=lambda i: names[i])
+    msg = JointState()
+    msg.header.stamp = time_to_msg(t)
+    msg.header.frame_id = BROADCASTER_FRAME
+    msg.name = [names[i] for i in order]
+    msg.position = np.asarray(q, dtype=float)[order].tolist()
+    msg.velocity = np.asarray(v, dtype=float)[order].tolist()
+    msg.effort = [math.nan] * len(order)
+    return msg
+
+
 def joint_state_from_msg(msg: JointState, names: Sequence[str] = JOINT_NAMES
                          ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """(t, q, v, effort) in ``names`` order, from a /joint_states sample as ftc_sim or

@@ -37,6 +37,9 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 ROS2_CONTROL_COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.VOLATILE)
+# joint_state_broadcaster's publisher: SystemDefaultsQoS too (a transient_local reader, a
+# recorder's, does not match it)
+BROADCASTER_STATE = ROS2_CONTROL_COMMAND
 ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -60,7 +63,7 @@ SERVICE_BRAKES = "/ftc_sim/brakes"
 INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
     "ftc_sim": {"publish": (TOPIC_STATE, TOPIC_TRUTH, TOPIC_CLOCK, TOPIC_DIAGNOSTICS,
                             TOPIC_ROBOT_DESCRIPTION),
-                "subscribe": (TOPIC_COMMAND, TOPIC_VERDICT),
+                "subscribe": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_VERDICT),
                 "reply": (SERVICE_BRAKES,), "request": ()},
     "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_DIAGNOSTICS),
                        "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK),

@@ -37,11 +37,12 @@ from functools import partial
 import time
 
 import numpy as np
+import rclpy
 from rclpy.duration import Duration
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header, String
+from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from ftc_core import build
@@ -54,6 +55,8 @@ from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_t
 from ftc_ros.node_kit import INF, START_FAST_REOFFERS, START_STEPS, FtcNode
 from ftc_ros.parameters import runtime_validator
 from ftc_ros.runtime import run
+
+from .plant_io import MAX_CATCHUP, latch_description
 
 # lockstep start: the expected readers must stay matched this long before step 0 goes out,
 # so that their own side of the matching (which the sim cannot query) has completed
@@ -158,12 +161,7 @@ class SimNode(FtcNode):
         self.pub_truth = (None if self.arm.sensor.exact else
                           self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE))
         self.pub_clock = self.create_publisher(Clock, qos.TOPIC_CLOCK, qos.CLOCK)
-        # the arm's URDF, latched (robot_state_publisher's /robot_description): RViz, Foxglove
-        # and the bags draw the arm from it
-        self.pub_description = self.create_publisher(String, qos.TOPIC_ROBOT_DESCRIPTION,
-                                                     qos.ROBOT_DESCRIPTION)
-        with open(self.arm.robot.arm.urdf_path, encoding="utf-8") as fh:
-            self.pub_description.publish(String(data=fh.read()))
+        self.pub_description = latch_description(self, self.arm.robot.arm.urdf_path)
         # sim.record: the recorder composed into this process (runtime.companions), before
         # the first state goes out; its readers of the step's topics are in-process ones
         self.companions = [] if not p["sim.record"] else [composed_recorder(p)]
@@ -598,12 +596,23 @@ class EarlyStep:
 # ticks the reported state delay is taken over (10 s at 10 ms)
 STATE_DELAY_WINDOW = 1000
 
-# steps one realtime tick runs at most (0.1 s of sim time at 10 ms)
-MAX_CATCHUP = 10
+def make_plant():
+    """The plant ``sim.interface`` names: ftc's own (SimNode) or a ros2_control stack
+    (stack_node.StackNode).  The choice is read from the parameters the node gets, by a
+    node of the same name that declares nothing else."""
+    peek = rclpy.create_node("ftc_sim", start_parameter_services=False)
+    try:
+        interface = peek.declare_parameter("sim.interface", "ftc").value
+    finally:
+        peek.destroy_node()
+    if interface == "ros2_control":
+        from .stack_node import StackNode
+        return StackNode()
+    return SimNode()
 
 
 def main(argv=None) -> int:
-    return run(SimNode, argv)
+    return run(make_plant, argv)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,72 @@
+"""ftc_sim playing a ros2_control stack (sim.interface ros2_control): ftc's controller and
+supervisor drive it through a JointGroupEffortController's topic and read
+joint_state_broadcaster's /joint_states, with nothing of ftc's own conventions between them."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ftc_core.build import joint_names
+from ftc_core.params import ParameterError, check_consistency, load
+from ftc_ros.mapping import broadcaster_state_to_msg, joint_state_from_msg
+from ros_graph import CONFIG, Graph
+
+NAMES = joint_names(load(CONFIG))
+STACK = {"sim.mode": "realtime", "sim.interface": "ros2_control",
+         "interface.commands": "ros2_control", "interface.command_joints": sorted(NAMES),
+         # the stack applies the answer to the state before: one period late
+         "control.command_delay": 1}
+
+
+def test_a_broadcaster_state_reads_back_as_the_arm_state():
+    msg = broadcaster_state_to_msg(1.25, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [1, 2, 3, 4, 5, 6],
+                                   NAMES)
+    assert msg.name == sorted(NAMES) and msg.header.frame_id == "base_link"
+    assert all(math.isnan(e) for e in msg.effort)
+    t, q, v, e = joint_state_from_msg(msg, NAMES)
+    assert t == 1.25 and q.tolist() == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    assert v.tolist() == [1, 2, 3, 4, 5, 6]
+
+
+@pytest.mark.parametrize("change, name", [
+    ({"sim.mode": "lockstep"}, "sim.interface"),
+    ({"interface.commands": "ftc"}, "sim.interface"),
+    ({"sim.state_rate": 30.0}, "sim.state_rate")])
+def test_a_stack_that_cannot_be_is_refused_by_name(change, name):
+    with pytest.raises(ParameterError) as err:
+        check_consistency(dict(load(CONFIG).updated({**STACK, **change})))
+    assert err.value.name == name
+
+
+@pytest.mark.realtime
+def test_the_nodes_drive_ftc_sim_as_a_ros2_control_stack(tmp_path):
+    g = Graph(tmp_path, {**STACK, "scenario.t_final": 3.5, "fault.time": 2.5,
+                         "sim.command_delay_steps": 1, "control.command_delay": 2,
+                         "sim.drop_states": 0.01})
+    seen: list[JointState] = []
+    g.mon.node.create_subscription(JointState, "/joint_states", seen.append,
+                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        assert g.mon.spin_until(lambda: bool(g.mon.diag.get("ftc_sim", {}).get(
+            "finished") == "True"), 60), g.logs()
+        g.mon.spin_until(lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get(
+            "phase", ""), 5)
+        sim = dict(g.mon.diag["ftc_sim"])
+        phase = g.mon.diag["ftc_controller"]["phase"]
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs(), g.logs()
+    # what went out is the broadcaster's, and nothing else
+    assert seen and all(m.name == sorted(NAMES) and m.header.frame_id == "base_link"
+                        for m in seen)
+    assert int(sim["rejected_commands"]) == 0 and int(sim["commands"]) >= 300, sim
+    assert 0 < int(sim["dropped_states"]) < 20, sim
+    # judged without a mark of the command applied (2 periods late here): no false
+    # failure, joint_5 isolated free-swinging, and the recovery under way
+    assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
+    assert 2.5 < g.mon.faults[0].time <= 2.55, g.mon.faults
+    assert phase.startswith("phase1"), phase
