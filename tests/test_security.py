@@ -179,7 +179,8 @@ def _expected(name, iface):
     if name == "ftc_sim":
         pubs.discard(qos.TOPIC_TRUTH)          # only with noisy sensors
     pubs.discard(qos.TOPIC_ROS2_CONTROL_COMMAND)   # only with interface.commands ros2_control
-    return pubs, set(iface["subscribe"]), set(iface["reply"]), set(iface["request"])
+    subs = set(iface["subscribe"]) - {qos.TOPIC_ROS2_CONTROL_COMMAND}   # sim.interface ros2_control
+    return pubs, subs, set(iface["reply"]), set(iface["request"])
 
 
 @pytest.mark.realtime
