@@ -126,7 +126,7 @@ SPECS: tuple[ParamSpec, ...] = (
               "periods between a state and the interval its answer acts over (0: the one "
               "right after it, as ftc_sim's; ros2_control: 1 or more): the controller answers "
               "the state predicted for then with the commands in flight (a Smith predictor)",
-              lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
+              _int_range(0, 10)),
     ParamSpec("control.replan_latency", "double", 0.0,
               "offline runs: the re-plan after a failure lands this long after the detection "
               "(as in realtime, where it is computed beside the control loop; meanwhile the "
@@ -197,10 +197,8 @@ SPECS: tuple[ParamSpec, ...] = (
               "realtime: integrate a step when its command arrives and only publish it at the "
               "tick (false: integrate at the tick; docs/tuning.md)"),
     ParamSpec("sim.command_delay_steps", "int", 0,
-              "offline runs (ftc_scenario, campaigns) and sim.interface ros2_control: the "
-              "plant applies each command this many periods later than it would and does "
-              "not say which it applied",
-              lambda x: None if 0 <= x <= 10 else "must be in 0..10"),
+              "offline runs and sim.interface ros2_control: each command acts this many "
+              "periods later, and the plant does not say which one acts", _int_range(0, 10)),
     ParamSpec("sim.command_timeout", "double", 0.05,
               "realtime: a command older than this is lost and the brakes engage [s]", _positive),
     ParamSpec("sim.record", "string", "",
