@@ -185,10 +185,12 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
 
         feed(0, 50)
         assert g.mon.spin_until(lambda: len(g.mon.cmds) >= 45, 10), g.logs()
-        n_before = len(g.mon.cmds)
-        # silence: the controller warns and sends nothing
+        # silence: the controller warns and sends nothing (counted once the answers to the
+        # states fed are all in: a loaded machine delivers the last of them after the 45th)
         assert g.mon.spin_until(lambda: "no /joint_states" in _messages(g, "ftc_controller"),
                                 10), g.logs()
+        n_before = len(g.mon.cmds)
+        g.mon.spin_until(lambda: False, 0.5)
         assert len(g.mon.cmds) == n_before
         feed(50, 20)                              # states resume: so do the commands
         assert g.mon.spin_until(lambda: len(g.mon.cmds) >= n_before + 15, 10)
