@@ -199,3 +199,17 @@ def test_an_unknown_command_delay_of_up_to_two_periods_makes_no_false_failure(de
     assert _delayed_run(delay, covered=True) == [("joint_5", 2.51, "free_swinging")]
     if delay:
         assert _delayed_run(delay, covered=False)[0][:2] == ("joint_2", 0.01)
+
+
+def test_late_answers_widen_the_commands_judged_with():
+    """A plant that does not mark its steps held, over the interval before state k, one of
+    the answers up to command_delay before k - 1 ...; when the answers came late (state k-1
+    reached the supervisor while the newest command there answered k - 5), back to that one,
+    never further than late_covered."""
+    from ftc_core.detector import oldest_in_effect
+    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=97) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=98) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=None) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=94) == 94
+    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=10,
+                            late_covered=20) == 79

@@ -24,7 +24,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ftc_core import build
-from ftc_core.detector import command_spread, Detection, judge
+from ftc_core.detector import command_spread, Detection, judge, oldest_in_effect
 from ftc_ros import persist, qos
 from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
                              fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
@@ -57,6 +57,10 @@ class SupervisorNode(FtcNode):
         self.stale_steps = int(math.ceil(p["sim.command_timeout"] / self.h))
         self.command_delay = p["supervisor.command_delay"]
         self.first_cmd: int | None = None       # the earliest step a command answered
+        # realtime: the newest command here when each state came (a plant that does not
+        # mark its steps cannot have applied a command over [t_k, t_k+1] that reached this
+        # node later than state k+1 -- it took its command at its cycle k, a period before)
+        self.cmd_at_state: StepBuffer[int | None] = StepBuffer()
         self.replan_outcome: str | None = None
         self.state_path = persist.default_state_path(p["supervisor.state_file"])
         self.restore_checked = False
@@ -155,6 +159,7 @@ class SupervisorNode(FtcNode):
                            f"{t:.3f} s: going on from there")
             self.next_k = k
         self.states[k] = (t, q, v) + step_info_from_msg(msg)
+        self.cmd_at_state[k] = self.newest_cmd
         self._process()
 
     def _restart_at(self, k: int):
@@ -208,7 +213,8 @@ class SupervisorNode(FtcNode):
                 return self._restart_at(k)
             spread = None if marked else command_spread(
                 [self.cmds.get(j, self.cmds[held])
-                 for j in range(held - self.command_delay, held + 1)])
+                 for j in range(oldest_in_effect(held, self.command_delay,
+                                                 self.cmd_at_state.get(k - 1)), held + 1)])
             t, q, v, _, _ = self.states.pop(k)
             return (t, *judge(self.observer, self.isolator, t, q, v, self.cmds[held], spread))
         if (self.lockstep and k > 0 and (k - 1) in self.cmds and self.observer.t is not None
@@ -274,6 +280,7 @@ class SupervisorNode(FtcNode):
                 self._request_replan()
             self.verdicts.prune(k)
             self.cmds.prune(k)
+            self.cmd_at_state.prune(k)
             self.cmd_known.prune(k)
             self.next_k = k + 1
             self.reoffers.pop(k, None)
