@@ -203,13 +203,13 @@ def test_an_unknown_command_delay_of_up_to_two_periods_makes_no_false_failure(de
 
 def test_late_answers_widen_the_commands_judged_with():
     """A plant that does not mark its steps held, over the interval before state k, one of
-    the answers up to command_delay before k - 1 ...; when the answers came late (state k-1
-    reached the supervisor while the newest command there answered k - 5), back to that one,
-    never further than late_covered."""
+    the answers up to command_delay before k - 1 ...; when the answers came late (state
+    k - command_delay reached the supervisor while the newest command there answered
+    k - 6), back to that one, never further than late_covered."""
     from ftc_core.detector import oldest_in_effect
-    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=97) == 97
-    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=98) == 97
-    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=None) == 97
-    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=94) == 94
-    assert oldest_in_effect(held=99, command_delay=2, newest_at_previous_state=10,
+    assert oldest_in_effect(held=99, command_delay=2, newest_then=97) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_then=98) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_then=None) == 97
+    assert oldest_in_effect(held=99, command_delay=2, newest_then=94) == 94
+    assert oldest_in_effect(held=99, command_delay=2, newest_then=10,
                             late_covered=20) == 79

@@ -70,3 +70,48 @@ def test_the_nodes_drive_ftc_sim_as_a_ros2_control_stack(tmp_path):
     assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
     assert 2.5 < g.mon.faults[0].time <= 2.55, g.mon.faults
     assert phase.startswith("phase1"), phase
+
+
+@pytest.mark.lab
+def test_the_paper_run_recovers_through_the_stack(tmp_path):
+    """The whole paper scenario in realtime through ftc_sim as a ros2_control stack, judged
+    as a user judges it: parked over the last 3 s on the true state.  ``make test-lab``:
+    most runs, not all, come through without a false second failure (docs/ros2_control.md)."""
+    from rclpy.qos import DurabilityPolicy
+    from ftc_core.build import plant_robot
+    from ftc_core.results import Trajectory, parked
+    import numpy as np
+    over = {**STACK, "interface.safe_stop": "hold"}
+    g = Graph(tmp_path, over)
+    truth: list[JointState] = []
+    g.mon.node.create_subscription(
+        JointState, "/ftc/sim/ground_truth", truth.append,
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    seen: dict = {}
+
+    def finished():
+        qd = g.mon.diag.get("ftc_controller", {}).get("q_desired")
+        if qd:
+            seen["q_desired"] = qd
+        return g.mon.diag.get("ftc_sim", {}).get("finished") == "True"
+    try:
+        assert g.mon.spin_until(finished, 120), g.logs()
+        g.mon.spin_until(lambda: False, 1.0)
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs(), g.logs()
+    assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
+    rows = {}
+    for m in truth:
+        t, q, v, _ = joint_state_from_msg(m, NAMES)
+        rows[round(t, 6)] = (q, v)
+    ts = np.array(sorted(rows))
+    q = np.array([rows[t][0] for t in ts])
+    v = np.array([rows[t][1] for t in ts])
+    assert ts[-1] == pytest.approx(35.0), ts[-1]
+    qd = np.array([float(x) for x in seen["q_desired"].strip("[]").split(",")])
+    p = load(CONFIG).updated(over)
+    pk = parked(plant_robot(p), Trajectory(ts, q, v, q, q, q, []), qd, 4,
+                np.array([0, 1, 2, 3, 5]), np.array(p["scenario.p_desired"]))
+    assert pk["ok"], pk

@@ -195,17 +195,19 @@ def judge(observer: MomentumObserver, isolator: "FaultIsolator", t: float, q: np
                               observer.spread_filtered if spread is not None else None)
 
 
-def oldest_in_effect(held: int, command_delay: int, newest_at_previous_state: int | None,
+def oldest_in_effect(held: int, command_delay: int, newest_then: int | None,
                      late_covered: int = 20) -> int:
     """The oldest command (by the step it answers) that a plant which does not say which
     one it applied may have held over the interval before state k, ``held`` = k - 1 being
     the answer to the state before: up to ``command_delay`` before it; and, when the answers
-    came late (a controller's long step), back to the newest command that had reached the
-    supervisor when state k - 1 did -- the plant took its command at its cycle k - 1, so
-    nothing that came later can have acted (``late_covered``: at most this far back)."""
+    came late (a controller's long step), back to ``newest_then``, the newest command that
+    had reached the supervisor when state k - ``command_delay`` did -- the plant took its
+    command at a cycle no earlier than that (a command reaches its actuators within
+    ``command_delay`` periods), so nothing older can have acted (``late_covered``: at most
+    this far back)."""
     lo = held - command_delay
-    if newest_at_previous_state is not None and newest_at_previous_state < lo:
-        lo = max(newest_at_previous_state, held - late_covered)
+    if newest_then is not None and newest_then < lo:
+        lo = max(newest_then, held - late_covered)
     return lo
 
 

@@ -58,8 +58,8 @@ class SupervisorNode(FtcNode):
         self.command_delay = p["supervisor.command_delay"]
         self.first_cmd: int | None = None       # the earliest step a command answered
         # realtime: the newest command here when each state came (a plant that does not
-        # mark its steps cannot have applied a command over [t_k, t_k+1] that reached this
-        # node later than state k+1 -- it took its command at its cycle k, a period before)
+        # mark its steps applies over [t_k, t_k+1] a command it had at one of its cycles
+        # k - command_delay + 1 .. k: none older than the newest here at the first)
         self.cmd_at_state: StepBuffer[int | None] = StepBuffer()
         self.replan_outcome: str | None = None
         self.state_path = persist.default_state_path(p["supervisor.state_file"])
@@ -213,8 +213,9 @@ class SupervisorNode(FtcNode):
                 return self._restart_at(k)
             spread = None if marked else command_spread(
                 [self.cmds.get(j, self.cmds[held])
-                 for j in range(oldest_in_effect(held, self.command_delay,
-                                                 self.cmd_at_state.get(k - 1)), held + 1)])
+                 for j in range(oldest_in_effect(
+                     held, self.command_delay,
+                     self.cmd_at_state.get(k - max(1, self.command_delay))), held + 1)])
             t, q, v, _, _ = self.states.pop(k)
             return (t, *judge(self.observer, self.isolator, t, q, v, self.cmds[held], spread))
         if (self.lockstep and k > 0 and (k - 1) in self.cmds and self.observer.t is not None
