@@ -32,8 +32,9 @@ test: setup
 	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not realtime and not lab' tests
 	$(PY) -m pytest -q -m 'realtime and not lab' tests
 
-# a plant written apart from ftc, in realtime (tests/lab_plant.py): not yet reliable enough
-# for every run, so not part of make test
+# realtime against plants ftc does not run itself: one written apart from ftc
+# (tests/lab_plant.py) and the full paper run through ftc_sim as a ros2_control stack;
+# not yet shown reliable enough for every run, so not part of make test
 test-lab: setup
 	$(PY) -m pytest -q -m lab tests
 

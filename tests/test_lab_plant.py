@@ -1,10 +1,11 @@
 """ftc's controller and supervisor driving a plant written apart from ftc (tests/lab_plant.py):
 ros2_control's state conventions, no step marks, no handshake, commands applied late.
 
-Marked ``lab``, run by ``make test-lab``, not by ``make test``: the supervisor's candidate
-commands are the last few by step, so an answer the transport holds up longer than
-supervisor.command_delay (a stall of the controller or of the VM) reads as a failure; it
-passes on an idle machine nearly always, not always (see CHANGELOG.md)."""
+Marked ``lab``, run by ``make test-lab``, not by ``make test``: it once failed now and then
+(an answer held up longer than supervisor.command_delay read as a failure); since the
+supervisor widens its candidate commands for answers that came late
+(ftc_core.detector.oldest_in_effect) it passed 21 of 21 on an idle machine, too few yet to
+call it reliable."""
 
 from __future__ import annotations
 
