@@ -42,8 +42,11 @@ def test_a_stack_that_cannot_be_is_refused_by_name(change, name):
     assert err.value.name == name
 
 
-@pytest.mark.realtime
+@pytest.mark.lab
 def test_the_nodes_drive_ftc_sim_as_a_ros2_control_stack(tmp_path):
+    """``make test-lab``: 8 of 9 runs passed; in the other a command that came late at the
+    failure's instant restarted the residual and the weak joint-5 failure (3.8e-3 N m
+    against a 2e-3 threshold) went unseen until the run's end 1 s later."""
     g = Graph(tmp_path, {**STACK, "scenario.t_final": 3.5, "fault.time": 2.5,
                          "sim.command_delay_steps": 1, "control.command_delay": 2,
                          "sim.drop_states": 0.01})
