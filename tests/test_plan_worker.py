@@ -46,3 +46,40 @@ def test_a_dead_worker_is_a_failed_plan():
     fut.set_exception(BrokenProcessPool("killed"))
     res = PlanWorker.result(fut)
     assert isinstance(res, PlanningError) and res.reason == "worker_died"
+
+
+def test_the_worker_goes_when_its_node_is_killed(tmp_path):
+    """A node killed outright (SIGKILL) shuts nothing down: its worker must not outlive it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    script = ("import time\nfrom ftc_core.plan_worker import PlanWorker\n"
+              "w = PlanWorker()\nw.submit(None)\ntime.sleep(0.5)\n"
+              "print(*w._pool._processes, flush=True)\ntime.sleep(60)\n")
+    node = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = [int(x) for x in node.stdout.readline().split()]
+        assert pids
+        node.send_signal(signal.SIGKILL)
+        node.wait(10)
+        deadline = time.monotonic() + 10
+
+        def alive(pid):
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return False
+            # a zombie waiting for its reaper is gone too
+            try:
+                with open(f"/proc/{pid}/stat") as fh:
+                    return fh.read().split(")")[-1].split()[0] != "Z"
+            except FileNotFoundError:
+                return False
+        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(alive(p) for p in pids), pids
+    finally:
+        if node.poll() is None:
+            node.kill()

@@ -15,6 +15,8 @@ from concurrent.futures.process import BrokenProcessPool
 import multiprocessing
 import os
 import signal
+import threading
+import time
 
 from ftc_core.controller import RecoveryPlan, plan_or_error
 from ftc_core.replan import PlanningError
@@ -23,18 +25,31 @@ PRELOAD = ["ftc_core.controller", "ftc_core.replan"]
 # the worker's niceness: the loop's periods first, but not starved by a busy machine's other
 # work (at 10, two busy cores held a 0.2 s plan past a 3 s run; at 4: 0.3-0.6 s)
 NICE = 4
+OWNER_POLL_S = 0.5   # how often the worker looks for its node
 
 
 def _ready() -> bool:
     return True
 
 
-def _in_background() -> None:
+def _in_background(owner: int) -> None:
     # a Ctrl-C or a SIGTERM to the group is the node's to handle: it shuts the worker down
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # on a machine with fewer free cores than processes, the loop's periods come first
     os.nice(NICE)
+    # a node killed outright (SIGKILL) shuts nothing down, and the pool's queue never reads
+    # as closed here: go when the node is gone
+    threading.Thread(target=_exit_without, args=(owner,), daemon=True).start()
+
+
+def _exit_without(owner: int) -> None:
+    while True:
+        try:
+            os.kill(owner, 0)
+        except ProcessLookupError:
+            os._exit(0)
+        time.sleep(OWNER_POLL_S)
 
 
 class PlanWorker:
@@ -45,7 +60,8 @@ class PlanWorker:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
         self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
-                                         initializer=_in_background)
+                                         initializer=_in_background,
+                                         initargs=(os.getpid(),))
         self._pool.submit(_ready)             # start it now, not at the first failure
 
     def submit(self, inputs: tuple) -> Future:
