@@ -133,7 +133,7 @@ class ControllerNode(FtcNode):
     def _timed(self, callback):
         """callback, counting the control periods it keeps the executor from answering: a
         state that comes in meanwhile waits, and the plant holds the last torque for it (a
-        re-plan run in the callback, or a GIL the worker does not hand back)."""
+        re-plan run in the callback, a phase-2 decision)."""
         if self.lockstep:
             return callback
 

@@ -112,7 +112,7 @@ class StackNode(FtcNode):
         for _ in range(MAX_CATCHUP):
             if self.arm.k >= n_due or self.finished:
                 break
-            self.counts["late_steps"] += late
+            self.counts["late_steps"] += int(late)
             self._cycle()
 
     def _cycle(self) -> None:
