@@ -118,3 +118,20 @@ def test_the_paper_run_recovers_through_the_stack(tmp_path):
     pk = parked(plant_robot(p), Trajectory(ts, q, v, q, q, q, []), qd, 4,
                 np.array([0, 1, 2, 3, 5]), np.array(p["scenario.p_desired"]))
     assert pk["ok"], pk
+
+
+def test_the_plant_is_chosen_from_the_ros_args(tmp_path):
+    from ftc_ros.parameters import value_from_ros_args
+    pf = tmp_path / "p.yaml"
+    pf.write_text("/**:\n  ros__parameters:\n    sim.interface: ros2_control\n")
+    other = tmp_path / "q.yaml"
+    other.write_text("ftc_controller:\n  ros__parameters:\n    sim.interface: ftc\n")
+
+    def read(*args):
+        return value_from_ros_args(["exe", *args], "sim.interface", "ftc_sim", "ftc")
+    assert read() == "ftc"
+    assert read("--ros-args", "--params-file", str(pf)) == "ros2_control"
+    assert read("--ros-args", "--params-file", str(pf), "--params-file", str(other)) == \
+        "ros2_control"                                   # another node's section
+    assert read("--ros-args", "--params-file", str(pf), "-p", "sim.interface:=ftc") == "ftc"
+    assert read("--ros-args", "-p", "sim.interface:=ros2_control") == "ros2_control"

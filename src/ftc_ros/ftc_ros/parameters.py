@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
+
+import yaml
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ftc_core.params import SPECS, SPEC_BY_NAME, ParameterError, Params, check_consistency, coerce
+from ftc_core.params import (SPECS, SPEC_BY_NAME, ParameterError, Params, check_consistency,
+                             coerce, read_params_file)
 
 _TYPES = {"double": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "string": ParameterType.PARAMETER_STRING,
@@ -62,3 +65,33 @@ def runtime_validator(node: Node, current: Params, on_change=None):
         return SetParametersResult(successful=True)
 
     return callback
+
+
+def value_from_ros_args(argv: Sequence[str], name: str, node_name: str, default: Any) -> Any:
+    """A parameter's value as the ROS arguments in ``argv`` give it to node ``node_name``
+    (``--params-file F`` for /** or that node, ``-p``/``--param name:=value``; the last one
+    given wins), before any node exists: what a process must know to choose which node to
+    build.  Values from -p are YAML, as rcl reads them."""
+    value = default
+    args = list(argv)
+    if "--ros-args" not in args:
+        return value
+    i = args.index("--ros-args") + 1
+    while i < len(args):
+        a = args[i]
+        if a == "--" or a == "--ros-args":
+            i += 1
+            continue
+        if a == "--params-file" and i + 1 < len(args):
+            value = read_params_file(args[i + 1], node_name).get(name, value)
+            i += 2
+            continue
+        if a in ("-p", "--param") and i + 1 < len(args):
+            key, sep, text = args[i + 1].partition(":=")
+            if sep and key.rpartition(":")[2] == name and \
+                    key.rpartition(":")[0] in ("", node_name):
+                value = yaml.safe_load(text) if text else value
+            i += 2
+            continue
+        i += 1
+    return value

@@ -34,10 +34,10 @@ from __future__ import annotations
 from collections import deque
 import dataclasses
 from functools import partial
+import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -53,7 +53,7 @@ from ftc_ros.diagnostics import qos_problems
 from ftc_ros.mapping import (effort_command_from_msg, joint_state_to_msg, time_to_msg,
                              verdict_from_msg)
 from ftc_ros.node_kit import INF, START_FAST_REOFFERS, START_STEPS, FtcNode
-from ftc_ros.parameters import runtime_validator
+from ftc_ros.parameters import runtime_validator, value_from_ros_args
 from ftc_ros.runtime import run
 
 from .plant_io import MAX_CATCHUP, latch_description
@@ -120,6 +120,10 @@ class SimNode(FtcNode):
         super().__init__("ftc_sim", RUNTIME_CHANGEABLE)
         self.add_on_set_parameters_callback(runtime_validator(self, self.p, self._on_params))
         p = self.p
+        if p["sim.interface"] != "ftc":
+            raise ParameterError("sim.interface", "a ros2_control stack is ftc_sim_node's "
+                                 "stack_node.StackNode, chosen from its --ros-args (-p, "
+                                 "--params-file): give it there")
         if p["sim.command_delay_steps"]:
             raise ParameterError("sim.command_delay_steps", "is for offline runs: ftc_sim "
                                  "applies the answer to each state and says so")
@@ -596,23 +600,19 @@ class EarlyStep:
 # ticks the reported state delay is taken over (10 s at 10 ms)
 STATE_DELAY_WINDOW = 1000
 
-def make_plant():
+def make_plant(argv: list[str]):
     """The plant ``sim.interface`` names: ftc's own (SimNode) or a ros2_control stack
-    (stack_node.StackNode).  The choice is read from the parameters the node gets, by a
-    node of the same name that declares nothing else."""
-    peek = rclpy.create_node("ftc_sim", start_parameter_services=False)
-    try:
-        interface = peek.declare_parameter("sim.interface", "ftc").value
-    finally:
-        peek.destroy_node()
-    if interface == "ros2_control":
+    (stack_node.StackNode), read from the ROS arguments before any node exists (a node made
+    and destroyed only to read it can hang in destroy_node).  Each refuses the other's
+    sim.interface."""
+    if value_from_ros_args(argv, "sim.interface", "ftc_sim", "ftc") == "ros2_control":
         from .stack_node import StackNode
         return StackNode()
     return SimNode()
 
 
 def main(argv=None) -> int:
-    return run(make_plant, argv)
+    return run(partial(make_plant, sys.argv if argv is None else argv), argv)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ftc_core import build
-from ftc_core.params import RUNTIME_CHANGEABLE
+from ftc_core.params import ParameterError, RUNTIME_CHANGEABLE
 from ftc_ros import qos
 from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg, command_order,
                              effort_array_from_msg, joint_state_to_msg, time_to_msg)
@@ -48,6 +48,8 @@ class StackNode(FtcNode):
         super().__init__("ftc_sim", RUNTIME_CHANGEABLE)
         self.add_on_set_parameters_callback(runtime_validator(self, self.p, self._on_params))
         p = self.p
+        if p["sim.interface"] != "ros2_control":
+            raise ParameterError("sim.interface", "ftc_sim's own plant is sim_node.SimNode")
         self.arm = build.simulated_arm(p)
         self.n_final = int(round(p["scenario.t_final"] / self.h))
         self.order = command_order(self.names, p["interface.command_joints"])
