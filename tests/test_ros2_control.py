@@ -12,7 +12,7 @@ from ftc_core.build import joint_names, model_robot
 from ftc_core.params import ParameterError, Params, load
 from ftc_ros.mapping import (MessageError, command_order, effort_array_from_msg,
                              effort_array_to_msg)
-from ftc_ros.procs import ros_args
+from ftc_ros.procs import NODES, ros_args
 
 from ros_graph import CONFIG, Graph
 
@@ -65,7 +65,9 @@ def test_the_controller_commands_a_ros2_control_effort_controller(tmp_path):
     over = {"scenario.t_final": 3.0, "sim.expected_subscribers": 3,
             "interface.commands": "ros2_control", "interface.command_joints": joints,
             "interface.gravity_compensated": True}
-    g = Graph(tmp_path, over)
+    # the controller and the supervisor first: the sim (whose start begins the run) only once
+    # this test's readers of the controller's commands have matched it
+    g = Graph(tmp_path, over, which=tuple(n for n in NODES if n[1] != "ftc_sim"))
     arrays: list[np.ndarray] = []
     records: list = []      # every /ftc/effort_command, an answer taken back included
     try:
@@ -74,14 +76,17 @@ def test_the_controller_commands_a_ros2_control_effort_controller(tmp_path):
 
         from ftc_ros import qos
         from ftc_ros.mapping import effort_command_from_msg
-        g.mon.node.create_subscription(Float64MultiArray, qos.TOPIC_ROS2_CONTROL_COMMAND,
-                                       lambda m: arrays.append(np.array(m.data)),
-                                       qos.ROS2_CONTROL_COMMAND)
+        subs = [g.mon.node.create_subscription(
+            Float64MultiArray, qos.TOPIC_ROS2_CONTROL_COMMAND,
+            lambda m: arrays.append(np.array(m.data)), qos.ROS2_CONTROL_COMMAND)]
         deep = QoSProfile(depth=10000, reliability=qos.STATE.reliability,
                           durability=qos.STATE.durability)
-        g.mon.node.create_subscription(
+        subs.append(g.mon.node.create_subscription(
             JointState, qos.TOPIC_COMMAND,
-            lambda m: records.append(effort_command_from_msg(m, NAMES)[:2]), deep)
+            lambda m: records.append(effort_command_from_msg(m, NAMES)[:2]), deep))
+        assert g.mon.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subs),
+                                60), g.logs()
+        g.start("ftc_sim_node", "ftc_sim", "ftc_sim.log")
         assert g.mon.spin_until(lambda: g.mon.last_time() >= 3.0 - 1e-9, 120.0), g.logs()
         g.mon.spin_until(lambda: False, 0.5)        # the last answers
     finally:
