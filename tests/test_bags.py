@@ -153,6 +153,9 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
     g = Graph(tmp_path, {"scenario.t_final": T_F}, which=(("ftc_supervisor_node", "ftc_supervisor"),),
               domain_id=dom)
     try:
+        # the supervisor's /diagnostics reaches this monitor (its heartbeat) before the
+        # replay whose naming on it is awaited starts
+        assert g.mon.spin_until(lambda: "ftc_supervisor" in g.mon.diag, 30), g.logs()
         player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
                                    "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2",
                                    "--as-recorded"],
@@ -176,6 +179,9 @@ def test_a_replay_not_marked_as_recorded_is_a_stray_to_the_supervisor(recorded, 
     g = Graph(tmp_path, {"scenario.t_final": T_F}, which=(("ftc_supervisor_node", "ftc_supervisor"),),
               domain_id=dom)
     try:
+        # the supervisor's /diagnostics reaches this monitor (its heartbeat) before the
+        # replay whose naming on it is awaited starts
+        assert g.mon.spin_until(lambda: "ftc_supervisor" in g.mon.diag, 30), g.logs()
         player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
                                    "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2"],
                                   env=ros_env(dom), stdout=subprocess.PIPE,
