@@ -170,7 +170,8 @@ def _campaign(spec: str, out: Path, *extra: str) -> subprocess.Popen:
 def _wait_lines(path: Path, n: int, proc: subprocess.Popen, timeout: float = 120) -> int:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        lines = len(path.read_text().splitlines()) if path.exists() else 0
+        # whole lines only: the one being written may be cut by the test's kill
+        lines = path.read_text().count("\n") if path.exists() else 0
         if lines >= n:
             return lines
         assert proc.poll() is None, proc.communicate()
@@ -185,7 +186,9 @@ def test_a_killed_campaign_resumes_without_redoing_finished_scenarios(tmp_path, 
     _wait_lines(out / "results.jsonl", 3, proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    first = (out / "results.jsonl").read_text().splitlines()
+    # the records written whole (the kill may have cut the one being written)
+    first = [ln[:-1] for ln in (out / "results.jsonl").read_text().splitlines(keepends=True)
+             if ln.endswith("\n")]
     assert 3 <= len(first) < 10
     with open(out / "results.jsonl", "a") as fh:   # as if the kill came mid-write
         fh.write('{"variation": "joint", "ind')
