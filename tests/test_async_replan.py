@@ -60,3 +60,29 @@ def test_in_realtime_every_period_is_commanded_through_the_re_plan(tmp_path):
     assert held_async <= 3 and held_block >= 5, got
     # and the controller's own count says so without the plant's help
     assert n_async <= 3 and n_block >= 5, got
+
+
+@pytest.mark.realtime
+def test_in_realtime_phase_2_decisions_are_computed_beside_the_loop(tmp_path):
+    """Each decision of the predictive law (15-45 ms here, some 220-600 ms, ~130 ms under
+    Coulomb friction) is asked ahead of its instant and computed in the worker process:
+    through four of them the plant runs at most 2 steps on an older state's answer (in the
+    callback: 5), and one that came in late was asked again."""
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 10.0})
+
+    def sim_at(step: int) -> bool:
+        return int(g.mon.diag.get("ftc_sim", {}).get("step", 0)) >= step
+    try:
+        assert g.mon.spin_until(lambda: sim_at(500), 30.0), g.logs()   # phase 2 starts
+        held_from = int(g.mon.diag["ftc_sim"]["held_steps"])
+        assert g.mon.spin_until(lambda: sim_at(900), 10.0), g.logs()
+        held = int(g.mon.diag["ftc_sim"]["held_steps"]) - held_from
+        ctl = dict(g.mon.diag["ftc_controller"])
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs()
+    assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")]
+    assert int(ctl["decisions_ahead"]) >= 3, ctl
+    # the lead: the measured decisions' time, times 1.5, and a period; at least two periods
+    assert float(ctl["decision_lead"]) >= 0.02, ctl
+    assert held <= 2, (held, ctl)

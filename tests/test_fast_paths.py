@@ -55,7 +55,7 @@ def _predict_plain(p: SampledCyclePredictor, qB, wB, v, tau=0.0):
     hs = h / m
     k_start = int(math.floor(tau / h + 1e-9))
     n_end = int(math.ceil((tau + T) / h - 1e-9))
-    q, w = p._coast(qB, wB, k_start * h)
+    q, w = p.coast(qB, wB, k_start * h)
     x = xd = 0.0
 
     def ref(t):

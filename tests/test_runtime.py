@@ -202,3 +202,18 @@ def test_dds_defaults_set_loopback_and_ftcs_fast_dds_profile_but_keep_the_users(
     assert dds_defaults({"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"})[
         "FASTRTPS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
     assert ros_env(7)["FASTRTPS_DEFAULT_PROFILES_FILE"]        # the started nodes get it too
+
+
+def test_the_heap_a_node_starts_with_is_frozen_out_of_the_collector():
+    import gc
+
+    from ftc_ros.runtime import quiet_heap
+    gc.unfreeze()
+    try:
+        quiet_heap()
+        # everything alive now (this test process's modules: thousands of objects) is
+        # skipped by every later collection
+        assert gc.get_freeze_count() > 10000
+        assert gc.get_count()[2] == 0
+    finally:
+        gc.unfreeze()

@@ -56,6 +56,11 @@ STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on e
 # the calls since (at most this many, ~0.17 ms each, once per failure, beside a 0.15 s
 # re-plan).  At 50 the copies were 18 us a step on average (26 before AppendLog)
 CHECKPOINT_EVERY = 200
+# realtime: a phase-2 decision is asked this much longer ahead than the slowest of the last
+# few took in the worker (plus a period), and at least this far ahead before any is measured
+DECISION_MARGIN = 1.5
+DECISION_WINDOW = 8
+FIRST_DECISION_LEAD_S = 0.1
 
 
 class ControllerNode(FtcNode):
@@ -84,6 +89,10 @@ class ControllerNode(FtcNode):
         self.async_replan = not self.lockstep and p["control.async_replan"]
         self._worker = PlanWorker() if self.async_replan else None
         self._plan: Future | None = None
+        self.decision_times: list[float] = []     # wall seconds of the worker's decisions
+        if self._worker is not None:
+            self.rew.obj.decide_beside(self._submit_decision,
+                                       max(FIRST_DECISION_LEAD_S, 2 * self.h))
         self.unanswered = 0          # realtime: periods a callback kept the loop from answering
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
@@ -192,6 +201,23 @@ class ControllerNode(FtcNode):
             self.rew.call("finish_fault", t, q, v, rp)
         self.handled += 1
         self._report_replan()
+
+    def _submit_decision(self, law, t: float, qB: float, wB: float) -> Future:
+        """A phase-2 decision to the worker; its wall time sets how far ahead the next one
+        is asked."""
+        t0 = time.monotonic()
+        fut = self._worker.decide(law, t, qB, wB)
+        fut.add_done_callback(lambda _f: self._decision_took(time.monotonic() - t0))
+        return fut
+
+    def _decision_took(self, seconds: float) -> None:
+        # the pool's thread: only a float is written, read by the next ask
+        times = self.decision_times
+        times.append(seconds)
+        del times[:-DECISION_WINDOW]
+        ahead = self.ctrl.ahead
+        ahead.lead = max(self.p["control.decision_lead"], 2 * self.h,
+                         DECISION_MARGIN * max(times) + self.h)
 
     def _report_replan(self) -> None:
         rr = self.ctrl.replan_result
@@ -405,6 +431,10 @@ class ControllerNode(FtcNode):
             message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
             values = summary_to_values(s, names=self.names)
             values["periods_without_command"] = self.unanswered
+            ahead = self.ctrl.ahead
+            if ahead is not None:
+                values.update(decisions_ahead=ahead.answered, decisions_late=ahead.late,
+                              decision_waits=ahead.waited, decision_lead=ahead.lead)
             self.diag.publish(level, message, values, stamp=stamp)
 
 

@@ -90,7 +90,7 @@ def controller_config(p: Params) -> ControllerConfig:
         gravity_hold=p["phase2.gravity_hold"],
         velocity_std=sensor_model(p).noise_std()[1],
         disturbance_gain=p["control.disturbance_gain"],
-        command_delay=p["control.command_delay"])
+        command_delay=p["control.command_delay"], decision_lead=p["control.decision_lead"])
 
 
 def estimator_config(p: Params) -> EstimatorConfig:

@@ -20,6 +20,7 @@ from .detector import MomentumObserver
 from .estimator import EstimatorConfig, joint_state_estimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
+from .phase2.ahead import Answer, DecisionsAhead, Submit
 from .phase2.gravity_hold import GravityHold
 from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
 from .params import default
@@ -88,6 +89,8 @@ class ControllerConfig:
     velocity_std: float = 0.0         # the sensors' qdot error (the identifier's weights)
     # periods from a state to when its answer acts (delay.py)
     command_delay: int = default("control.command_delay")
+    # phase-2 decisions asked this far ahead of their instant [s] (0: in the step, at it)
+    decision_lead: float = default("control.decision_lead")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,6 +262,14 @@ class FaultTolerantController:
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
         # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
         self.gravity_hold: GravityHold | None = None
+        self.ahead = (DecisionsAhead(cfg.decision_lead, cfg.period)
+                      if cfg.decision_lead > 0 else None)
+
+    def decide_beside(self, submit: Submit, lead: float) -> DecisionsAhead:
+        """Phase-2 decisions computed by ``submit`` (beside the control loop), asked ``lead``
+        seconds ahead (phase2/ahead.py); the scheduler, whose lead the caller may adapt."""
+        self.ahead = DecisionsAhead(max(lead, self.cfg.decision_lead), self.cfg.period, submit)
+        return self.ahead
 
     # ------------------------------------------------------------- the state
     @property
@@ -398,6 +409,8 @@ class FaultTolerantController:
 
     def _stop(self, t, q, phase: Phase, reason, message) -> ReplanResult:
         self.profile = _Hold(q[self.active].copy())
+        if self.ahead is not None:
+            self.ahead.cancel()
         self._enter(t, phase)
         self.replan_result = ReplanResult(False, reason, message)
         return self.replan_result
@@ -518,6 +531,15 @@ class FaultTolerantController:
                 if self._held_decide(t, q, v):
                     return self._transfer_step(t, q, v)
                 return self._hold_driving(t, q, v)
+            ahead, got = self.ahead, None
+            if ahead is not None and ahead.asked is not None:
+                got = ahead.collect(t)
+                if got is ahead.WAITING:
+                    self.segments = [Phase2Segment(t, self.cfg.period, 0.0, SegmentKind.DECIDE)]
+                    return self._hold_driving(t, q, v)
+                if isinstance(got, Answer):
+                    self.law, self.segments = got.law, got.segments
+                    return self._after_decision(t, q, v, got.qB, got.wB)
             qB, wB = self._estimate_free_state(t, qB, wB)
             if self.phase2_start_speed is None:
                 self.phase2_start_speed = abs(wB)
@@ -537,34 +559,44 @@ class FaultTolerantController:
                 # can brake a link into it rather than send it round
                 self.law.capture = gh.capture_region() if gh is not None and gh.available \
                     and not self.held_replans else None
+            if ahead is not None and got is not ahead.FAILED:
+                t_at = ahead.ask(self.law, t, qB, wB)
+                self.segments = [Phase2Segment(t, t_at - t, 0.0, SegmentKind.DECIDE)]
+                return self._hold_driving(t, q, v)
             self.segments = self.law.decide(t, qB, wB)
-            if self._rest_replan(t, q, v):
-                return self._transfer_step(t, q, v)
-            drive = [s for s in self.segments if s.v_max > 0]
-            probe = self._probe(t, q, v, qB, wB) if not drive else None
-            if probe is not None:
-                # at rest far from the target and the law would leave it there: a link that
-                # friction holds shows itself in one cycle (seen: a campaign draw that sat
-                # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
-                self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe,
-                                                       SegmentKind.PROBE)]
-            if drive and self.watch is not None:
-                self.watch.cycle_started(self.law.predict(
-                    qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
-            kinds = {s.kind for s in self.segments}
-            if kinds & DRIVEN:
-                self.cycles += 1
-            if self.law.landed:
-                if self.landed_at is None:
-                    self.landed_at = t
-                self._enter(t, Phase.LANDED)
-                if self._engage_gravity(t, q, v):
-                    return self._gravity_step(t, q, v)
-            elif self._engage_gravity(t, q, v):
+            return self._after_decision(t, q, v, qB, wB)
+        return self._hold_driving(t, q, v)
+
+    def _after_decision(self, t: float, q: np.ndarray, v: np.ndarray, qB: float,
+                        wB: float) -> np.ndarray:
+        """What a decision of the law (self.segments, from (qB, wB) at t) starts."""
+        if self._rest_replan(t, q, v):
+            return self._transfer_step(t, q, v)
+        drive = [s for s in self.segments if s.v_max > 0]
+        probe = self._probe(t, q, v, qB, wB) if not drive else None
+        if probe is not None:
+            # at rest far from the target and the law would leave it there: a link that
+            # friction holds shows itself in one cycle (seen: a campaign draw that sat
+            # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
+            self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe,
+                                                   SegmentKind.PROBE)]
+        if drive and self.watch is not None:
+            self.watch.cycle_started(self.law.predict(
+                qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
+        kinds = {s.kind for s in self.segments}
+        if kinds & DRIVEN:
+            self.cycles += 1
+        if self.law.landed:
+            if self.landed_at is None:
+                self.landed_at = t
+            self._enter(t, Phase.LANDED)
+            if self._engage_gravity(t, q, v):
                 return self._gravity_step(t, q, v)
-            else:
-                kinds = "/".join(s.kind for s in self.segments)
-                self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
+        elif self._engage_gravity(t, q, v):
+            return self._gravity_step(t, q, v)
+        else:
+            kinds = "/".join(s.kind for s in self.segments)
+            self._enter(t, Phase.PHASE2, f"cycle {self.cycles} ({kinds})")
         return self._hold_driving(t, q, v)
 
     # ---------------------------------------------------------- a held link

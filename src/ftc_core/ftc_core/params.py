@@ -135,6 +135,13 @@ SPECS: tuple[ParamSpec, ...] = (
               "realtime: compute the re-plan in a worker process while the controller keeps "
               "commanding every period (false: in the state's callback, which holds the "
               "control loop for its 0.1-0.5 s)"),
+    ParamSpec("control.decision_lead", "double", 0.0,
+              "phase-2 decisions are asked this long [s] before the instant they act at, "
+              "from the free link's predicted coast, the actuated joints held meanwhile "
+              "(0: each decided at its instant, in the control step). A realtime controller "
+              "with control.async_replan computes them in its worker process, at least two "
+              "periods ahead and further when its decisions take longer",
+              _nonneg),
     ParamSpec("control.hold_pole", "double", 0.5,
               "the joint feedback's pole while gravity holds the free link with noisy sensors "
               "(softer: less jitter, more lag; docs/tuning.md); a quantized encoder keeps "

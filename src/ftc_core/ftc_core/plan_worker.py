@@ -1,4 +1,4 @@
-"""A re-plan computed in another process, beside a realtime control loop.
+"""A re-plan (and phase-2 decisions) computed in another process, beside a realtime loop.
 
 The plan (:func:`~ftc_core.controller.plan_or_error`, 0.1-0.5 s of Python) run in a thread
 shares the interpreter lock with the loop: a thread switch every few milliseconds still left
@@ -19,9 +19,11 @@ import threading
 import time
 
 from ftc_core.controller import RecoveryPlan, plan_or_error
+from ftc_core.phase2 import ahead
+from ftc_core.phase2.laws import Phase2Law
 from ftc_core.replan import PlanningError
 
-PRELOAD = ["ftc_core.controller", "ftc_core.replan"]
+PRELOAD = ["ftc_core.controller", "ftc_core.replan", "ftc_core.phase2.ahead"]
 # the worker's niceness: the loop's periods first, but not starved by a busy machine's other
 # work (at 10, two busy cores held a 0.2 s plan past a 3 s run; at 4: 0.3-0.6 s)
 NICE = 4
@@ -66,6 +68,12 @@ class PlanWorker:
 
     def submit(self, inputs: tuple) -> Future:
         return self._pool.submit(plan_or_error, inputs)
+
+    def decide(self, law: Phase2Law, t: float, qB: float, wB: float) -> Future:
+        """A phase-2 decision (:func:`ftc_core.phase2.ahead.decide`): the segments and the
+        law as it left it; a dead worker raises from ``result()``, and the controller then
+        decides in the step."""
+        return self._pool.submit(ahead.decide, law, t, qB, wB)
 
     @staticmethod
     def result(fut: Future) -> RecoveryPlan | PlanningError:

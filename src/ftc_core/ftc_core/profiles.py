@@ -136,6 +136,7 @@ class SegmentKind(enum.StrEnum):
     OBSERVE = "observe"      # the driver just stopped: the free link watched a moment
     HOLD = "hold"            # landed (or held by friction): the final configuration held
     TRANSFER = "transfer"    # the actuated joints moving to a q^d re-planned around a held link
+    DECIDE = "deciding"      # the driver at rest while the next decision is computed (ahead.py)
 
 
 DRIVEN = frozenset({SegmentKind.CYCLE, SegmentKind.LANDING, SegmentKind.BRAKING,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -46,6 +47,15 @@ def spin(executor, stop: threading.Event | None = None) -> None:
     ctx = executor.context
     while ctx.ok() and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=0.1)
+
+
+def quiet_heap() -> None:
+    """Collect once, then freeze what the start made (the model, the messages' types, the
+    middleware's objects): the collector never scans those again.  Unfrozen, its full
+    collections paused a node 29-42 ms (46 000 objects), several control periods, at
+    whatever step they fell on; objects made later are still collected."""
+    gc.collect()
+    gc.freeze()
 
 
 def stop_on_signals() -> threading.Event:
@@ -121,6 +131,7 @@ def run(make_node: Callable[[], "rclpy.node.Node"] | Sequence[Callable[[], "rclp
                     drop_event_handlers(n)
                     executor.add_node(n)
                 from . import rt
+                quiet_heap()
                 for line in rt.apply():        # FTC_RT: off unless asked for
                     nodes[0].get_logger().info(f"realtime: {line}")
                 spin(executor, stop)

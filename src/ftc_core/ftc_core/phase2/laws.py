@@ -49,6 +49,11 @@ class Phase2Law:
     def decide(self, t: float, qB: float, wB: float) -> list[Phase2Segment]:
         raise NotImplementedError
 
+    def coast(self, qB: float, wB: float, t: float) -> tuple[float, float]:
+        """(q_B, qdot_B) after t with the driving joint at rest (vertical axis: no torque on
+        the free link, so it keeps its speed unless the law knows its friction)."""
+        return qB + wB * t, wB
+
     def observe_coast(self, w0: float, dw: float, n_samples: int) -> None:
         """The free link was watched coasting (qdot_B ~ w0, slope dw): a law may learn."""
 
@@ -220,6 +225,9 @@ class PredictiveLaw(Phase2Law):
 
     def observe_coast(self, w0: float, dw: float, n_samples: int) -> None:
         self.predict.learn_decay(w0, dw, n_samples)
+
+    def coast(self, qB: float, wB: float, t: float) -> tuple[float, float]:
+        return self.predict.coast(qB, wB, t)
 
     # ---------------------------------------------------------------- helpers
     def _target_ahead(self, qB: float, wB: float, margin: float = 0.0) -> float:

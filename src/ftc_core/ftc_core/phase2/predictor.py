@@ -73,6 +73,16 @@ class CyclePredictor:
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0) -> tuple[float, float]:
         raise NotImplementedError
 
+    def coast(self, q: float, w: float, t: float) -> tuple[float, float]:
+        """(q_B, qdot_B) after t of coasting (the driving joint at rest) under the decay and
+        friction it predicts with."""
+        if self.coulomb > 0.0:
+            return coast_with_friction(q, w, t, self.beta, self.coulomb)
+        if self.beta <= 1e-9:
+            return q + w * t, w
+        e = math.exp(-self.beta * t)
+        return q + w * (1 - e) / self.beta, w * e
+
     def rest(self, qB: float, wB: float, v: float) -> tuple[float, float]:
         """(q_B at the cycle's end, q_B where Coulomb friction brings the link to rest in the
         coast after it) for one cycle of peak v started now (v = 0: a coast) (:mod:`.stepping`)."""
@@ -155,22 +165,14 @@ class SampledCyclePredictor(CyclePredictor):
         a = tn.decay_filter
         self.beta = (1 - a) * self.beta + a * beta
 
-    def _coast(self, q: float, w: float, t: float) -> tuple[float, float]:
-        if self.coulomb > 0.0:
-            return coast_with_friction(q, w, t, self.beta, self.coulomb)
-        if self.beta <= 1e-9:
-            return q + w * t, w
-        e = math.exp(-self.beta * t)
-        return q + w * (1 - e) / self.beta, w * e
-
     def __call__(self, qB: float, wB: float, v: float, tau: float = 0.0):
         """State (q_B, qdot_B) at the first sample >= tau + T after a decision at sample 0."""
         h, T = self.h, self.T
         k_start = int(math.floor(tau / h + 1e-9))
         n_end = int(math.ceil((tau + T) / h - 1e-9))
-        q, w = self._coast(qB, wB, k_start * h)             # coast: no coupling torque
+        q, w = self.coast(qB, wB, k_start * h)             # coast: no coupling torque
         if v == 0.0:
-            return self._coast(qB, wB, n_end * h)
+            return self.coast(qB, wB, n_end * h)
         x = xd = 0.0                                         # drive displacement from q^d
         m = self.substeps
         hs = h / m

@@ -1,0 +1,154 @@
+"""A series of realtime runs of the three nodes, each judged as a user judges it.
+
+Per run: the failures the supervisor reported (a false one is any but the injected joint's
+free-swinging failure), the detection delay, parked (issue #17: over the last 3 s, on the
+plant's true state), and what the loop lost -- the controller's periods without a command,
+the plant's steps run on an older state's answer (held_steps), late decisions.  ``--busy N``
+keeps N cores busy with shell loops for the whole series.
+
+Usage: python bench/realtime_series.py [--runs 5] [--stack] [--set key=value ...]
+       [--busy 1] [--compose] [--config config/paper_puma600.yaml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+CONFIG = os.path.join(HERE, "..", "config", "paper_puma600.yaml")
+
+STACK = {"sim.mode": "realtime", "sim.interface": "ros2_control",
+         "interface.commands": "ros2_control", "interface.safe_stop": "hold",
+         # the stack applies the answer to the state before: one period late
+         "control.command_delay": 1}
+OWN = {"sim.mode": "realtime"}
+
+
+def parse_value(text: str):
+    import yaml
+    return yaml.safe_load(text)
+
+
+def one_run(config: str, over: dict, timeout: float, compose: bool = False) -> dict:
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from ftc_core.build import joint_names, plant_robot
+    from ftc_core.params import load
+    from ftc_core.results import Trajectory, parked
+    from ftc_ros.mapping import joint_state_from_msg
+    from ros_graph import Graph
+
+    p = load(config).updated(over)
+    names = joint_names(p)
+    with tempfile.TemporaryDirectory() as tmp:
+        # only what the judgement needs: at 500 Hz a monitor of every stream took 0.4 core
+        stack = p["sim.interface"] == "ros2_control"
+        which = ((("ftc_compose", "ftc_sim", "sim", "supervisor"),
+                  ("ftc_controller_node", "ftc_controller")) if compose else None)
+        g = Graph(tmp, over, config=config, which=which,
+                  streams=("fault", "diag") if stack else ("fault", "diag", "state"))
+        truth: list = []      # raw: parsed after the run
+        if stack:         # (ftc_sim's own mode publishes it with noisy sensors only)
+            g.mon.node.create_subscription(
+                JointState, "/ftc/sim/ground_truth", truth.append,
+                QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        ctl: dict = {}
+        sim: dict = {}
+
+        def finished():
+            # every key's newest value (a node's last report at shutdown has fewer)
+            ctl.update(g.mon.diag.get("ftc_controller", {}))
+            sim.update(g.mon.diag.get("ftc_sim", {}))
+            return sim.get("finished") == "True"
+        try:
+            done = g.mon.spin_until(finished, timeout)
+            g.mon.spin_until(lambda: finished() and False, 1.0)
+        finally:
+            codes = g.close()
+        if not done:
+            print(g.logs()[-4000:])
+        joint, t_fault = int(p["fault.joint"]) - 1, float(p["fault.time"])
+        faults = [(names[d.joint], d.mode, d.time) for d in g.mon.faults]
+        false = [f for f in faults if (f[0], f[1]) != (names[joint], "free_swinging")]
+        hit = [f[2] for f in faults if f not in false]
+        out = {"finished": done, "exit": sorted(set(codes.values())), "faults": faults,
+               "false": len(false), "detected_after_ms":
+               (min(hit) - t_fault) * 1e3 if hit else None,
+               "without_command": ctl.get("periods_without_command"),
+               "decisions_late": ctl.get("decisions_late"),
+               "decision_lead": ctl.get("decision_lead"),
+               "held_steps": sim.get("held_steps"), "late_steps": sim.get("late_steps"),
+               "phase": ctl.get("phase"), "parked": None}
+        rows = {}
+        for m in truth:
+            t, q, v, _ = joint_state_from_msg(m, names)
+            rows[round(t, 6)] = (q, v)
+        if not rows:      # noiseless sensors: the states are the truth
+            rows = {t: (s[1], s[2]) for t, s in g.mon.states.items()}
+        if ctl.get("q_desired") and rows:
+            ts = np.array(sorted(rows))
+            q = np.array([rows[t][0] for t in ts])
+            v = np.array([rows[t][1] for t in ts])
+            qd = np.array([float(x) for x in ctl["q_desired"].strip("[]").split(",")])
+            act = np.array([j for j in range(len(names)) if j != joint])
+            pk = parked(plant_robot(p), Trajectory(ts, q, v, q, q, q, []), qd, joint, act,
+                        np.array(p["scenario.p_desired"]))
+            out["parked"] = bool(pk["ok"])
+            out["qB_off"] = pk["qB_max"]
+        return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--stack", action="store_true", help="ftc_sim as a ros2_control stack")
+    ap.add_argument("--config", default=CONFIG)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--busy", type=int, default=0, help="cores kept busy meanwhile")
+    ap.add_argument("--timeout", type=float, default=150.0)
+    ap.add_argument("--compose", action="store_true",
+                    help="the sim and the supervisor in one process (ftc_compose)")
+    a = ap.parse_args()
+    # loopback only, and a domain of its own (ros_graph adds a counter per run)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from ftc_ros.dds_env import dds_defaults
+    dds_defaults(os.environ)                       # as the nodes
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+    os.environ.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
+    over = dict(STACK if a.stack else OWN)
+    for kv in a.set:
+        k, _, v = kv.partition("=")
+        over[k] = parse_value(v)
+    busy = [subprocess.Popen(["sh", "-c", "while :; do :; done"]) for _ in range(a.busy)]
+    runs = []
+    try:
+        for i in range(a.runs):
+            r = one_run(a.config, over, a.timeout, a.compose)
+            runs.append(r)
+            print(f"run {i + 1}: parked {r['parked']} false {r['false']} detected after "
+                  f"{r['detected_after_ms']} ms, without command {r['without_command']}, "
+                  f"held steps {r['held_steps']}, late decisions {r['decisions_late']} "
+                  f"(lead {r['decision_lead']}), {r['phase']}; faults {r['faults']}",
+                  flush=True)
+    finally:
+        for b in busy:
+            b.kill()
+    n = len(runs)
+    print(f"{'stack' if a.stack else 'ftc_sim'} {over}, busy {a.busy}: parked "
+          f"{sum(bool(r['parked']) for r in runs)}/{n}, runs with a false failure "
+          f"{sum(r['false'] > 0 for r in runs)}/{n}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
