@@ -123,7 +123,8 @@ def rt_floor(tmp, env, period: float, seconds: float, kind: str) -> dict:
         rclpy.shutdown(context=ctx)
     d = np.diff(arrivals) * 1e3
     delays = np.loadtxt(delays_file) * 1e3       # the ticker's last 10 s
-    return {"p50": np.percentile(d, 50), "p99": np.percentile(d, 99), "max": d.max(),
+    return {"rate": len(arrivals) / seconds,
+            "p50": np.percentile(d, 50), "p99": np.percentile(d, 99), "max": d.max(),
             "late_pc": 100 * float(np.mean(d > 1.5e3 * period)),
             "delay_p50": np.percentile(delays, 50), "delay_p99": np.percentile(delays, 99)}
 
@@ -455,6 +456,8 @@ def main() -> None:
                     help="only realtime 100 Hz: the machine's floor (a bare rclpy timer "
                     "publishing), then the sim with the step integrated at the tick and when "
                     "its command arrives (sim.early_step); N rounds of --rt-seconds each")
+    ap.add_argument("--rate", type=float, default=100.0,
+                    help="--only-tick's rate [Hz] (1000: the floor and the sim at 1 kHz)")
     ap.add_argument("--only-rt", action="store_true",
                     help="only realtime 100 Hz under each FTC_RT setting, side by side")
     args = ap.parse_args()
@@ -497,18 +500,21 @@ def main() -> None:
                     "early": {"sim.early_step": True}}
         got: dict[str, list[dict]] = {name: [] for name in ("floor", *variants)}
         names = list(variants)
+        h = 1.0 / args.rate
+        hz = f"{args.rate:g} Hz"
         for i in range(args.only_tick):
-            r = rt_floor(tmp, ros_env(fresh_domain_id()), 0.01, args.rt_seconds, node_kind)
+            r = rt_floor(tmp, ros_env(fresh_domain_id()), h, args.rt_seconds, node_kind)
             got["floor"].append(r)
-            print(f"{'floor (a bare timer)':18} 100 Hz {args.rt_seconds:.0f} s: gaps > 15 ms "
+            print(f"{'floor (a bare timer)':18} {hz} {args.rt_seconds:.0f} s: rate {r['rate']:.0f} "
+                  f"Hz, gaps > 1.5 periods "
                   f"{r['late_pc']:.2f} %, inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms; "
                   f"the message out after its tick's time p50 {r['delay_p50']:.2f} p99 "
                   f"{r['delay_p99']:.2f} ms", flush=True)
             for name in (names if i % 2 == 0 else names[::-1]):    # each goes first in turn
-                r = realtime(tmp, 0.01, args.rt_seconds, variants[name])
+                r = realtime(tmp, h, args.rt_seconds, variants[name])
                 r["late_pc"] = 100 * float(r["late"] or 0) / (float(r["step"] or 0) or 1)
                 got[name].append(r)
-                print(f"{name:18} 100 Hz {args.rt_seconds:.0f} s: late steps {r['late_pc']:.2f} %, "
+                print(f"{name:18} {hz} {args.rt_seconds:.0f} s: rate {r['rate']:.0f} Hz, late steps {r['late_pc']:.2f} %, "
                       f"inter-arrival p99 {r['p99']:.2f} ms max {r['max']:.1f} ms (as the sim "
                       f"published: p99 {r['sim_p99']:.2f} ms, max {r['sim_max']:.1f} ms); the "
                       f"state out after its time p50 {r['delay_p50']:.2f} p99 {r['delay_p99']:.2f} ms "
@@ -520,7 +526,8 @@ def main() -> None:
             print(f"medians of {args.only_tick}, {name:18}: late steps {med['late_pc']:.2f} %, p99 "
                   f"{med['p99']:.2f} ms (as published {med['sim_p99']:.2f} ms; {over:+.2f} ms over "
                   f"the floor of its round); state out after its time p50 {med['delay_p50']:.2f} "
-                  f"p99 {med['delay_p99']:.2f} ms; goal <= 0.1 %, <= 11 ms")
+                  f"p99 {med['delay_p99']:.2f} ms; rate {np.median([r['rate'] for r in rs]):.0f} Hz "
+                  "(100 Hz goal: <= 0.1 % late, p99 <= 11 ms)")
         return
     if args.only_hops:
         # the lockstep protocol against its floor, alternating (the machine drifts)

@@ -88,7 +88,8 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False) -> d
                "decisions_late": ctl.get("decisions_late"),
                "decision_lead": ctl.get("decision_lead"),
                "held_steps": sim.get("held_steps"), "late_steps": sim.get("late_steps"),
-               "phase": ctl.get("phase"), "parked": None}
+               "phase": ctl.get("phase"), "note": ctl.get("phase2_note", ""), "parked": None,
+               "qB_off": None}
         rows = {}
         for m in truth:
             t, q, v, _ = joint_state_from_msg(m, names)
@@ -138,7 +139,8 @@ def main() -> int:
             print(f"run {i + 1}: parked {r['parked']} false {r['false']} detected after "
                   f"{r['detected_after_ms']} ms, without command {r['without_command']}, "
                   f"held steps {r['held_steps']}, late decisions {r['decisions_late']} "
-                  f"(lead {r['decision_lead']}), {r['phase']}; faults {r['faults']}",
+                  f"(lead {r['decision_lead']}), {r['phase']}; faults {r['faults']}; "
+                  f"|q_B - q_B^d| max over the last 3 s {r['qB_off']}; {r['note']}",
                   flush=True)
     finally:
         for b in busy:

@@ -56,8 +56,11 @@ STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on e
 # the calls since (at most this many, ~0.17 ms each, once per failure, beside a 0.15 s
 # re-plan).  At 50 the copies were 18 us a step on average (26 before AppendLog)
 CHECKPOINT_EVERY = 200
-# realtime: a phase-2 decision is asked this much longer ahead than the slowest of the last
-# few took in the worker (plus a period), and at least this far ahead before any is measured
+# realtime: a phase-2 decision is asked this much longer ahead than the median of the last
+# few took in the worker (plus a period), and at least this far ahead before any is measured.
+# The median, not the slowest: one slow decision (the landing solve can take 0.2-0.6 s) is
+# asked again, that far ahead, when it comes in late; a lead of 0.67 s on every decision
+# kept the UR5 from landing (offline, the same lead: 2.1 rad off at the settle time)
 DECISION_MARGIN = 1.5
 DECISION_WINDOW = 8
 FIRST_DECISION_LEAD_S = 0.1
@@ -217,7 +220,7 @@ class ControllerNode(FtcNode):
         del times[:-DECISION_WINDOW]
         ahead = self.ctrl.ahead
         ahead.lead = max(self.p["control.decision_lead"], 2 * self.h,
-                         DECISION_MARGIN * max(times) + self.h)
+                         DECISION_MARGIN * float(np.median(times)) + self.h)
 
     def _report_replan(self) -> None:
         rr = self.ctrl.replan_result
