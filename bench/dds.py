@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 import time
@@ -461,10 +460,8 @@ def main() -> None:
     ap.add_argument("--only-rt", action="store_true",
                     help="only realtime 100 Hz under each FTC_RT setting, side by side")
     args = ap.parse_args()
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    from ftc_ros.dds_env import dds_defaults
-    dds_defaults(os.environ)                       # as the nodes
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+    from ftc_ros.dds_env import watcher_env
+    watcher_env(os.environ)                        # loopback only, as the nodes
     from ftc_ros.procs import ros_env
     from ros_graph import fresh_domain_id
     import tempfile
@@ -579,7 +576,7 @@ def main() -> None:
             print(f"medians of {args.only_latency}, {setting}: ring {r3:.0f} cycles/s, lockstep "
                   f"{ls:.0f} steps/s ({ls / r3:.2f} of the ring, goal >= 0.70; rounds {ratios})")
         gain = [b[1] / a[1] for a, b in zip(got["default"], got["latency"])]
-        print(f"lockstep with latency held vs default, per round: "
+        print("lockstep with latency held vs default, per round: "
               + ", ".join(f"{x:.2f}x" for x in gain) + f" (median {np.median(gain):.2f}x)")
         return
     if args.only_compose:

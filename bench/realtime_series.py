@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 import tempfile
@@ -120,11 +119,8 @@ def main() -> int:
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
     a = ap.parse_args()
-    # loopback only, and a domain of its own (ros_graph adds a counter per run)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    from ftc_ros.dds_env import dds_defaults
-    dds_defaults(os.environ)                       # as the nodes
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+    from ftc_ros.dds_env import watcher_env
+    watcher_env(os.environ)     # loopback only; a domain of its own, +1 per run (ros_graph)
     os.environ.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
     over = dict(STACK if a.stack else OWN)
     for kv in a.set:

@@ -1,16 +1,14 @@
 """Shared fixtures.  Every rclpy process the tests start stays on loopback with its own domain."""
 
 import os
-import random
 
 import pytest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# the nodes' middleware settings (ftc_ros.dds_env), for the in-process monitor too
-from ftc_ros.dds_env import dds_defaults  # noqa: E402
+# loopback only, the nodes' middleware settings (ftc_ros.dds_env) for the in-process
+# monitor too, and this session's own domain id
+from ftc_ros.dds_env import watcher_env  # noqa: E402
 
-dds_defaults(os.environ)
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
+watcher_env(os.environ)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

@@ -14,6 +14,7 @@ Both are defaults: a value already in the environment wins.
 from __future__ import annotations
 
 import os
+import random
 from typing import MutableMapping
 
 PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_profile.xml")
@@ -22,4 +23,14 @@ PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_prof
 def dds_defaults(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", PROFILE)
+    return env
+
+
+def watcher_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """A process that starts nodes and watches them itself (a test session, a bench):
+    loopback only whatever the shell says, ftc's middleware defaults, and a domain id of
+    its own unless one is set (the runs it starts count up from it)."""
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    dds_defaults(env)
+    env.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
     return env
