@@ -68,7 +68,10 @@ def test_in_realtime_phase_2_decisions_are_computed_beside_the_loop(tmp_path):
     Coulomb friction) is asked ahead of its instant and computed in the worker process:
     through four of them the plant runs at most 2 steps on an older state's answer (in the
     callback: 5), and one that came in late was asked again."""
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 10.0})
+    # the failure after the first seconds, which the re-plan worker's start (a fresh
+    # interpreter importing the planner) shares with the run: a stall there is another
+    # test's subject (test_in_realtime_every_period_is_commanded_through_the_re_plan)
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 10.0, "fault.time": 3.5})
 
     def sim_at(step: int) -> bool:
         return int(g.mon.diag.get("ftc_sim", {}).get("step", 0)) >= step
