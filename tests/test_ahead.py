@@ -82,12 +82,13 @@ def test_an_answer_not_in_holds_and_a_late_one_is_asked_again_further_ahead(law)
 
 
 def _run(monkeypatch, over: dict, submit_for, lead: float):
-    """The offline scenario, its controller's decisions computed by ``submit_for(ctrl)``."""
+    """The offline scenario, its controller's decisions computed by ``submit_for(ctrl)``,
+    asked ``lead`` ahead."""
     made = []
 
     def controller(p, model, _build=build.controller):
         ctrl = _build(p, model)
-        ctrl.decide_beside(submit_for(ctrl), lead)
+        ctrl.decide_beside(submit_for(ctrl)).lead = lead
         made.append(ctrl)
         return ctrl
     monkeypatch.setattr(scenario.build, "controller", controller)
@@ -138,3 +139,13 @@ def test_a_worker_lost_decides_in_the_step(monkeypatch):
 def test_done_is_copied_with_the_controller(law):
     d = Done(([], law))
     assert copy.deepcopy(d).result()[1].qB_d == law.qB_d
+
+
+def test_the_lead_beside_the_loop_follows_the_median_decision_time():
+    ahead = DecisionsAhead(0.02, H)
+    for took in (0.02, 0.03, 0.6):          # one slow landing solve
+        ahead.took(took)
+    assert ahead.lead == pytest.approx(1.5 * 0.03 + H)
+    for _ in range(8):                     # the window forgets it
+        ahead.took(0.004)
+    assert ahead.lead == pytest.approx(0.02)   # never under the floor (two periods here)

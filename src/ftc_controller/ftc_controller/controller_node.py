@@ -56,14 +56,6 @@ STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on e
 # the calls since (at most this many, ~0.17 ms each, once per failure, beside a 0.15 s
 # re-plan).  At 50 the copies were 18 us a step on average (26 before AppendLog)
 CHECKPOINT_EVERY = 200
-# realtime: a phase-2 decision is asked this much longer ahead than the median of the last
-# few took in the worker (plus a period), and at least this far ahead before any is measured.
-# The median, not the slowest: one slow decision (the landing solve can take 0.2-0.6 s) is
-# asked again, that far ahead, when it comes in late; a lead of 0.67 s on every decision
-# kept the UR5 from landing (offline, the same lead: 2.1 rad off at the settle time)
-DECISION_MARGIN = 1.5
-DECISION_WINDOW = 8
-FIRST_DECISION_LEAD_S = 0.1
 
 
 class ControllerNode(FtcNode):
@@ -92,10 +84,8 @@ class ControllerNode(FtcNode):
         self.async_replan = not self.lockstep and p["control.async_replan"]
         self._worker = PlanWorker() if self.async_replan else None
         self._plan: Future | None = None
-        self.decision_times: list[float] = []     # wall seconds of the worker's decisions
         if self._worker is not None:
-            self.rew.obj.decide_beside(self._submit_decision,
-                                       max(FIRST_DECISION_LEAD_S, 2 * self.h))
+            self.rew.obj.decide_beside(self._submit_decision)
         self.unanswered = 0          # realtime: periods a callback kept the loop from answering
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
@@ -208,19 +198,10 @@ class ControllerNode(FtcNode):
     def _submit_decision(self, law, t: float, qB: float, wB: float) -> Future:
         """A phase-2 decision to the worker; its wall time sets how far ahead the next one
         is asked."""
-        t0 = time.monotonic()
+        t0, ahead = time.monotonic(), self.ctrl.ahead
         fut = self._worker.decide(law, t, qB, wB)
-        fut.add_done_callback(lambda _f: self._decision_took(time.monotonic() - t0))
+        fut.add_done_callback(lambda _f: ahead.took(time.monotonic() - t0))
         return fut
-
-    def _decision_took(self, seconds: float) -> None:
-        # the pool's thread: only a float is written, read by the next ask
-        times = self.decision_times
-        times.append(seconds)
-        del times[:-DECISION_WINDOW]
-        ahead = self.ctrl.ahead
-        ahead.lead = max(self.p["control.decision_lead"], 2 * self.h,
-                         DECISION_MARGIN * float(np.median(times)) + self.h)
 
     def _report_replan(self) -> None:
         rr = self.ctrl.replan_result

@@ -20,7 +20,7 @@ from .detector import MomentumObserver
 from .estimator import EstimatorConfig, joint_state_estimator
 from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, PredictiveLaw,
                      SampledCyclePredictor, coupling_constants, fit_coast)
-from .phase2.ahead import Answer, DecisionsAhead, Submit
+from .phase2.ahead import FIRST_LEAD_S, MIN_PERIODS, Answer, DecisionsAhead, Submit
 from .phase2.gravity_hold import GravityHold
 from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
 from .params import default
@@ -265,10 +265,13 @@ class FaultTolerantController:
         self.ahead = (DecisionsAhead(cfg.decision_lead, cfg.period)
                       if cfg.decision_lead > 0 else None)
 
-    def decide_beside(self, submit: Submit, lead: float) -> DecisionsAhead:
-        """Phase-2 decisions computed by ``submit`` (beside the control loop), asked ``lead``
-        seconds ahead (phase2/ahead.py); the scheduler, whose lead the caller may adapt."""
-        self.ahead = DecisionsAhead(max(lead, self.cfg.decision_lead), self.cfg.period, submit)
+    def decide_beside(self, submit: Submit) -> DecisionsAhead:
+        """Phase-2 decisions computed by ``submit`` (beside the control loop), asked at least
+        control.decision_lead ahead (phase2/ahead.py); the scheduler, to be told how long
+        each took (:meth:`DecisionsAhead.took`)."""
+        h = self.cfg.period
+        self.ahead = DecisionsAhead(max(self.cfg.decision_lead, MIN_PERIODS * h), h, submit)
+        self.ahead.lead = max(self.ahead.lead, FIRST_LEAD_S)
         return self.ahead
 
     # ------------------------------------------------------------- the state

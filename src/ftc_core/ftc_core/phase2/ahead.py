@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import statistics
 from typing import Any, Callable, Protocol
 
 from ..profiles import Phase2Segment
@@ -21,6 +22,15 @@ from .laws import Phase2Law
 
 # a decision this far past its instant [periods] is late: the link has coasted on
 LATE_PERIODS = 0.5
+# beside the loop: asked this much longer ahead than the median of the last few decisions
+# took (plus a period), at least this many periods, and this far before any is measured.
+# The median, not the slowest: one slow decision (the landing solve can take 0.2-0.6 s)
+# comes in late and is asked again that far ahead; a lead that long on every decision
+# leaves the free link coasting on predictions the law cannot land from.
+MARGIN = 1.5
+WINDOW = 8
+MIN_PERIODS = 2
+FIRST_LEAD_S = 0.1
 
 
 class Handle(Protocol):
@@ -94,14 +104,23 @@ class DecisionsAhead:
     FAILED = "failed"
 
     def __init__(self, lead: float, period: float, submit: Submit = decide_now) -> None:
-        self.lead = lead
+        self.lead = self.floor = lead
         self.h = period
         self.submit = submit
+        self.took_s: list[float] = []   # how long the last WINDOW decisions took [s]
         self.asked: Asked | None = None
         self.answered = 0
         self.late = 0          # answers that came in after their instant (asked again)
         self.waited = 0        # periods held past an instant for its answer
         self.failed = 0        # submissions that raised (decided in the step instead)
+
+    def took(self, seconds: float) -> None:
+        """A decision took this long beside the loop: the lead of the next ones (may be
+        called from another thread: a list appended, a float set)."""
+        self.took_s.append(seconds)
+        del self.took_s[:-WINDOW]
+        self.lead = max(self.floor, MIN_PERIODS * self.h,
+                        MARGIN * statistics.median(self.took_s) + self.h)
 
     def lead_periods(self) -> int:
         return max(1, math.ceil(self.lead / self.h - 1e-9))
