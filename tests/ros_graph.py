@@ -38,7 +38,9 @@ class Graph:
     """Start nodes on their own domain with an in-process monitor; always clean up."""
 
     def __init__(self, tmp_path, overrides=None, which=None, domain_id=None, streams=None,
-                 config=CONFIG):
+                 config=CONFIG, before_start=None):
+        """``before_start(monitor)``: runs before any node starts (a service the nodes must
+        find, offered from the monitor, is then discovered with the whole start-up to do it)."""
         import rclpy
 
         from ftc_core.build import joint_names
@@ -55,6 +57,8 @@ class Graph:
         self.overrides = dict(overrides or {})
         self.tmp = tmp_path
         kwargs = {} if which is None else {"which": which}
+        if before_start is not None:
+            before_start(self.mon)
         self.procs = start_nodes(config, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
 
     def start(self, exe: str, short: str, log_name: str) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -146,9 +147,37 @@ def test_report_of_bag_equals_offline(any_bag, tmp_path):
     assert gif.stat().st_size <= 2_000_000
 
 
+def _offered_again_before_its_command(src, dst, k: int) -> None:
+    """src rewritten as a loaded recorder can receive a lockstep step: state k twice more
+    (the sim offering it again) before the command k-1 it is judged with."""
+    from ftc_ros.bag.info import _copy
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.writer import BagWriter
+    bag = read_bag(str(src))
+    ids = {t: ch.id for t, ch in bag.topics().items()}
+    t_ns = lambda j: j * 10_000_000            # noqa: E731 - the 10 ms steps' stamps
+    state = next(m for m in bag.messages if m.channel_id == ids["/joint_states"]
+                 and m.publish_time == t_ns(k))
+    cmd = next(m for m in bag.messages if m.channel_id == ids["/ftc/effort_command"]
+               and m.publish_time == t_ns(k - 1))
+    late = [dataclasses.replace(state, log_time=state.log_time + i) for i in (1, 2)]
+    late.append(dataclasses.replace(cmd, log_time=state.log_time + 3))
+    bag.messages = sorted([m for m in bag.messages if m is not cmd] + late,
+                          key=lambda m: m.log_time)
+    w = BagWriter(str(dst))
+    _copy(bag, w)
+    w.close()
+
+
 def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
-    bag, g_live = recorded
+    """Replayed step by step (--message-order sent), the bag's detection is found again,
+    even where the recorder received a state offered again before its command (the step
+    after the failure here: a residual restarted there never sees it, the commands after
+    the detection give the free joint no torque)."""
+    recorded_bag, g_live = recorded
     live = g_live.mon.faults[0]
+    bag = tmp_path / "offered_again.mcap"
+    _offered_again_before_its_command(recorded_bag, bag, k=int(round(live.time / 0.01)))
     dom = fresh_domain_id()
     g = Graph(tmp_path, {"scenario.t_final": T_F}, which=(("ftc_supervisor_node", "ftc_supervisor"),),
               domain_id=dom)
@@ -158,7 +187,7 @@ def test_replay_into_fresh_supervisor_detects_the_same(recorded, tmp_path):
         assert g.mon.spin_until(lambda: "ftc_supervisor" in g.mon.diag, 30), g.logs()
         player = subprocess.Popen([executable("ftc_replay"), str(bag), "--topics", "/joint_states",
                                    "/ftc/effort_command", "--rate", "1", "--wait-subscribers", "2",
-                                   "--as-recorded"],
+                                   "--as-recorded", "--message-order", "sent"],
                                   env=ros_env(dom), stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
         ok = g.mon.spin_until(lambda: bool(g.mon.faults), 60)
@@ -453,3 +482,17 @@ def test_the_foxglove_layout_names_only_what_the_bag_has(recorded):
         used_frames - frames
     kinds = {k.split("!")[0] for k in panels}
     assert {"3D", "Plot", "DiagnosticSummary"} <= kinds
+
+
+def test_message_order_sent_puts_every_step_after_the_command_it_is_judged_with():
+    from types import SimpleNamespace as M
+    from ftc_ros.bag.replay import message_time
+    # received: state 1 offered again before command 0 came in
+    got = [M(log_time=1, publish_time=0, what="s0"), M(log_time=2, publish_time=10, what="s1"),
+           M(log_time=3, publish_time=10, what="s1 again"), M(log_time=4, publish_time=0, what="c0"),
+           M(log_time=5, publish_time=10, what="c1")]
+    assert [m.what for m in sorted(got, key=message_time("received"))][2:4] == ["s1 again", "c0"]
+    assert [m.what for m in sorted(got, key=message_time("sent"))] == \
+        ["s0", "c0", "s1", "s1 again", "c1"]
+    with pytest.raises(ValueError, match="one of received, sent"):
+        message_time("stamp")

@@ -387,21 +387,23 @@ def test_second_failure_calls_the_labs_own_stop_when_configured(tmp_path):
     over = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
             "fault.second_joint": 1, "fault.second_time": 10.0,
             "interface.safe_stop": "trigger", "interface.brakes_service": "/lab/stop"}
-    g = Graph(tmp_path, over)
     calls = []
 
     def stop(request, response):
         calls.append(1)
         response.success, response.message = True, "fallback controller active"
         return response
+    # the lab's stop is there before the controller starts, as a lab's stack is (the
+    # controller tries it once, without waiting, when the second failure comes)
+    g = Graph(tmp_path, over, before_start=lambda mon: mon.node.create_service(
+        Trigger, "/lab/stop", stop))
     try:
-        g.mon.node.create_service(Trigger, "/lab/stop", stop)
         _spin_to(g, 11.0)
         assert g.mon.spin_until(
             lambda: g.mon.diag.get("ftc_controller", {}).get("phase") == "stopped", 10.0), \
-            g.mon.diag
+            (g.mon.diag, g.logs())
     finally:
         codes = g.close()
-    assert set(codes.values()) == {0}, codes
-    assert calls == [1]
+    assert set(codes.values()) == {0}, (codes, g.logs())
+    assert calls == [1], g.logs()
     assert "brakes engaged" not in g.logs() and "fallback controller active" in g.logs()

@@ -17,11 +17,28 @@ from .schema import SchemaError, message_class, qos_from_yaml
 # A reader lists a new publisher by node name a moment after it matches it, and ftc's nodes
 # drop samples from a publisher they cannot name yet (ftc_ros.guard).
 MATCH_SETTLE_S = 0.5
+# --message-order, as rosbag2's: by the time the recorder received each message, or by the
+# time it was sent (its stamp; ties in received order)
+ORDERS = ("received", "sent")
+
+
+def message_time(order: str):
+    """The time a message is ordered and paced by (ns)."""
+    if order not in ORDERS:
+        raise ValueError(f"message order {order!r}: one of {', '.join(ORDERS)}")
+    return (lambda m: m.log_time) if order == "received" else (lambda m: m.publish_time)
+
+
 class PlayerNode:
-    """Publishes a bag's messages raw with their recorded timing and QoS."""
+    """Publishes a bag's messages raw with their recorded timing and QoS.
+
+    ``order`` "sent" replays a lockstep run step by step: the recorder received the two
+    streams of a step in whichever order its readers ran, so a re-offered state could come
+    before the command its step was judged with, which a lockstep reader must then take for
+    a lost command."""
 
     def __init__(self, bag: Bag, rate: float, start_offset: float, loop: bool, clock: bool,
-                 wait_subscribers: int, as_recorded: bool = False):
+                 wait_subscribers: int, as_recorded: bool = False, order: str = "received"):
         from rclpy.node import Node
         from rosgraph_msgs.msg import Clock
         self.node = Node("ftc_replay")
@@ -55,10 +72,12 @@ class PlayerNode:
             if clock_node not in self.nodes:
                 self.nodes.append(clock_node)
         self.clock_pub = clock_node.create_publisher(Clock, "/clock", 10) if clock else None
-        self.messages = [m for m in bag.messages if m.channel_id in self.pubs]
+        self.time_of = message_time(order)
+        self.messages = sorted((m for m in bag.messages if m.channel_id in self.pubs),
+                               key=self.time_of)
         if self.messages:
-            t0 = self.messages[0].log_time + int(start_offset * 1e9)
-            self.messages = [m for m in self.messages if m.log_time >= t0]
+            t0 = self.time_of(self.messages[0]) + int(start_offset * 1e9)
+            self.messages = [m for m in self.messages if self.time_of(m) >= t0]
         self.wait_subscribers = wait_subscribers
         self.published = 0
 
@@ -71,10 +90,10 @@ class PlayerNode:
         while True:
             if not self.messages:
                 return
-            t0 = self.messages[0].log_time
+            t0 = self.time_of(self.messages[0])
             w0 = time.monotonic()
             for m in self.messages:
-                due = w0 + (m.log_time - t0) / 1e9 / self.rate
+                due = w0 + (self.time_of(m) - t0) / 1e9 / self.rate
                 while True:
                     left = due - time.monotonic()
                     if left <= 0:
@@ -105,6 +124,9 @@ def replay_main(argv: list[str] | None = None) -> int:
                     help="publish each of ftc's topics under its owner's node name (ftc_sim, "
                          "ftc_controller, ftc_supervisor), so that ftc's nodes use the replay "
                          "(without it they ignore it as a stray publisher)")
+    ap.add_argument("--message-order", choices=ORDERS, default="received",
+                    help="play in the order the recorder received the messages, or in the "
+                         "order they were sent (their stamps: a lockstep run step by step)")
     ap.add_argument("--wait-subscribers", type=int, default=0,
                     help="wait until every topic has this many subscribers before playing")
     args = ap.parse_args(raw[:ros_split])
@@ -122,7 +144,7 @@ def replay_main(argv: list[str] | None = None) -> int:
     player = None
     try:
         player = PlayerNode(bag, args.rate, args.start_offset, args.loop, args.clock,
-                            args.wait_subscribers, args.as_recorded)
+                            args.wait_subscribers, args.as_recorded, args.message_order)
         ex = rclpy.executors.SingleThreadedExecutor()
         for n in player.nodes:
             ex.add_node(n)
