@@ -83,3 +83,22 @@ def test_the_worker_goes_when_its_node_is_killed(tmp_path):
     finally:
         if node.poll() is None:
             node.kill()
+
+
+def test_the_fork_server_imports_the_planner_below_the_loops_priority():
+    """The fork server's own imports (Pinocchio, the planner: ~1 s of a core at the nodes'
+    start) run at the worker's niceness, not the loop's; the worker is not lowered twice."""
+    import os
+    import psutil
+    from ftc_core.worker_priority import NICE
+    mine = os.nice(0)
+    want = max(mine, NICE)
+    worker = PlanWorker()
+    try:
+        assert worker._pool.submit(os.nice, 0).result(timeout=60) == want
+        server = [c for c in psutil.Process().children()
+                  if "multiprocessing.forkserver" in " ".join(c.cmdline())]
+        assert len(server) == 1 and server[0].nice() == want
+    finally:
+        worker.close()
+    assert os.nice(0) == mine       # the caller keeps its own

@@ -23,10 +23,9 @@ from ftc_core.phase2 import ahead
 from ftc_core.phase2.laws import Phase2Law
 from ftc_core.replan import PlanningError
 
-PRELOAD = ["ftc_core.controller", "ftc_core.replan", "ftc_core.phase2.ahead"]
-# the worker's niceness: the loop's periods first, but not starved by a busy machine's other
-# work (at 10, two busy cores held a 0.2 s plan past a 3 s run; at 4: 0.3-0.6 s)
-NICE = 4
+# worker_priority first: the fork server's own imports run at the worker's priority
+PRELOAD = ["ftc_core.worker_priority", "ftc_core.controller", "ftc_core.replan",
+           "ftc_core.phase2.ahead"]
 OWNER_POLL_S = 0.5   # how often the worker looks for its node
 
 
@@ -39,7 +38,9 @@ def _in_background(owner: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # on a machine with fewer free cores than processes, the loop's periods come first
-    os.nice(NICE)
+    # (inherited from the fork server, whose preload lowered its own)
+    from ftc_core import worker_priority
+    worker_priority.lower()
     # a node killed outright (SIGKILL) shuts nothing down, and the pool's queue never reads
     # as closed here: go when the node is gone
     threading.Thread(target=_exit_without, args=(owner,), daemon=True).start()
