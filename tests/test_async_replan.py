@@ -4,6 +4,8 @@ their reference; the recovery starts from where the arm is when the plan comes i
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -29,10 +31,15 @@ def test_a_re_plan_that_lands_late_still_recovers_the_paper_run(latency):
     assert np.all(np.abs(tr.tau_cmd[k_d:k_d + n_lat, :4]).max(axis=1) > 0)
 
 
+# the UR5's re-plan (0.24 s, 24 periods; the PUMA's is 45 ms, 4-5 periods) leaves the loop
+# blocking long enough to be told from the plant's few held steps of a message come late
+UR5 = str(Path(CONFIG).parent / "ur5.yaml")
+
+
 def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, list]:
     tmp_path.mkdir()
     g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.time": 1.0,
-                         "control.async_replan": async_replan})
+                         "control.async_replan": async_replan}, config=UR5)
     try:
         assert g.mon.spin_until(lambda: bool(g.mon.faults), 30.0), g.logs()
         assert g.mon.spin_until(
@@ -54,7 +61,7 @@ def test_in_realtime_every_period_is_commanded_through_the_re_plan(tmp_path):
     n_block, held_block, _ = _uncommanded(tmp_path / "blocking", False)
     assert [(d.joint, d.mode) for d in faults] == [(4, "free_swinging")]
     # the plant's count (on-time steps run on the answer to an older state) is the truth:
-    # blocking, the 0.1-0.5 s re-plan leaves 10-50 steps on the last torque; in its worker
+    # blocking, the re-plan leaves its duration's steps on the last torque; in its worker
     # process none (0-1 measured idle: a message delayed past the next tick)
     got = (n_async, held_async, n_block, held_block)
     assert held_async <= 3 and held_block >= 5, got

@@ -233,7 +233,7 @@ def test_sim_record_into_a_missing_directory_exits_2_without_traceback(tmp_path)
 def test_start_missing_wants_this_nodes_readers_matched_not_just_the_graph():
     """Step 0 waits until the sim's own command and verdict readers have matched a writer:
     the graph lists a writer before then, and what it writes meanwhile is dropped."""
-    from ftc_sim.sim_node import start_missing
+    from ftc_sim.start import start_missing
     assert start_missing(2, 2, 2, (1, 1), (1, 1)) == []
     assert start_missing(2, 2, 2, (1, 1), None) == []             # no supervisor waited for
     missing = start_missing(2, 2, 2, (1, 0), (1, 1))
@@ -250,32 +250,33 @@ def test_lockstep_start_offers_a_state_again_fast_then_warns(monkeypatch):
     1 s to REOFFER_AFTER_S in half the runs); after START_FAST_REOFFERS of them, or past
     step START_STEPS, a state waits REOFFER_AFTER_S and the wait is a warning again."""
     import rclpy
-    from ftc_sim import sim_node
+    from ftc_sim import clocks, sim_node
+    from ftc_sim.start import Phase
     from ros_graph import fresh_domain_id
     rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=lockstep"],
                domain_id=fresh_domain_id())
     try:
         node = sim_node.SimNode()
         wall = [1000.0]
-        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        monkeypatch.setattr(clocks.time, "monotonic", lambda: wall[0])
         offers, infos = [], []
-        orig = node._publish_state
-        monkeypatch.setattr(node, "_publish_state", lambda *a: (offers.append(node.k), orig(*a)))
+        orig = node.publish_state
+        monkeypatch.setattr(node, "publish_state", lambda *a: (offers.append(node.k), orig(*a)))
         monkeypatch.setattr(node.get_logger(), "info", lambda m, **kw: infos.append(m))
-        node.started, node.start_acked, node.last_progress = True, True, wall[0]
-        node.t_wall0 = wall[0]
-        for i in range(1, 8 * sim_node.START_FAST_REOFFERS):   # nobody answers, 20 ms ticks
+        node.clock.start.phase, node.clock.ack.acked = Phase.RUNNING, True
+        node.last_progress = node.clock.t_wall0 = wall[0]
+        for i in range(1, 8 * clocks.START_FAST_REOFFERS):   # nobody answers, 20 ms ticks
             wall[0] = 1000.0 + 0.02 * i
-            node._lockstep_watchdog()
+            node.clock.tick()
         fast = len(offers)
         warned_early = node.diag.counts.get("waiting", 0)
-        wall[0] += sim_node.REOFFER_AFTER_S + 0.01
-        node._lockstep_watchdog()
+        wall[0] += clocks.REOFFER_AFTER_S + 0.01
+        node.clock.tick()
         monkeypatch.undo()
         node.destroy_node()
     finally:
         rclpy.shutdown()
-    assert fast == sim_node.START_FAST_REOFFERS, offers        # no more than that, then...
+    assert fast == clocks.START_FAST_REOFFERS, offers        # no more than that, then...
     assert warned_early == 0
     assert len(offers) == fast + 1                              # ... the 1 s re-offer, warned
     assert node.diag.counts.get("waiting", 0) == 1
@@ -287,7 +288,7 @@ def _realtime_sim_node(monkeypatch, start_timeout: float, *params: str):
     """An in-process realtime ftc_sim on a domain of its own, its wall clock the test's
     (``wall[0]``); ``params``: more ``name:=value``."""
     import rclpy
-    from ftc_sim import sim_node
+    from ftc_sim import clocks, sim_node
     from ros_graph import fresh_domain_id
     rclpy.init(args=["ftc_sim", "--ros-args", "-p", "sim.mode:=realtime",
                      "-p", f"sim.start_timeout:={start_timeout}"]
@@ -295,7 +296,7 @@ def _realtime_sim_node(monkeypatch, start_timeout: float, *params: str):
     try:
         node = sim_node.SimNode()
         wall = [1000.0]
-        monkeypatch.setattr(sim_node.time, "monotonic", lambda: wall[0])
+        monkeypatch.setattr(clocks.time, "monotonic", lambda: wall[0])
         yield node, wall
         node.destroy_node()
     finally:
@@ -308,33 +309,34 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
     as late -- CI caught achieved_hz 89 with late_steps 0.  A tick catches up at most
     MAX_CATCHUP steps: one that caught up everything ran for seconds behind a plant slower
     than real time, and the node missed SIGINT (CI: killed, exit -9)."""
-    from ftc_sim import sim_node
+    from ftc_sim import clocks
     with _realtime_sim_node(monkeypatch, 0.0) as (node, wall):
         reports = []
-        orig = node._report
+        orig = node.report
+        clock = node.clock
 
         def report(message, level=None):
             if node.k > 0:                     # (no rate before the first step)
-                reports.append((message, node._achieved_hz(), node.late_steps))
+                reports.append((message, clock.achieved_hz(), clock.late_steps))
             orig(message, level)
-        monkeypatch.setattr(node, "_report", report)
-        node._realtime_tick()                                  # start: step 0 out
+        monkeypatch.setattr(node, "report", report)
+        clock.tick()                                           # start: step 0 out
         for k in range(1, 6):                                  # five steps on time
-            node.last_cmd_wall = wall[0]
+            clock.last_cmd_wall = wall[0]
             wall[0] = 1000.0 + 0.01 * k
-            node._realtime_tick()
-        assert node.k == 5 and node.late_steps == 0
+            clock.tick()
+        assert node.k == 5 and clock.late_steps == 0
         wall[0] = 1000.0 + 0.38                                # the stall, no fresh command
-        node._realtime_tick()
-        assert node.k == 5 + sim_node.MAX_CATCHUP                # bounded, not all 33
+        clock.tick()
+        assert node.k == 5 + clocks.MAX_CATCHUP                # bounded, not all 33
         while node.k < 38:
-            node._realtime_tick()
+            clock.tick()
         monkeypatch.undo()
         assert node.k == 38
         assert any("stale command" in m for m, _, _ in reports), reports
         for message, hz, late in reports:
             assert 90.0 <= hz <= 110.0 or late > 0, (message, hz, late)
-        assert node.late_steps == 33 and node.stale_steps == 33
+        assert clock.late_steps == 33 and clock.stale_steps == 33
 
 
 def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:
@@ -357,7 +359,7 @@ def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:
         def answer(k: int, again: int = 0) -> None:
             tau = np.random.default_rng(100 * k + again).normal(0, 3, node.robot.nv)
             node._on_command(effort_command_to_msg(k * node.h, tau, names=node.names))
-        node._realtime_tick()                                   # the clock starts, state 0 out
+        node.clock.tick()                                       # the clock starts, state 0 out
         for k in range(1, 61):
             wall[0] = 1000.0 + 0.01 * (k - 1) + (0.002 if k % 13 == 0 else 0.004)
             if k % 7 != 3 and not 30 <= k < 37:
@@ -372,8 +374,8 @@ def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:
                                             Parameter("fault.second_time", value=0.43)]
                                            )[0].successful
             wall[0] = 1000.0 + 0.01 * k
-            node._realtime_tick()
-        return sent, node.early_steps, node.k
+            node.clock.tick()
+        return sent, node.clock.early_steps, node.k
 
 
 def test_realtime_early_step_publishes_what_the_tick_would_have(monkeypatch):
@@ -399,20 +401,20 @@ def test_realtime_clock_waits_for_state_0_to_be_answered(monkeypatch):
     starts anyway, brakes on, saying what it went without."""
     with _realtime_sim_node(monkeypatch, 0.5) as (node, wall):
         offers = []
-        orig = node._publish_state
-        monkeypatch.setattr(node, "_publish_state", lambda *a: (offers.append(node.k), orig(*a)))
+        orig = node.publish_state
+        monkeypatch.setattr(node, "publish_state", lambda *a: (offers.append(node.k), orig(*a)))
         warnings = []
         monkeypatch.setattr(node.get_logger(), "warning", lambda m, **kw: warnings.append(m))
         for i in range(45):                                   # 0.45 s: nobody answers
             wall[0] = 1000.0 + 0.01 * i
-            node._realtime_tick()
-        waiting = (node.started, node.k, len(offers))
+            node.clock.tick()
+        waiting = (node.clock.started, node.k, len(offers))
         for i in range(45, 80):                               # past the timeout
             wall[0] = 1000.0 + 0.01 * i
-            node._realtime_tick()
+            node.clock.tick()
         monkeypatch.undo()
         assert waiting[:2] == (False, 0) and waiting[2] >= 4, waiting   # offered again
-        assert node.started and node.k >= 20 and node.arm.brakes_engaged
+        assert node.clock.started and node.k >= 20 and node.arm.brakes_engaged
         assert any(m.startswith("realtime: the clock starts without")
                    and "the controller's answer to state 0" in m
                    and "the supervisor's verdict on state 0" in m for m in warnings), warnings
