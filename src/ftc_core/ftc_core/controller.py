@@ -554,14 +554,13 @@ class FaultTolerantController:
             idf = self.identifier
             if idf is not None and idf.identified:
                 c = idf.coupling()
-                self.law.predict.use_identified(c, idf.beta, idf.coulomb)
-                self.law.set_coupling(c)
+                self.law.use_identified(c, idf.beta, idf.coulomb)
             gh = self.gravity_hold
             if isinstance(self.law, PredictiveLaw):
                 # where the hold would take over at a decision (_engage_gravity), so the law
                 # can brake a link into it rather than send it round
-                self.law.capture = gh.capture_region() if gh is not None and gh.available \
-                    and not self.held_replans else None
+                self.law.set_capture(gh.capture_region() if gh is not None and gh.available
+                                     and not self.held_replans else None)
             if ahead is not None and got is not ahead.FAILED:
                 t_at = ahead.ask(self.law, t, qB, wB)
                 self.segments = [Phase2Segment(t, t_at - t, 0.0, SegmentKind.DECIDE)]
@@ -639,8 +638,7 @@ class FaultTolerantController:
             return False
         act = self.active
         self.q_desired = plan.q_desired.copy()
-        self.law.qB_d = float(qB)
-        self.law.landed = False
+        self.law.retarget(qB)
         self._transfer = QuinticProfile(q_now[act].copy(), np.zeros(len(act)), np.zeros(len(act)),
                                         plan.q_desired[act].copy(), t, t + tr.duration)
         self.segments = [Phase2Segment(t, tr.duration, 0.0, SegmentKind.TRANSFER)]
@@ -678,12 +676,12 @@ class FaultTolerantController:
         rest = self.watch.rest
         if err < band * cfg.tol_q and abs(v[B]) < rest:
             self.segments = [Phase2Segment(t, cfg.T, 0.0, SegmentKind.HOLD)]
-            self.law.landed = True
+            self.law.taken_over(landed=True)
             if self.landed_at is None:
                 self.landed_at = t
             self._enter(t, Phase.LANDED)
             return False
-        self.law.landed = False
+        self.law.taken_over(landed=False)
         if abs(v[B]) < rest and self.held_replans < HELD.max_replans and \
                 self._start_held(t, q):
             return True
@@ -791,7 +789,7 @@ class FaultTolerantController:
         gh = self.gravity_hold
         gh.release(t)
         self.pfl.set_pole(self.cfg.pole)
-        self.law.landed = False
+        self.law.taken_over(landed=False)
         self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, SegmentKind.OBSERVE)]
 
     def _gravity_note(self) -> str:
@@ -802,7 +800,7 @@ class FaultTolerantController:
         qB, wB = float(q[B]), float(v[B])
         if self.phase is not Phase.LANDED and \
                 abs(float(wrap_angle(qB - self.q_desired[B]))) < cfg.tol_q and abs(wB) < cfg.tol_w:
-            self.law.landed = True
+            self.law.taken_over(landed=True)
             if self.landed_at is None:
                 self.landed_at = t
             self._enter(t, Phase.LANDED)

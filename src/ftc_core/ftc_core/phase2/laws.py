@@ -57,6 +57,16 @@ class Phase2Law:
     def observe_coast(self, w0: float, dw: float, n_samples: int) -> None:
         """The free link was watched coasting (qdot_B ~ w0, slope dw): a law may learn."""
 
+    def retarget(self, qB_d: float) -> None:
+        """A new q_B^d (the arm re-planned around a link that friction holds): not landed."""
+        self.qB_d = float(qB_d)
+        self.landed = False
+
+    def taken_over(self, landed: bool) -> None:
+        """The controller's own landing (a gravity hold, a held link) has the free link
+        landed (True) or let it go again (False); the law's next decisions start there."""
+        self.landed = landed
+
 
 class PaperLaw(Phase2Law):
     """Eqs. 17-23 with back-to-back cycles; v = 0 (coast a cycle) when eq. 18's sign forbids.
@@ -189,7 +199,7 @@ class PredictiveLaw(Phase2Law):
                  tuning: PredictiveTuning = PredictiveTuning(),
                  settle_at: float | None = None, deadline: float | None = None) -> None:
         super().__init__(coupling, qB_d, cfg)
-        self.tuning = tn = tuning
+        self.tuning = tuning
         # from this time on only brake: a run that has not landed by then must not end with
         # the free link spinning (it is left slower than when phase 2 found it)
         self.settle_at = settle_at
@@ -198,7 +208,7 @@ class PredictiveLaw(Phase2Law):
         self._settle_from: float | None = None   # |qdot_B| before the last braking cycle
         self._settle_gave_up = False
         # (|q_B - q_B^d|, |qdot_B|) within which a gravity hold takes the link over at a
-        # decision; None without one (set by the controller)
+        # decision; None without one (set_capture)
         self.capture: tuple[float, float] | None = None
         self.cycles_driven = 0
         self._start_speed: float | None = None    # |qdot_B| at the first decision
@@ -225,6 +235,17 @@ class PredictiveLaw(Phase2Law):
 
     def observe_coast(self, w0: float, dw: float, n_samples: int) -> None:
         self.predict.learn_decay(w0, dw, n_samples)
+
+    def use_identified(self, coupling: Coupling, beta: float, coulomb: float) -> None:
+        """The coupling, viscous decay and Coulomb friction identified from the motion
+        (eq. 27), in the predictor and the law from now on."""
+        self.predict.use_identified(coupling, beta, coulomb)
+        self.set_coupling(coupling)
+
+    def set_capture(self, region: tuple[float, float] | None) -> None:
+        """(|q_B - q_B^d|, |qdot_B|) within which the gravity hold takes the link over at a
+        decision (None: no hold), so that a decision can brake the link into it."""
+        self.capture = region
 
     def coast(self, qB: float, wB: float, t: float) -> tuple[float, float]:
         return self.predict.coast(qB, wB, t)
