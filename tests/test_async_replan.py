@@ -47,6 +47,10 @@ def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, list]:
         # the sim reports at every 100th step
         assert g.mon.spin_until(
             lambda: int(g.mon.diag.get("ftc_sim", {}).get("step", 0)) >= 200, 10.0), g.logs()
+        # (the controller's full status: after the run's end its stale-state warning, which
+        # has no counters, can be the last one here until its next heartbeat)
+        assert g.mon.spin_until(lambda: "periods_without_command" in g.mon.diag.get(
+            "ftc_controller", {}), 5.0), g.mon.diag
         n = int(g.mon.diag["ftc_controller"]["periods_without_command"])
         held = int(g.mon.diag["ftc_sim"]["held_steps"])
     finally:
