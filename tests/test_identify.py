@@ -192,3 +192,21 @@ def test_the_disturbance_observer_holds_the_wrist_against_com_error(paper_params
     with_dob, r = held_error(50.0)
     assert with_dob < without / 5, (with_dob, without)      # measured: 3.3e-6 vs 6.3e-5
     assert r["recovered"], r["errors"]
+
+
+
+def test_a_quantized_encoders_run_identifies_the_coupling_its_exact_model_has():
+    """Under a quantized encoder (2^18 steps a turn) every velocity is a differenced
+    reading.  The free joint's, regressed on the driver's filtered velocity, identified this
+    campaign draw's coupling (its model exact) 18 % and 0.41 rad off, and its landings
+    missed; both taken as read, in blocks of 14 samples, it is the model's to 2 %."""
+    from pathlib import Path
+    from campaign_draws import campaign_draw
+    from ftc_core.params import load
+    p = load(Path(__file__).resolve().parents[1] / "config" / "paper_puma600.yaml")
+    run = run_offline(p.updated(campaign_draw("quantized encoder 2^18", 3, 11)))
+    idf = run.controller.identifier
+    assert idf.differenced and idf.block == 14 and idf.identified
+    c, model = idf.coupling(), idf.model
+    assert c.ratio == pytest.approx(model.ratio, rel=2e-2)
+    assert c.qB_offset == pytest.approx(model.qB_offset, abs=3e-2)

@@ -390,8 +390,9 @@ class FaultTolerantController:
                                      settle_at=self.cfg.settle_at,
                                      deadline=self.cfg.deadline)
             if self.cfg.identify:
-                self.identifier = CouplingIdentifier(coupling, self.cfg.period,
-                                                     self.cfg.velocity_std)
+                self.identifier = CouplingIdentifier(
+                    coupling, self.cfg.period, self.cfg.velocity_std,
+                    differenced=self.estimator.cfg.quantization > 0)
             if self.cfg.hold_replan:
                 self.watch = HoldWatch(self.cfg.velocity_std)
             if self.cfg.gravity_hold:
@@ -508,12 +509,14 @@ class FaultTolerantController:
         self._history.append((t, qB, wB, at_rest))
         if self.identifier is not None:
             # the free joint's raw readings (the filter's estimates lean on the wrong
-            # model); the driver's filtered velocity and its reference
+            # model); the driver's filtered velocity (raw where the readings are
+            # differenced: CouplingIdentifier.differenced) and its reference
             qm, vm = self._measured
             held = self.active[self.active != self.nz]
             rigid = held.size == 0 or float(np.max(np.abs(v[held]))) < \
                 self.identifier.tuning.rigid_velocity
-            self.identifier.add(float(v[self.nz]), self._driving_ref(t)[1], float(qm[B]),
+            v_drv = vm[self.nz] if self.identifier.differenced else v[self.nz]
+            self.identifier.add(float(v_drv), self._driving_ref(t)[1], float(qm[B]),
                                 float(vm[B]), rigid)
         if self.watch is not None and not at_rest:
             a = np.zeros(self.n)

@@ -87,8 +87,16 @@ class CouplingIdentifier:
     and counted as excitation during coasts."""
 
     def __init__(self, model: Coupling, period: float, velocity_std: float = 0.0,
-                 tuning: IdentificationTuning = IDENTIFICATION) -> None:
+                 tuning: IdentificationTuning = IDENTIFICATION, differenced: bool = False
+                 ) -> None:
         self.model, self.h, self.tuning = model, period, tuning
+        # the velocity readings are differenced positions (a quantized encoder, no
+        # tachometer): each the mean over the period before it.  The driver's is then
+        # taken as read too, not filtered, so that both lag alike (the filter's against the
+        # free joint's readings put the coupling's phase 0.03-0.4 rad off on an exact
+        # model), and the rows are blocks (below): a differenced reading's error does not
+        # grow with the velocity change a block spans, the accelerations' does shrink
+        self.differenced = differenced
         m = model.m_bb
         prior = np.array([model.a3bar / m, model.a2bar * math.cos(model.qB_offset) / m,
                           -model.a2bar * math.sin(model.qB_offset) / m, 0.0, 0.0])
@@ -103,9 +111,16 @@ class CouplingIdentifier:
         self._rhs = self._info @ prior
         self._info4 = self._info[:4, :4].copy()
         self._rhs4 = self._rhs[:4].copy()
-        self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / period**2)
+        # differenced readings: rows of `block` samples each, their mean acceleration the
+        # velocity change over the block, long enough that its reading error stays under
+        # row_std (14 samples for 2^18 steps a turn at 10 ms)
+        self.block = 1 if not differenced else max(1, math.ceil(
+            math.sqrt(2.0) * velocity_std / (period * tuning.row_std) - 1e-9))
+        n_h = self.block * period
+        self._weight = 1.0 / (tuning.row_std**2 + 2.0 * velocity_std**2 / n_h**2)
         self._slide = max(tuning.slide_velocity, tuning.slide_velocity_std * velocity_std)
         self._last: tuple[float, float, float, float] | None = None
+        self._rows: list[tuple[np.ndarray, float, float | None]] = []   # the open block
         self.excitation = 0.0     # sum of |qdd_1 reference| over the samples seen [rad/s^2]
 
     def add(self, v1: float, v1_ref: float, qB: float, wB: float, rigid: bool = True) -> None:
@@ -114,6 +129,7 @@ class CouplingIdentifier:
         last = self._last
         self._last = (v1, v1_ref, qB, wB)
         if last is None or not rigid:
+            self._rows = []              # a block is of consecutive rows only
             return
         h = self.h
         v1a, v1_refa, qBa, wBa = last
@@ -125,13 +141,29 @@ class CouplingIdentifier:
         phi = np.array([-a, -(c * a + s * sn * v2), -(sn * a - s * c * v2),
                         -0.5 * (wBa + wB)])
         y = (wB - wBa) / h
+        self.excitation += abs(v1_ref - v1_refa) / h
+        sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
+        coulomb = (-math.copysign(1.0, wB) if sliding else 0.0) \
+            if sliding or abs(wBa) + abs(wB) > 2 * self._slide else None
+        if self.block == 1:
+            self._add_row(phi, y, coulomb)
+            return
+        self._rows.append((phi, y, coulomb))
+        if len(self._rows) == self.block:
+            rows, self._rows = self._rows, []
+            n = len(rows)
+            cs = [r[2] for r in rows]
+            self._add_row(sum(r[0] for r in rows) / n, sum(r[1] for r in rows) / n,
+                          None if None in cs else sum(cs) / n)
+
+    def _add_row(self, phi: np.ndarray, y: float, coulomb: float | None) -> None:
+        """One row into both fits (the Coulomb one only with its column, where the link
+        slid or moved throughout)."""
         w = self._weight
         self._info4 += w * np.outer(phi, phi)
         self._rhs4 += w * y * phi
-        self.excitation += abs(v1_ref - v1_refa) / h
-        sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
-        if sliding or abs(wBa) + abs(wB) > 2 * self._slide:
-            phi5 = np.append(phi, -math.copysign(1.0, wB) if sliding else 0.0)
+        if coulomb is not None:
+            phi5 = np.append(phi, coulomb)
             self._info += w * np.outer(phi5, phi5)
             self._rhs += w * y * phi5
 
