@@ -824,10 +824,8 @@ class FaultTolerantController:
             # control.pole): softer jitters the held joints less under noise but lags the
             # tilt; with the filter's floor at 0.005 (EstimatorConfig.adapt_min) the default
             # keeps the stiff one (see control.hold_pole's description).  Not under a quantized
-            # encoder, whose held joints the hold dithers: there the soft pole's lag kept a
-            # sub-step limit cycle of the link going (quantized campaign draws, 2026-12-18:
-            # 0.9 landed 12 of 20, median speed over the last 3 s 4.9e-5 rad/s; 0.5 16 of
-            # 20, 3.4e-5)
+            # encoder, whose held joints the hold dithers: there the soft pole's lag keeps a
+            # sub-step limit cycle of the link going (docs/tuning.md)
             self.pfl.set_pole(self.cfg.hold_pole)
         if gh.failed:                  # no authority after all: the law decides again
             self._release_gravity(t)

@@ -1,7 +1,7 @@
 """A timer that ends the process with a given exit code without needing the GIL.
 
-Why: rclpy's ``Node.destroy_node`` has hung in CI after a clean stop (three times in two
-days, in all three nodes), inside its C++ ``destroy_when_not_in_use`` -- which holds the GIL,
+Why: rclpy's ``Node.destroy_node`` can hang after a clean stop (in any of the nodes),
+inside its C++ ``destroy_when_not_in_use`` -- which holds the GIL,
 so a ``threading.Timer`` that would end the process never runs (the stack dumps showed it
 still waiting).  A POSIX timer with ``SIGEV_THREAD`` makes glibc start a native thread that
 calls ``_exit(code)`` when it expires: no Python, no GIL.  ``faulthandler`` (also GIL-free)

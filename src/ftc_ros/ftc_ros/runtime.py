@@ -62,7 +62,7 @@ def stop_on_signals() -> threading.Event:
     """SIGINT / SIGTERM set the returned event instead of raising KeyboardInterrupt.
     rclpy's own handling raises it wherever the interpreter happens to be -- once inside a
     garbage-collected Task.__del__, where it is "ignored" with a traceback on stderr and
-    the node spins on (seen in CI).  A flag checked between spin_once calls ends cleanly."""
+    the node spins on.  A flag checked between spin_once calls ends cleanly."""
     stop = threading.Event()
 
     def handler(signum, frame):  # noqa: ARG001 - signal API

@@ -55,7 +55,7 @@ class Coupling:
     def accel_fn(self, gain: float = 1.0):
         """:meth:`passive_accel` (times ``gain``) as a closure over its constants: the
         predictor calls it ~800 times per cycle it predicts, and the attribute and property
-        lookups were a third of an offline run (profile, 2026-12-15).  The same arithmetic,
+        lookups were a third of an offline run.  The same arithmetic,
         in the same order, so the same bits."""
         a3, a2, mbb, off, sign = self.a3bar, self.a2bar, self.m_bb, self.qB_offset, self.sign
         cos, sin = math.cos, math.sin
