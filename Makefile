@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 PKGS := src/ftc_core src/ftc_ros src/ftc_sim src/ftc_controller src/ftc_supervisor src/ftc_compose
 TOP_DEPS := ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
 	pin numpy mcap mcap-ros2-support matplotlib pyyaml pytest dask distributed tqdm \
-	example-robot-data foxglove-sdk websockets protobuf mujoco-core \
+	example-robot-data foxglove-sdk websockets protobuf mujoco-core numba \
 	colcon-core colcon-ros colcon-python-setup-py pytest-xdist
 # every rclpy process stays on loopback; tests pick their own ROS_DOMAIN_ID
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST

@@ -8,10 +8,10 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
     && rm -rf /var/lib/apt/lists/*
 # the same versions as requirements.lock (a test keeps them equal); dask for campaign workers;
 # example-robot-data (~130 MB) for robot.urdf: ur5 / ur10 / panda; foxglove-sdk for ftc_viz;
-# mujoco-core for sim.integrator mujoco
+# mujoco-core for sim.integrator mujoco; numba for the phase-2 predictor's compiled loop
 RUN pip3 install --break-system-packages pin==4.1.0 mcap==1.6.0 mcap-ros2-support==0.6.0 \
       dask==2026.11.0 distributed==2026.11.0 tqdm==4.70.1 example-robot-data==6.0.0 \
-      foxglove-sdk==0.30.3 mujoco-core==4.1.0
+      foxglove-sdk==0.30.3 mujoco-core==4.1.0 numba==0.68.1 llvmlite==0.50.0
 WORKDIR /ftc
 COPY src ./src
 # config/ is src/ftc_core/config (installed to share/ftc_core/config by colcon)

@@ -77,13 +77,22 @@ def _predict_plain(p: SampledCyclePredictor, qB, wB, v, tau=0.0):
     return q, w
 
 
+@pytest.mark.parametrize("compiled", [True, False])     # numba's loop, and Python's
 @pytest.mark.parametrize("a3bar", [1.0, -0.7])           # parallel and opposite axes
-def test_the_cycle_prediction_is_rk4_over_the_passive_row_bit_for_bit(a3bar):
+def test_the_cycle_prediction_is_rk4_over_the_passive_row_bit_for_bit(a3bar, compiled,
+                                                                      monkeypatch):
+    from ftc_core.phase2 import fast_drive
+    assert fast_drive.kernel() is not None              # numba is installed with ftc
+    if not compiled:
+        monkeypatch.setattr(fast_drive, "kernel", lambda: None)
     c = Coupling(a2bar=2.591, a3bar=a3bar, m_bb=1.0, qB_offset=-0.261,
                  a2bar_geometric=2.5, fit_residual=0.0)
     p = SampledCyclePredictor(c, 1.0, 0.01, 2500.0, 87.5)
-    cases = [(0.4, 0.3, 0.8, 0.0), (-2.0, -0.05, 1.3, 0.37), (3.0, 1.2, -0.6, 0.004)]
-    for gain, beta in ((1.0, 0.0), (1.37, 0.02)):
+    rng = np.random.default_rng(7)
+    cases = [(0.4, 0.3, 0.8, 0.0), (-2.0, -0.05, 1.3, 0.37), (3.0, 1.2, -0.6, 0.004)] + [
+        (float(rng.uniform(-4, 4)), float(rng.normal(0, 1)), float(rng.uniform(-3, 3)),
+         float(rng.uniform(0, 2))) for _ in range(20)]
+    for gain, beta in ((1.0, 0.0), (1.37, 0.02), (0.81, 0.3)):
         p.gain, p.beta = gain, beta
         for qB, wB, v, tau in cases:
             assert p(qB, wB, v, tau) == _predict_plain(p, qB, wB, v, tau)

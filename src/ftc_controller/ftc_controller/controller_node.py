@@ -33,6 +33,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
 from ftc_core.params import ParameterError
+from ftc_core.phase2 import fast_drive
 from ftc_core.plan_worker import PlanWorker
 from ftc_core.detector import Detection
 from ftc_core.rewind import Rewindable
@@ -67,6 +68,7 @@ class ControllerNode(FtcNode):
         two_hop = self.lockstep and not p["control.wait_for_verdict"]
         self.rew = Rewindable(build.controller(p, build.model_robot(p)),
                               checkpoint_every=CHECKPOINT_EVERY if two_hop else None)
+        fast_drive.warm_up()      # a decision in the step does not load the compiled predictor
         self.states: StepBuffer[tuple[float, np.ndarray, np.ndarray]] = StepBuffer()
         self.verdicts: StepBuffer[list[Detection]] = StepBuffer()   # step -> known faults
         self.answers: StepBuffer[JointState] = StepBuffer()

@@ -30,6 +30,9 @@ OWNER_POLL_S = 0.5   # how often the worker looks for its node
 
 
 def _ready() -> bool:
+    """The worker's first task: the compiled predictor loaded before the first decision."""
+    from ftc_core.phase2 import fast_drive
+    fast_drive.warm_up()
     return True
 
 

@@ -10,12 +10,23 @@ friction, measured over a coast).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 
-from ..profiles import cyclic_profile
+from ..profiles import CYCLE_PATTERN, _segment_starts, cyclic_profile
+from . import fast_drive
 from .coupling import Coupling, cycle_map_2r
+
+_PATTERN = np.array(CYCLE_PATTERN, dtype=float)
+
+
+@functools.lru_cache(maxsize=256)
+def _segment_arrays(v_max: float, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """profiles._segment_starts as two arrays, for the compiled drive."""
+    starts = _segment_starts(v_max, T)
+    return (np.array([x for x, _ in starts]), np.array([v for _, v in starts]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,6 +195,13 @@ class SampledCyclePredictor(CyclePredictor):
             xr, vr, _ = cyclic_profile(s, v, T)
             return xr, vr
 
+        drive = fast_drive.kernel() if self.coulomb == 0.0 else None
+        if drive is not None:
+            xs, vs = _segment_arrays(v, T)
+            c = self.c
+            return drive(q, w, k_start, n_end, h, m, tau, T, v, xs, vs, _PATTERN,
+                                    c.a3bar, c.a2bar, c.m_bb, c.qB_offset, float(c.sign),
+                                    self.gain, self.beta, self.k1, self.k2)
         f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
         if self.coulomb > 0.0:
