@@ -156,3 +156,25 @@ def test_the_plants_written_out_dynamics_are_its_accel_bit_for_bit(friction):
     for y in rng.normal(0, 1e-3, (20, 12)):         # slow joints: the Coulomb knee
         want = np.concatenate((y[6:], plant._accel(y[:6], y[6:], tau, [])))
         assert np.array_equal(f(y), want)
+
+
+def test_the_compiled_drive_under_coulomb_friction_is_the_python_one_bit_for_bit(monkeypatch):
+    """The stick-slip drive (a link that friction holds, slides, stops within a substep):
+    numba's loop gives the Python loop's bits."""
+    from ftc_core.phase2 import fast_drive
+    assert fast_drive.friction_kernel() is not None
+    c = Coupling(a2bar=2.591, a3bar=1.0, m_bb=1.0, qB_offset=-0.261,
+                 a2bar_geometric=2.5, fit_residual=0.0)
+    p = SampledCyclePredictor(c, 1.0, 0.01, 2500.0, 87.5)
+    rng = np.random.default_rng(11)
+    cases = [(0.4, 0.0, 0.3, 0.0), (1.0, 0.02, 1.5, 0.2)] + [
+        (float(rng.uniform(-4, 4)), float(rng.choice([0.0, rng.normal(0, 0.5)])),
+         float(rng.uniform(-3, 3)), float(rng.uniform(0, 1.5))) for _ in range(20)]
+    for coulomb, beta in ((0.5, 0.0), (3.0, 0.05), (12.0, 0.0)):
+        p.coulomb, p.beta = coulomb, beta
+        got = [p(*case) for case in cases]
+        with monkeypatch.context() as m:
+            m.setattr(fast_drive, "friction_kernel", lambda: None)
+            want = [p(*case) for case in cases]
+        assert got == want
+        assert any(w == 0.0 for _, w in got)          # (some held or stopped by friction)

@@ -57,3 +57,52 @@ def drive(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_v, pattern,
         xr0, vr0 = xr1, vr1
     return q, w
 
+
+
+@numba.njit(cache=True, nogil=True)
+def _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain):
+    """predictor.slide_step, its arithmetic."""
+    if w == 0.0:
+        pull = _f(q, v1, a, a3, a2, mbb, off, sign, gain)
+        if abs(pull) <= c:
+            return q, 0.0
+        s = math.copysign(1.0, pull)
+    else:
+        s = math.copysign(1.0, w)
+    vm, vb = v1 + a * hs / 2, v1 + a * hs
+    k1q = w
+    k1w = _f(q, v1, a, a3, a2, mbb, off, sign, gain) - beta * w - c * s
+    k2q = w + hs / 2 * k1w
+    k2w = _f(q + hs / 2 * k1q, vm, a, a3, a2, mbb, off, sign, gain) \
+        - beta * (w + hs / 2 * k1w) - c * s
+    k3q = w + hs / 2 * k2w
+    k3w = _f(q + hs / 2 * k2q, vm, a, a3, a2, mbb, off, sign, gain) \
+        - beta * (w + hs / 2 * k2w) - c * s
+    k4q = w + hs * k3w
+    k4w = _f(q + hs * k3q, vb, a, a3, a2, mbb, off, sign, gain) \
+        - beta * (w + hs * k3w) - c * s
+    q1 = q + hs / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+    w1 = w + hs / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+    if w1 * s < 0.0:
+        frac = w / (w - w1) if w != 0.0 else 0.0
+        return q + 0.5 * w * frac * hs, 0.0
+    return q1, w1
+
+
+@numba.njit(cache=True, nogil=True)
+def drive_with_friction(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_v, pattern,
+                        a3, a2, mbb, off, sign, gain, beta, k1, k2, c):
+    """SampledCyclePredictor._drive_with_friction's loop (Coulomb deceleration c)."""
+    hs = h / m
+    x = xd = 0.0
+    xr0, vr0 = _ref(k_start * h, tau, T, v, starts_x, starts_v, pattern)
+    for k in range(k_start, n_end):
+        xr1, vr1 = _ref((k + 1) * h, tau, T, v, starts_x, starts_v, pattern)
+        a = (vr1 - vr0) / h - k1 * (x - xr0) - k2 * (xd - vr0)
+        for i in range(m):
+            v1 = xd + a * i * hs
+            q, w = _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain)
+        x += xd * h + 0.5 * a * h * h
+        xd += a * h
+        xr0, vr0 = xr1, vr1
+    return q, w
