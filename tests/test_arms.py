@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from ftc_core import build
-from ftc_core.controller import plan_recovery
+from ftc_core.recovery import plan_recovery
 from ftc_core.description import DescriptionError, load_arm, resolve
 from ftc_core.feasibility import assess
 from ftc_core.params import ParameterError, Params, load

@@ -128,7 +128,7 @@ def test_the_free_state_is_the_one_the_link_keeps_once_the_others_stop(paper_par
     """_momentum_state from a moving arm equals what the free link really does after the
     actuated joints have been brought to rest (exact model, PFL hold at q^d)."""
     from ftc_core import build
-    from ftc_core.controller import plan_recovery
+    from ftc_core.recovery import plan_recovery
     from ftc_core.hold_prediction import rk4_hold
     robot = build.model_robot(paper_params)
     ctrl = build.controller(paper_params, robot)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ftc_core import build
-from ftc_core.controller import plan_or_error
+from ftc_core.recovery import plan_or_error
 from ftc_core.params import load
 from ftc_core.plan_worker import PlanWorker
 from ftc_core.replan import PlanningError

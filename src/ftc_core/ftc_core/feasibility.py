@@ -17,7 +17,7 @@ import numpy as np
 
 from . import build
 from .description import load_arm
-from .controller import plan_recovery
+from .recovery import plan_recovery
 from .params import load_for_cli
 from .replan import PlanningError, max_verticality
 

@@ -1,6 +1,6 @@
 """A re-plan (and phase-2 decisions) computed in another process, beside a realtime loop.
 
-The plan (:func:`~ftc_core.controller.plan_or_error`, 0.1-0.5 s of Python) run in a thread
+The plan (:func:`~ftc_core.recovery.plan_or_error`, 0.1-0.5 s of Python) run in a thread
 shares the interpreter lock with the loop: a thread switch every few milliseconds still left
 periods unanswered.  A process shares nothing: the loop answers every period while the plan
 runs.  The worker is started from a fork server (a fresh interpreter, not a fork of a process
@@ -18,7 +18,7 @@ import signal
 import threading
 import time
 
-from ftc_core.controller import RecoveryPlan, plan_or_error
+from ftc_core.recovery import RecoveryPlan, plan_or_error
 from ftc_core.phase2 import ahead
 from ftc_core.phase2.laws import Phase2Law
 from ftc_core.replan import PlanningError

@@ -19,7 +19,8 @@ from typing import Callable
 import numpy as np
 
 from . import build
-from .controller import FaultTolerantController, plan_or_error
+from .controller import FaultTolerantController
+from .recovery import plan_or_error
 from .detector import Detection, command_spread, judge
 from .params import Params
 from .results import Trajectory, build_result
