@@ -224,18 +224,11 @@ class CoupledJointStateEstimator(JointStateEstimator):
     def _adapt(self, nis: np.ndarray) -> None:
         """Covariance matching, joint by joint: a mean normalised innovation y^2 / S above
         ADAPT_TARGET says the model predicts worse than assumed (s up), below it better (s
-        down); an exact model ends at adapt_min within ~5 s.  Why learnt, not set: on the
-        20 encoder-noise campaign draws (exact model) the coupled filter landed 10 with the
-        defaults (1e-4 rad/s^2 + 20 %), 16 with a tenth of them and 16 adapted; with the
-        masses also off by up to 20 % (10 draws) the tenth lost phase 2 in 9 (the link left
-        0.2-1.8 rad off), adapted in 1 -- as with the defaults.  The floor (adapt_min) sets
+        down); an exact model ends at adapt_min within ~5 s.  Learnt, not set: a process
+        noise small enough for an exact model loses phase 2 under model error, one large
+        enough for model error smooths an exact model too little.  The floor (adapt_min) sets
         how hard an exact model smooths a held arm, and with it how stiff the held joints'
-        feedback may be (control.hold_pole): traced on an encoder-noise draw that missed, the
-        landed link's gravity torque was 1.2e-7 N m rms at 0.1 with the soft pole 0.9, most
-        of it through the wrist joint_4's position error; 6.2e-8 at 0.005 with the stiff
-        pole 0.5, and on the 40 encoder-noise draws of seeds 11 and 12 the link's speed over
-        the last 3 s fell from a median 3.7-4.1e-5 to 1.6-1.8e-5 rad/s (either change alone:
-        32 and 28 of 40 landed, together 37)."""
+        feedback may be (control.hold_pole).  The evidence: docs/tuning.md."""
         cfg = self.cfg
         mean_nis = np.minimum(nis, 10.0).reshape(2, -1).mean(axis=0)   # (q, qdot) per joint
         rate = self.h / cfg.adapt_time

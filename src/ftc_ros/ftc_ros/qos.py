@@ -4,10 +4,9 @@
   transient_local with depth 2000 and the nodes read volatile with depth 200 (READER): a
   late joiner among the nodes is never handed stale control data, while an observer that
   asks for transient_local (a recorder, a monitor) gets the last 2000 samples of what it
-  matched too late to see.  2000 steps are 3-4 s of a lockstep run at its steady rate: a
-  recorder started by hand before the nodes was discovered by the sim only ~1 s after its
-  start, and with 200 (0.4 s, once the start no longer took seconds) it lost the first 1.8 s
-  of the run.
+  matched too late to see.  2000 steps are 3-4 s of a lockstep run at its steady rate,
+  more than the ~1 s a recorder started by hand before the nodes can take to be
+  discovered by the sim.
 * FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
   still learns of every failure (a second one during the recovery, too).
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).

@@ -58,55 +58,41 @@ from .predictor import fit_coast
 
 @dataclasses.dataclass(frozen=True)
 class GravityHoldTuning:
-    """Constants of the gravity hold, each with its reason."""
+    """Constants of the gravity hold; the campaign evidence behind each is in
+    docs/tuning.md ("The gravity hold")."""
 
-    # the triple pole [rad/s] with exact sensors: 4e-2 rad of error is down to 1e-4 in ~5 s
-    # (at 1 rad/s a masses-20 % draw engaged 9 s before t_f still moved at 6e-5 rad/s)
+    # the triple pole [rad/s] with exact sensors: 4e-2 rad of error down to 1e-4 in ~5 s
     bandwidth: float = 2.0
-    # ... and with noisy ones (the sensors' noise configured: the estimator runs).  On the
-    # 20 encoder-noise campaign draws (1e-5 rad, 1e-4 rad/s), with the held joints' loop
-    # softened (control.hold_pole 0.9, the default then): 0.5 rad/s left 6 landed, 1.0
-    # ten, 2.0 none (the soft joint loop lags it)
+    # ... and with noisy ones (the estimator runs), where the joint loop's lag limits it
     bandwidth_noisy: float = 1.0
     # at most this much tilt of the held joints [rad] (the final hold needs ~1e-5 rad)
     max_tilt: float = 0.02
-    # the hold takes over from the law at a decision this close [rad] and slow [rad/s]
-    # (landed, or not: under model error the law's cycles kept missing by 1e-3..1e-2 rad,
-    # and its landings left crawls the coupling cannot speed up near the target -- 0.15 rad
-    # short at 0.013 rad/s, 11 s from q_B^d at the settle time).  The tilt is the stronger
-    # actuator there, and it pushes either way: its limit is 0.64 rad/s^2 on the PUMA's
-    # wrist link.  Captured as close as
-    # 0.05 rad and 1e-2 rad/s the 52 misses of both seeds' campaigns (no other joint, no
-    # joint 4) landed 8; within 0.3 / 0.05, 22; 0.5 / 0.1 (these), 27 ...
+    # the hold takes over from the law at a decision this close [rad] and slow [rad/s]:
+    # near the target the coupling can only brake a link coming in the landing's way, the
+    # tilt pushes either way (its limit is 0.64 rad/s^2 on the PUMA's wrist link)
     capture_q: float = 0.5
     capture_w: float = 0.1
     # ... which is this far [rad] or fast [rad/s]: the law decides again
     release_q: float = 0.8
     release_w: float = 0.2
     # ... and the PID's position error is capped at this [rad], so a hold engaged far away
-    # approaches at about bandwidth x this and its integral runs only inside the cap.  Not
-    # what lands those 52 (uncapped, 27 as well), but the held joints tilt less on the way:
-    # at most 5.7e-3 rad where the uncapped P term sat at max_tilt (a quantized draw engaged
-    # 0.46 rad off).  Of the 52, with 0.3 rad / 0.1 rad/s captured 0.02 / 0.03 rad landed
-    # 20 / 26; with 0.3 / 0.05, 0.03 / 0.06 rad landed 22 / 21
+    # approaches at about bandwidth x this, its integral runs only inside the cap and the
+    # held joints tilt less on the way
     approach_error: float = 0.03
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
     # the doublet that measures the authority: each half this long [s] with noisy sensors
     # (fitted slopes of 1 s of estimates are good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor
-    # noise), and with exact ones, where the time matters more (a hold engaged at the
-    # settle time has ~5 s: COM-error draws, 15 of 20 landed with 1 s halves, 16 with 0.5 s;
-    # 0.5 s with the bandwidth at 3 rad/s landed 18, but the joint-6 draws fell from 15 to
-    # 11, their wrist ringing); aimed at this change of q_dot_B per half under the model
-    # [rad/s]; its first samples skipped (the held joints and the filter settle) [s]
+    # noise), and with exact ones, where the time matters more; aimed at this change of
+    # q_dot_B per half under the model [rad/s]; its first samples skipped (the held joints
+    # and the filter settle) [s]
     probe_half: float = 0.5
     probe_half_noisy: float = 1.0
     probe_dw: float = 5e-4
     probe_skip: float = 0.1
     # ... and started once every held joint is slower than this [rad/s], or after waiting
-    # this long [s]: a COM-error draw engaged right after a braking cycle measured 5x the
-    # true response, its wrist joint_4 still settling at 1e-3 rad/s (a tilt 10x the doublet's)
+    # this long [s]: a joint still settling tilts the axis more than the doublet does
     quiet_velocity: float = 1e-4
     quiet_wait: float = 1.0
     # the measured response over the model's is kept within this range of magnitudes; below
@@ -116,14 +102,12 @@ class GravityHoldTuning:
     # less from q_B^d on some arms (UR5 wrist_2: 0.22 of q_B^d's 0.45 rad off)
     min_response_shape: float = 0.2
     # the dither's frequencies [Hz]: incommensurate (no common period in a run), under the
-    # held joints' feedback bandwidth (twice these landed 8 of the 20 quantized draws, these
-    # 12, both with the soft joint pole); ... ramped in over this time [s]
+    # held joints' feedback bandwidth; ... ramped in over this time [s]
     dither_hz: tuple[float, float, float] = (1.0, 1.37, 1.81)
     dither_ramp: float = 1.0
     # the hold gives up when, this long [s] after its response was measured, the link is
     # still this fraction or more of its error then: friction it does not know holds the
-    # link (a worn-arm draw engaged at phase 2's start sat 0.42 rad off for 23 s, the
-    # response measured 0.14 x the model's); a hold that works takes out a third of it
+    # link (a hold that works takes out a third of it)
     stall_time: float = 5.0
     stall_fraction: float = 0.9
     stall_min_error: float = 0.05    # [rad]: a link held this close is the hold working

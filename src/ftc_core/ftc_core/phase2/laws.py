@@ -169,11 +169,9 @@ class PredictiveTuning:
     # this many cycles in a row, each meant to slow a fast link (faster than the landing
     # window) with the coupling identified from the motion, that left it contrary_fraction
     # faster than they found it: the prediction is wrong at that speed, and no cycle meant to
-    # slow the link is driven from contrary_speed_fraction of the slowest of them up (a
-    # joint-6 wrist with an off-axis payload, seed 13: twelve such cycles took 7.3 rad/s to
-    # 14.6).  Counted only with the coupling identified: before that, under COM error, a
-    # first contrary cycle is common and the identification puts it right (a guard on any
-    # one cycle lost 9 recoveries of seed 13, 8 of them COM-error draws)
+    # slow the link is driven from contrary_speed_fraction of the slowest of them up.
+    # Counted only with the coupling identified: before that, under COM error, a first
+    # contrary cycle is common and the identification puts it right (docs/tuning.md)
     contrary_cycles: int = 2
     contrary_fraction: float = 0.05
     contrary_speed_fraction: float = 0.9
