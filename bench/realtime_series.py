@@ -74,11 +74,11 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False) -> d
             g.mon.spin_until(lambda: finished() and False, 1.0)
         finally:
             codes = g.close()
-        if not done:
-            print(g.logs()[-4000:])
         joint, t_fault = int(p["fault.joint"]) - 1, float(p["fault.time"])
         faults = [(names[d.joint], d.mode, d.time) for d in g.mon.faults]
         false = [f for f in faults if (f[0], f[1]) != (names[joint], "free_swinging")]
+        if not done or false:
+            print(g.logs()[-4000:])       # (what the nodes said: the run's tmp dir goes)
         hit = [f[2] for f in faults if f not in false]
         out = {"finished": done, "exit": sorted(set(codes.values())), "faults": faults,
                "false": len(false), "detected_after_ms":
