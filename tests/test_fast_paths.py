@@ -162,7 +162,7 @@ def test_the_compiled_drive_under_coulomb_friction_is_the_python_one_bit_for_bit
     """The stick-slip drive (a link that friction holds, slides, stops within a substep):
     numba's loop gives the Python loop's bits."""
     from ftc_core.phase2 import fast_drive
-    assert fast_drive.friction_kernel() is not None
+    assert fast_drive.kernel() is not None
     c = Coupling(a2bar=2.591, a3bar=1.0, m_bb=1.0, qB_offset=-0.261,
                  a2bar_geometric=2.5, fit_residual=0.0)
     p = SampledCyclePredictor(c, 1.0, 0.01, 2500.0, 87.5)
@@ -174,7 +174,7 @@ def test_the_compiled_drive_under_coulomb_friction_is_the_python_one_bit_for_bit
         p.coulomb, p.beta = coulomb, beta
         got = [p(*case) for case in cases]
         with monkeypatch.context() as m:
-            m.setattr(fast_drive, "friction_kernel", lambda: None)
+            m.setattr(fast_drive, "kernel", lambda: None)
             want = [p(*case) for case in cases]
         assert got == want
         assert any(w == 0.0 for _, w in got)          # (some held or stopped by friction)

@@ -13,41 +13,31 @@ from its cache): a process that never predicts a cycle does not pay for it.  Wit
 
 from __future__ import annotations
 
-_kernels = (None, None)
+_kernel = None
 _loaded = False
 
 
-def _load():
-    global _kernels, _loaded
+def kernel():
+    """The compiled drive (frictionless, or under Coulomb friction: its last argument), or
+    None without numba."""
+    global _kernel, _loaded
     if not _loaded:
         _loaded = True
         try:
-            from .fast_drive_kernel import drive, drive_with_friction
-            _kernels = (drive, drive_with_friction)
+            from .fast_drive_kernel import drive
+            _kernel = drive
         except ImportError:
             pass
-    return _kernels
-
-
-def kernel():
-    """The compiled frictionless drive, or None without numba."""
-    return _load()[0]
-
-
-def friction_kernel():
-    """The compiled drive under the free joint's Coulomb friction, or None without numba."""
-    return _load()[1]
+    return _kernel
 
 
 def warm_up() -> None:
-    """Load (the first time: compile) the kernels now, not at the first decision."""
-    drive, friction = _load()
+    """Load (the first time: compile) the kernel now, not at the first decision."""
+    drive = kernel()
     if drive is None:
         return
     import numpy as np
     z = np.zeros(8)
-    args = (0.0, 0.0, 0, 2, 0.01, 2, 0.0, 1.0, 1.0, z, z, z, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0,
-            0.0, 1.0, 1.0)
-    drive(*args)
-    if friction is not None:
-        friction(*args, 0.1)
+    for c in (0.0, 0.1):
+        drive(0.0, 0.0, 0, 2, 0.01, 2, 0.0, 1.0, 1.0, z, z, z, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0,
+              0.0, 1.0, 1.0, c)

@@ -29,37 +29,6 @@ def _f(q, v1, a1, a3, a2, mbb, off, sign, gain):
 
 
 @numba.njit(cache=True, nogil=True)
-def drive(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_v, pattern,
-          a3, a2, mbb, off, sign, gain, beta, k1, k2):
-    """SampledCyclePredictor.__call__'s frictionless loop: (q_B, qdot_B) at sample n_end."""
-    hs = h / m
-    half, sixth = hs / 2, hs / 6
-    x = xd = 0.0
-    xr0, vr0 = _ref(k_start * h, tau, T, v, starts_x, starts_v, pattern)
-    for k in range(k_start, n_end):
-        xr1, vr1 = _ref((k + 1) * h, tau, T, v, starts_x, starts_v, pattern)
-        a = (vr1 - vr0) / h - k1 * (x - xr0) - k2 * (xd - vr0)
-        for i in range(m):
-            v1 = xd + a * i * hs
-            v1m = v1 + a * hs / 2
-            v1b = v1 + a * hs
-            k1w = _f(q, v1, a, a3, a2, mbb, off, sign, gain) - beta * w
-            k2q = w + half * k1w
-            k2w = _f(q + half * w, v1m, a, a3, a2, mbb, off, sign, gain) - beta * k2q
-            k3q = w + half * k2w
-            k3w = _f(q + half * k2q, v1m, a, a3, a2, mbb, off, sign, gain) - beta * k3q
-            k4q = w + hs * k3w
-            k4w = _f(q + hs * k3q, v1b, a, a3, a2, mbb, off, sign, gain) - beta * k4q
-            q, w = (q + sixth * (w + 2 * k2q + 2 * k3q + k4q),
-                    w + sixth * (k1w + 2 * k2w + 2 * k3w + k4w))
-        x += xd * h + 0.5 * a * h * h
-        xd += a * h
-        xr0, vr0 = xr1, vr1
-    return q, w
-
-
-
-@numba.njit(cache=True, nogil=True)
 def _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain):
     """predictor.slide_step, its arithmetic."""
     if w == 0.0:
@@ -90,9 +59,27 @@ def _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain):
 
 
 @numba.njit(cache=True, nogil=True)
-def drive_with_friction(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_v, pattern,
-                        a3, a2, mbb, off, sign, gain, beta, k1, k2, c):
-    """SampledCyclePredictor._drive_with_friction's loop (Coulomb deceleration c)."""
+def _rk4_substep(q, w, v1, a, hs, beta, a3, a2, mbb, off, sign, gain):
+    """One frictionless RK4 substep, SampledCyclePredictor.__call__'s arithmetic."""
+    half, sixth = hs / 2, hs / 6
+    v1m = v1 + a * hs / 2
+    v1b = v1 + a * hs
+    k1w = _f(q, v1, a, a3, a2, mbb, off, sign, gain) - beta * w
+    k2q = w + half * k1w
+    k2w = _f(q + half * w, v1m, a, a3, a2, mbb, off, sign, gain) - beta * k2q
+    k3q = w + half * k2w
+    k3w = _f(q + half * k2q, v1m, a, a3, a2, mbb, off, sign, gain) - beta * k3q
+    k4q = w + hs * k3w
+    k4w = _f(q + hs * k3q, v1b, a, a3, a2, mbb, off, sign, gain) - beta * k4q
+    return (q + sixth * (w + 2 * k2q + 2 * k3q + k4q),
+            w + sixth * (k1w + 2 * k2w + 2 * k3w + k4w))
+
+
+@numba.njit(cache=True, nogil=True)
+def drive(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_v, pattern,
+          a3, a2, mbb, off, sign, gain, beta, k1, k2, c):
+    """SampledCyclePredictor.__call__'s loop, (q_B, qdot_B) at sample n_end: frictionless
+    (c = 0) or under the free joint's Coulomb deceleration c (its _drive_with_friction)."""
     hs = h / m
     x = xd = 0.0
     xr0, vr0 = _ref(k_start * h, tau, T, v, starts_x, starts_v, pattern)
@@ -101,7 +88,10 @@ def drive_with_friction(q, w, k_start, n_end, h, m, tau, T, v, starts_x, starts_
         a = (vr1 - vr0) / h - k1 * (x - xr0) - k2 * (xd - vr0)
         for i in range(m):
             v1 = xd + a * i * hs
-            q, w = _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain)
+            if c == 0.0:
+                q, w = _rk4_substep(q, w, v1, a, hs, beta, a3, a2, mbb, off, sign, gain)
+            else:
+                q, w = _slide_step(q, w, v1, a, hs, beta, c, a3, a2, mbb, off, sign, gain)
         x += xd * h + 0.5 * a * h * h
         xd += a * h
         xr0, vr0 = xr1, vr1

@@ -195,23 +195,16 @@ class SampledCyclePredictor(CyclePredictor):
             xr, vr, _ = cyclic_profile(s, v, T)
             return xr, vr
 
-        if self.coulomb == 0.0:
-            drive = fast_drive.kernel()
-            if drive is not None:
-                xs, vs = _segment_arrays(v, T)
-                c = self.c
-                return drive(q, w, k_start, n_end, h, m, tau, T, v, xs, vs, _PATTERN,
-                             c.a3bar, c.a2bar, c.m_bb, c.qB_offset, float(c.sign),
-                             self.gain, self.beta, self.k1, self.k2)
-        else:
-            drive = fast_drive.friction_kernel()
-            if drive is not None:
-                xs, vs = _segment_arrays(v, T)
-                c = self.c
-                return drive(q, w, k_start, n_end, h, max(self.substeps, self.friction_substeps),
-                             tau, T, v, xs, vs, _PATTERN, c.a3bar, c.a2bar, c.m_bb,
-                             c.qB_offset, float(c.sign), self.gain, self.beta, self.k1,
-                             self.k2, self.coulomb)
+        drive = fast_drive.kernel()
+        if drive is not None:
+            xs, vs = _segment_arrays(v, T)
+            c = self.c
+            friction = self.coulomb > 0.0          # (as the Python loop chooses)
+            return drive(q, w, k_start, n_end, h,
+                         max(m, self.friction_substeps) if friction else m,
+                         tau, T, v, xs, vs, _PATTERN, c.a3bar, c.a2bar, c.m_bb, c.qB_offset,
+                         float(c.sign), self.gain, self.beta, self.k1, self.k2,
+                         self.coulomb if friction else 0.0)
         f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
         if self.coulomb > 0.0:
