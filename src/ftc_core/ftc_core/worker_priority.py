@@ -3,7 +3,7 @@ lowers that process's priority before it imports the planner.
 
 The fork server is a fresh interpreter that imports Pinocchio and the planner (~1 s of one
 core) while the realtime nodes run their first periods; at the loop's priority that import
-took the core from them.  Preloading is the only code a fork server runs before it forks,
+would take the core from them.  Preloading is the only code a fork server runs before it forks,
 so the priority is set here, on import, and the worker it forks inherits it.  Import it
 from nowhere else: the process that imports it gives up its priority.
 """

@@ -1,14 +1,14 @@
 """The sampled cycle predictor's inner loop compiled (numba), when numba is installed.
 
-:meth:`~.predictor.SampledCyclePredictor.__call__` (and its friction variant) integrates the 2R passive row under the
-sampled drive of one Fig. 3 cycle with ~800 RK4 evaluations; in Python that is ~0.7 ms a
-call and a phase-2 decision makes dozens (the landing solve's search), which in a realtime
-controller's worker process took 0.2-0.6 s a decision.  Compiled
-(:mod:`.fast_drive_kernel`), the same arithmetic in the same order (no fast-math, so no
-reassociation or fused multiply-adds; ``cos`` and ``sin`` from the same C library) gives the
-same bits.  numba is imported at the first use (0.4 s, and 0.2 s to load the compiled code
-from its cache): a process that never predicts a cycle does not pay for it.  Without numba
-:func:`kernel` is None and the predictor runs its Python loop.
+:meth:`~.predictor.SampledCyclePredictor.__call__` integrates the 2R passive row under the
+sampled drive of one Fig. 3 cycle (frictionless, or with the free joint's stick-slip) with
+~800 RK4 evaluations: ~0.7 ms a call in Python, and a phase-2 decision makes dozens (the
+landing solve's search), which sets how far ahead a realtime controller must ask for it.
+Compiled (:mod:`.fast_drive_kernel`), the same arithmetic in the same order (no fast-math,
+so no reassociation or fused multiply-adds; ``cos`` and ``sin`` from the same C library)
+gives the same bits.  numba is imported at the first use (0.4 s, and 0.2 s to load the
+compiled code from its cache): a process that never predicts a cycle does not pay for it.
+Without numba :func:`kernel` is None and the predictor runs its Python loop.
 """
 
 from __future__ import annotations

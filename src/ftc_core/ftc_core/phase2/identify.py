@@ -92,10 +92,9 @@ class CouplingIdentifier:
         self.model, self.h, self.tuning = model, period, tuning
         # the velocity readings are differenced positions (a quantized encoder, no
         # tachometer): each the mean over the period before it.  The driver's is then
-        # taken as read too, not filtered, so that both lag alike (the filter's against the
-        # free joint's readings put the coupling's phase 0.03-0.4 rad off on an exact
-        # model), and the rows are blocks (below): a differenced reading's error does not
-        # grow with the velocity change a block spans, the accelerations' does shrink
+        # taken as read too, not filtered, so that both lag alike (docs/tuning.md), and the
+        # rows are blocks (below): a differenced reading's error does not grow with the
+        # velocity change a block spans, so the accelerations' error shrinks with it
         self.differenced = differenced
         m = model.m_bb
         prior = np.array([model.a3bar / m, model.a2bar * math.cos(model.qB_offset) / m,
@@ -143,8 +142,12 @@ class CouplingIdentifier:
         y = (wB - wBa) / h
         self.excitation += abs(v1_ref - v1_refa) / h
         sliding = min(wBa * math.copysign(1.0, wB), abs(wB)) > self._slide
-        coulomb = (-math.copysign(1.0, wB) if sliding else 0.0) \
-            if sliding or abs(wBa) + abs(wB) > 2 * self._slide else None
+        if sliding:
+            coulomb = -math.copysign(1.0, wB)     # the Coulomb column, friction known
+        elif abs(wBa) + abs(wB) > 2 * self._slide:
+            coulomb = 0.0                         # moving, not one way: in that fit, no c
+        else:
+            coulomb = None                        # at rest: left out of that fit
         if self.block == 1:
             self._add_row(phi, y, coulomb)
             return

@@ -184,18 +184,8 @@ class SampledCyclePredictor(CyclePredictor):
         q, w = self.coast(qB, wB, k_start * h)             # coast: no coupling torque
         if v == 0.0:
             return self.coast(qB, wB, n_end * h)
-        x = xd = 0.0                                         # drive displacement from q^d
         m = self.substeps
-        hs = h / m
-
-        def ref(t):
-            s = t - tau
-            if s <= 0.0 or s >= T:
-                return 0.0, 0.0
-            xr, vr, _ = cyclic_profile(s, v, T)
-            return xr, vr
-
-        drive = fast_drive.kernel()
+        drive = fast_drive.kernel()           # (the same bits as the loop below)
         if drive is not None:
             xs, vs = _segment_arrays(v, T)
             c = self.c
@@ -205,6 +195,16 @@ class SampledCyclePredictor(CyclePredictor):
                          tau, T, v, xs, vs, _PATTERN, c.a3bar, c.a2bar, c.m_bb, c.qB_offset,
                          float(c.sign), self.gain, self.beta, self.k1, self.k2,
                          self.coulomb if friction else 0.0)
+        x = xd = 0.0                                         # drive displacement from q^d
+        hs = h / m
+
+        def ref(t):
+            s = t - tau
+            if s <= 0.0 or s >= T:
+                return 0.0, 0.0
+            xr, vr, _ = cyclic_profile(s, v, T)
+            return xr, vr
+
         f = self.c.accel_fn(self.gain)
         xr0, vr0 = ref(k_start * h)
         if self.coulomb > 0.0:
