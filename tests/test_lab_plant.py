@@ -24,21 +24,24 @@ PLANT = os.path.join(os.path.dirname(__file__), "lab_plant.py")
 
 
 @pytest.mark.lab
-@pytest.mark.parametrize("delay, commands", [(0, "ftc"), (1, "ftc"), (1, "ros2_control")])
+@pytest.mark.parametrize("delay, commands, judged_with", [
+    (0, "ftc", "ftc"), (1, "ftc", "ftc"), (1, "ros2_control", "ftc"),
+    (1, "ros2_control", "ros2_control")])
 def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
-        tmp_path, delay, commands):
+        tmp_path, delay, commands, judged_with):
     """Each command reaches the plant's actuators 1-2 periods after the state it answers (the
     plant steps on the command it holds at its tick: one period, plus ``delay``), and
     nothing says which one was applied.  Judged with the answer to
     the state before, that read as a failure within the first periods; the supervisor's
     thresholds cover the spread of the commands that may be in effect
     (supervisor.command_delay), so before the failure nothing trips and after it joint_5
-    is isolated free-swinging.  (The recovery after it is not asked here: the controller's
+    is isolated free-swinging -- also when the supervisor reads only the effort
+    controller's unstamped arrays (supervisor.commands ros2_control).  (The recovery after it is not asked here: the controller's
     re-plan still holds its loop for ~0.2 s.)"""
     which = tuple(n for n in NODES if n[1] != "ftc_sim")
     over = {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
             "control.command_delay": 1 + delay, "scenario.t_final": 3.5,
-            "interface.commands": commands}
+            "interface.commands": commands, "supervisor.commands": judged_with}
     if commands == "ros2_control":
         # the effort controller's joints, as a controllers.yaml might list them
         over["interface.command_joints"] = sorted(joint_names(load(CONFIG)))

@@ -103,3 +103,77 @@ def test_the_controller_commands_a_ros2_control_effort_controller(tmp_path):
     # the failure was handled on this interface too: the last answers hold joint_5 at zero
     assert abs(arrays[-1][joints.index("joint_5")] + model.gravity(
         g.mon.states[keys[-1]][1])[4]) < 1e-9
+
+
+def test_an_unstamped_command_answers_the_newest_state_and_holds_over_a_gap():
+    from ftc_core.detector import arrival_steps
+    assert arrival_steps(None, None) == (None, range(0))       # no state yet: nothing
+    assert arrival_steps(None, 7) == (7, range(0))
+    assert arrival_steps(7, 8) == (8, range(0))                # on time
+    assert arrival_steps(7, 10) == (10, range(8, 10))          # 8, 9 held the one of 7
+    assert arrival_steps(8, 8) == (8, range(0))                # a second after one state
+
+
+def _feed_arrays(tmp_path, monkeypatch, late_every=0, gravity=False, extra=()):
+    """An in-process realtime supervisor fed joint_state_broadcaster's states of an offline
+    paper run (sorted names, effort NaN, nothing marked) and, after each state, the
+    Float64MultiArray answering it in the effort controller's (sorted) order -- every
+    ``late_every``-th one only after the next state.  Returns (detections, counts, verdicts)."""
+    import rclpy
+    from ftc_core.scenario import run_offline
+    from ftc_ros.mapping import broadcaster_state_to_msg
+    from ftc_supervisor import supervisor_node
+    from ros_graph import fresh_domain_id
+    p = load(CONFIG, ["scenario.t_final=3.5"])
+    tr = run_offline(p).traj
+    monkeypatch.setenv("ROS_HOME", str(tmp_path))
+    args = ["-p", "sim.mode:=realtime", "-p", "supervisor.commands:=ros2_control",
+            "-p", f"interface.command_joints:=[{','.join(sorted(NAMES))}]",
+            "-p", f"interface.gravity_compensated:={str(gravity).lower()}", *extra]
+    rclpy.init(args=["ftc_supervisor", "--ros-args", "--params-file", CONFIG, *args],
+               domain_id=fresh_domain_id())
+    order = command_order(NAMES, sorted(NAMES))
+    robot = model_robot(p)
+    try:
+        node = supervisor_node.SupervisorNode()
+        late = None
+        for k in range(len(tr.t)):
+            node._on_state(broadcaster_state_to_msg(tr.t[k], tr.q[k], tr.v[k], NAMES))
+            if late is not None:
+                node._on_array(late)
+                late = None
+            tau = tr.tau_cmd[k] - (robot.gravity(tr.q[k]) if gravity else 0.0)
+            msg = effort_array_to_msg(tau, order)
+            if late_every and k % late_every == 3:
+                late = msg
+            else:
+                node._on_array(msg)
+        node._on_array(Float64MultiArray(data=[0.0] * 5))       # malformed: dropped
+        found = [(d.joint, d.mode, d.time) for d in node.isolator.detections]
+        counts, judged = dict(node.diag.counts), len(node.verdicts)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    return found, counts, judged
+
+
+@pytest.mark.parametrize("late_every, gravity", [(0, False), (7, False), (0, True)])
+def test_the_supervisor_judges_with_an_effort_controllers_commands(tmp_path, monkeypatch,
+                                                                   late_every, gravity):
+    """supervisor.commands ros2_control: the supervisor needs no ftc command record, only
+    the arrays an effort controller takes (no stamp: each answers the newest state; one that
+    comes after the next state leaves the one before in effect, as the controller holds it;
+    a gravity-compensated arm's g(q) added back).  Joint_5 is isolated free-swinging within
+    50 ms of the failure at 2.5 s, nothing before it, no state left unjudged."""
+    found, counts, judged = _feed_arrays(tmp_path, monkeypatch, late_every, gravity)
+    assert [(j, m) for j, m, _ in found] == [(4, "free_swinging")], (found, counts)
+    assert 2.5 < found[0][2] <= 2.55, found
+    assert counts.get("lost_command", 0) == 0 and counts.get("wrong_length") == 1, counts
+    assert judged >= 200
+
+
+def test_judging_with_arrays_needs_a_realtime_run():
+    from ftc_core.params import check_consistency
+    with pytest.raises(ParameterError) as err:
+        check_consistency(dict(load(CONFIG).updated({"supervisor.commands": "ros2_control"})))
+    assert err.value.name == "supervisor.commands"

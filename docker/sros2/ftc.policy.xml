@@ -78,6 +78,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>/clock</topic>
+            <topic>/effort_controller/commands</topic>
             <topic>/ftc/effort_command</topic>
             <topic>/ftc/fault</topic>
             <topic>/joint_states</topic>

@@ -211,6 +211,20 @@ def oldest_in_effect(held: int, command_delay: int, newest_then: int | None,
     return lo
 
 
+def arrival_steps(last: int | None, newest_state: int | None) -> tuple[int | None, range]:
+    """(step, held): the step an unstamped command (a forward_command_controller's
+    Float64MultiArray) is taken to answer -- the newest state here when it came (None before
+    any state) -- and the steps since the previous one's (``last``) that got no command of
+    their own: an effort controller holds its last command until the next, so over those
+    the previous one stayed in effect.  A command that came before the state after the
+    previous one's replaces it (the same step)."""
+    if newest_state is None:
+        return None, range(0)
+    if last is None or newest_state <= last:
+        return newest_state, range(0)
+    return newest_state, range(last + 1, newest_state)
+
+
 def command_spread(candidates: Sequence[np.ndarray]) -> np.ndarray:
     """Per joint, max - min over the commands that may have been applied over an interval
     (the answers to the last few states, where a command takes an unknown 0-2 periods to

@@ -258,6 +258,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "realtime, a plant that does not mark which command it applied: the periods a "
               "command may take to reach the actuators; each threshold covers the spread of "
               "the commands that may be in effect", lambda x: None if x >= 0 else "must be >= 0"),
+    ParamSpec("supervisor.commands", "string", "ftc",
+              "what the supervisor judges the states with: 'ftc' (the controller's answers on "
+              "/ftc/effort_command, each stamped with the state it answers) or "
+              "'ros2_control' (the std_msgs/Float64MultiArray on interface.command_topic, "
+              "in interface.command_joints order, from interface.controller_node: any "
+              "controller's; unstamped, each taken as the answer to the newest state here, "
+              "realtime only; with interface.gravity_compensated the model's g(q) is added "
+              "back)", _one_of(("ftc", "ros2_control"))),
     ParamSpec("supervisor.restore_window", "double", 30.0,
               "a kept failure state is restored only if the run's sim time resumed within "
               "this long of when it was last written (else it is another run) [s]", _positive),
@@ -497,6 +505,9 @@ def check_consistency(p: dict[str, Any]) -> None:
         raise ParameterError("fault.second_joint", "must differ from fault.joint")
     if p["phase2.driving_joint"] and p["phase2.driving_joint"] == p["fault.joint"]:
         raise ParameterError("phase2.driving_joint", "must differ from fault.joint")
+    if p["supervisor.commands"] == "ros2_control" and p["sim.mode"] != "realtime":
+        raise ParameterError("supervisor.commands", "an effort controller's commands carry "
+                             "no stamp to match a lockstep step with: set sim.mode realtime")
     _check_stack(p)
 
 

@@ -65,12 +65,18 @@ class PublisherGuard:
 
     def __init__(self, node, diag, allowed: dict[str, Sequence[str]]) -> None:
         from .runtime import wall_timer
-        from rclpy.validate_full_topic_name import validate_full_topic_name
         self.node, self.diag = node, diag
-        for t in allowed:
-            validate_full_topic_name(t)       # absolute and valid: _count needs no expansion
-        self.topics = {t: _Topic(tuple(a)) for t, a in allowed.items()}
+        self.topics: dict[str, _Topic] = {}
+        for t, a in allowed.items():
+            self.watch(t, a)
         wall_timer(node, GRAPH_CHECK_S, self.check_all)
+
+    def watch(self, topic: str, allowed: Sequence[str]) -> None:
+        """Guard ``topic`` (once: a topic guarded already keeps its state)."""
+        from rclpy.validate_full_topic_name import validate_full_topic_name
+        if topic not in self.topics:
+            validate_full_topic_name(topic)   # absolute and valid: _count needs no expansion
+            self.topics[topic] = _Topic(tuple(allowed))
 
     def intruded(self, topic: str | None = None) -> bool:
         """A stray publisher is on the topic (any guarded topic), or just left it."""

@@ -44,6 +44,7 @@ def allowed_publishers(p) -> dict[str, tuple[str, ...]]:
     out: dict[str, tuple[str, ...]] = {}
     for node, iface in qos.INTERFACES.items():
         for topic in iface["publish"]:
+            topic = configured_topic(p, topic)
             out[topic] = out.get(topic, ()) + (name[node],)
     # a ros2_control stack: the broadcaster's /joint_states, the simulator's /clock
     for topic, key in ((qos.TOPIC_STATE, "interface.state_node"),
@@ -51,6 +52,22 @@ def allowed_publishers(p) -> dict[str, tuple[str, ...]]:
         if p[key]:
             out[topic] = (p[key],)
     return out
+
+
+def configured_topic(p, topic: str) -> str:
+    """The topic's name in this run: an effort controller's command topic is a parameter."""
+    return p["interface.command_topic"] if topic == qos.TOPIC_ROS2_CONTROL_COMMAND else topic
+
+
+def effort_controller_order(p, names: tuple[str, ...]):
+    """interface.command_joints as indices into the arm's joints (ftc_ros.mapping.command_order);
+    ParameterError (the node does not start) on joints that are not the arm's."""
+    from ftc_core.params import ParameterError
+    from .mapping import command_order
+    try:
+        return command_order(names, p["interface.command_joints"])
+    except ValueError as exc:
+        raise ParameterError("interface.command_joints", str(exc)) from None
 
 
 class FtcNode(Node):
@@ -61,20 +78,24 @@ class FtcNode(Node):
     def __init__(self, name: str, runtime_params: tuple[str, ...] = ()) -> None:
         """``name``: the node's role in qos.INTERFACES (and its default node name)."""
         super().__init__(name)
-        reads = qos.INTERFACES[name]["subscribe"]
+        # an effort controller's command topic is guarded only where it is read (ftc_sim as
+        # a stack takes any writer's, as a JointGroupEffortController does)
+        reads = [t for t in qos.INTERFACES[name]["subscribe"]
+                 if t != qos.TOPIC_ROS2_CONTROL_COMMAND]
         self.p = declare_all(self, runtime_params)
         self.h: float = self.p["control.period"]
         self.lockstep: bool = self.p["sim.mode"] == "lockstep"
         arm = load_arm(self.p["robot.urdf"], self.p["robot.tool_frame"])
         self.names: tuple[str, ...] = arm.joint_names   # every message's joint order
         self.diag = Diagnostics(self, name, hardware_id=arm.name)
-        allowed = allowed_publishers(self.p)
-        self.guard = PublisherGuard(self, self.diag, {t: allowed[t] for t in reads})
+        self.allowed = allowed_publishers(self.p)
+        self.guard = PublisherGuard(self, self.diag, {t: self.allowed[t] for t in reads})
         wall_timer(self, HEARTBEAT_S, self.heartbeat)
 
     def subscribe(self, msg_type, topic: str, callback, qos_profile, tap=None):
         """A subscription that takes samples only from the topic's allowed publisher
         (``tap``: see ftc_ros.guard.Guard.subscription)."""
+        self.guard.watch(topic, self.allowed[topic])
         return self.guard.subscription(msg_type, topic, callback, qos_profile, tap)
 
     def heartbeat(self) -> None:

@@ -68,6 +68,7 @@ INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
                        "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK),
                        "reply": (SERVICE_REPLAN,), "request": (SERVICE_BRAKES,)},
     "ftc_supervisor": {"publish": (TOPIC_VERDICT, TOPIC_FAULT, TOPIC_DIAGNOSTICS),
-                       "subscribe": (TOPIC_STATE, TOPIC_COMMAND, TOPIC_FAULT, TOPIC_CLOCK),
+                       "subscribe": (TOPIC_STATE, TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND,
+                                     TOPIC_FAULT, TOPIC_CLOCK),
                        "reply": (), "request": (SERVICE_REPLAN,)},
 }

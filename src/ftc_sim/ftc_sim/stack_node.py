@@ -31,9 +31,9 @@ from std_msgs.msg import Float64MultiArray
 from ftc_core import build
 from ftc_core.params import ParameterError, RUNTIME_CHANGEABLE
 from ftc_ros import qos
-from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg, command_order,
+from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg,
                              effort_array_from_msg, joint_state_to_msg, time_to_msg)
-from ftc_ros.node_kit import FtcNode
+from ftc_ros.node_kit import FtcNode, effort_controller_order
 from ftc_ros.parameters import runtime_validator
 
 from .plant_io import MAX_CATCHUP, latch_description
@@ -52,7 +52,7 @@ class StackNode(FtcNode):
             raise ParameterError("sim.interface", "ftc_sim's own plant is sim_node.SimNode")
         self.arm = build.simulated_arm(p)
         self.n_final = int(round(p["scenario.t_final"] / self.h))
-        self.order = command_order(self.names, p["interface.command_joints"])
+        self.order = effort_controller_order(p, self.names)
         rate = p["sim.state_rate"]
         self.state_every = 1 if rate == 0 else int(round(1.0 / (rate * self.h)))
         self.gravity_added = p["interface.gravity_compensated"]

@@ -1,8 +1,9 @@
 """ftc_supervisor: detects and isolates actuator failures from data, publishes them, re-plans.
 
 For every /joint_states sample k it runs the generalized-momentum residual with the command
-the controller sent for sample k-1 (matched by stamp), so only position, velocity and the
-*commanded* torque are used.  On a trip it publishes /ftc/fault once per failed joint
+the controller sent for sample k-1 (matched by stamp; with ``supervisor.commands``
+ros2_control, the effort controller's unstamped array in effect then), so only position,
+velocity and the *commanded* torque are used.  On a trip it publishes /ftc/fault once per failed joint
 (reliable, transient_local: a late joiner still learns of it), gives the verdict of sample k
 on /ftc/supervisor/step (every known failure), and calls /ftc_controller/replan, reporting the
 answer on /diagnostics.  A second failure during the recovery is isolated too.
@@ -20,16 +21,17 @@ import math
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from ftc_core import build
-from ftc_core.detector import command_spread, Detection, judge, oldest_in_effect
+from ftc_core.detector import arrival_steps, command_spread, Detection, judge, oldest_in_effect
 from ftc_ros import persist, qos
-from ftc_ros.mapping import (effort_command_from_msg, step_info_from_msg, fault_from_msg,
-                             fault_to_msg, joint_state_from_msg, time_to_msg, verdict_to_msg)
+from ftc_ros.mapping import (effort_array_from_msg, effort_command_from_msg, step_info_from_msg,
+                             fault_from_msg, fault_to_msg, joint_state_from_msg, time_to_msg,
+                             verdict_to_msg)
 from ftc_ros.node_kit import (HISTORY, INF, START_FAST_REOFFERS, START_STEPS, FtcNode,
-                              RetryingCall, StepBuffer)
+                              RetryingCall, StepBuffer, effort_controller_order)
 from ftc_ros.runtime import run
 
 # /ftc_controller/replan is retried every REPLAN_RETRY_S while it is not there or answers
@@ -69,7 +71,9 @@ class SupervisorNode(FtcNode):
         self.pub_fault = self.create_publisher(DiagnosticStatus, qos.TOPIC_FAULT, qos.FAULT)
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
         self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
-        self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
+        self.newest_state: int | None = None
+        self.q_seen: StepBuffer[np.ndarray] = StepBuffer()   # for g(q) of a command
+        self._subscribe_commands()
         # a failure latched by another live publisher of /ftc/fault is known, not new
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault, qos.FAULT)
         self.replan_client = self.create_client(Trigger, qos.SERVICE_REPLAN)
@@ -77,6 +81,20 @@ class SupervisorNode(FtcNode):
         self.get_logger().info("ftc_supervisor: momentum residual, thresholds "
                                f"{p['detector.thresholds']} N m; failure state in "
                                f"{self.state_path or '(not kept)'}")
+
+    def _subscribe_commands(self) -> None:
+        """supervisor.commands: ftc's stamped answers, or an effort controller's arrays."""
+        p = self.p
+        if p["supervisor.commands"] == "ftc":
+            self.subscribe(JointState, qos.TOPIC_COMMAND, self._on_command, qos.READER)
+            return
+        self.array_order = effort_controller_order(p, self.names)
+        self.array_gravity = p["interface.gravity_compensated"]
+        topic = p["interface.command_topic"]
+        self.subscribe(Float64MultiArray, topic, self._on_array, qos.ROS2_CONTROL_COMMAND)
+        self.get_logger().info(f"judging with the commands on {topic} (each the answer to "
+                               "the newest state here)" + (", g(q) added back"
+                                                          if self.array_gravity else ""))
 
     @property
     def detection(self) -> Detection | None:
@@ -125,6 +143,28 @@ class SupervisorNode(FtcNode):
         j, (_, tau, known) = got
         if self.next_k is None:
             return          # state k is judged with command k-1: none is needed before a state
+        self._take_command(j, tau, known)
+
+    def _on_array(self, msg: Float64MultiArray) -> None:
+        """An effort controller's command: no stamp, so the answer to the newest state here
+        (a command that came late is then taken as one period later: the supervisor's
+        command_delay spread covers it, as it covers the plant's own delay)."""
+        tau = self.diag.parse(partial(effort_array_from_msg, order=self.array_order), msg,
+                              "effort command")
+        j, held = arrival_steps(self.newest_cmd, self.newest_state)
+        if tau is None or j is None or self.next_k is None:
+            return
+        if self.array_gravity:
+            if j not in self.q_seen:
+                return          # its state was dropped: g(q) is not known
+            tau = tau + self.observer.robot.gravity(self.q_seen[j])
+        last = self.cmds.get(self.newest_cmd)
+        for i in held:
+            if last is not None and i >= self.next_k - 1:   # (older: states judged already)
+                self._take_command(i, last, None)
+        self._take_command(j, tau, None)
+
+    def _take_command(self, j: int, tau: np.ndarray, known: int | None) -> None:
         if j < self.next_k - 1 and j in self.cmds:
             return          # a re-send of a command already used
         # state k is judged with command k-1; a replayed bag may run a little ahead, a live
@@ -159,6 +199,8 @@ class SupervisorNode(FtcNode):
                            f"{t:.3f} s: going on from there")
             self.next_k = k
         self.states[k] = (t, q, v) + step_info_from_msg(msg)
+        self.newest_state = k if self.newest_state is None else max(self.newest_state, k)
+        self.q_seen[k] = q
         self.cmd_at_state[k] = self.newest_cmd
         self._process()
 
@@ -283,6 +325,7 @@ class SupervisorNode(FtcNode):
             self.cmds.prune(k)
             self.cmd_at_state.prune(k)
             self.cmd_known.prune(k)
+            self.q_seen.prune(k)
             self.next_k = k + 1
             self.reoffers.pop(k, None)
             if k % STATUS_EVERY == 0:
