@@ -113,3 +113,30 @@ def test_a_link_held_by_coulomb_friction_is_recovered_by_a_replan_around_it(pape
     # landed, the link stays held at q_B^d
     k = np.searchsorted(out.traj.t, out.controller.landed_at)
     assert np.max(np.abs(out.traj.q[k:, B] - qd[B])) <= 2e-3
+
+
+def test_the_replan_around_a_held_link_is_computed_beside_the_loop(paper_params, monkeypatch):
+    """Realtime computes that re-plan (0.2-0.4 s) in the worker process, not in the control
+    step: the step holds the actuated joints (and the held link with them) until it is in,
+    then starts the transfer.  Offline, control.replan_latency plays the worker: the plan
+    lands 0.3 s after it was asked, and the draw still lands and stays held."""
+    import ftc_core.controller as controller
+
+    def in_the_step(*_a, **_k):
+        raise AssertionError("re-planned around the held link in the control step")
+    monkeypatch.setattr(controller, "plan_held_configuration", in_the_step)
+    p = paper_params.updated({**COULOMB, "control.replan_latency": 0.3})
+    out = run_offline(p)
+    r = out.result
+    assert r["recovered"] and out.controller.held_replans == 1, r["phase2"]["note"]
+    ph, t = np.array(out.traj.phase), out.traj.t
+    waiting = t[ph == "phase2 cycle 1 (held: re-planning)"]
+    transfer = t[ph == "phase2 cycle 1 (transfer)"]
+    assert len(waiting) == 30 and transfer[0] == pytest.approx(waiting[-1] + 0.01), \
+        (waiting[:1], waiting[-1:], transfer[:1])
+    k0, k1 = np.searchsorted(t, [waiting[0], transfer[0]])
+    # held meanwhile: the actuated joints still (no more than the hold's settling)
+    act = [0, 1, 2, 3, 5]
+    assert np.max(np.abs(out.traj.q[k0:k1][:, act] - out.traj.q[k0][act])) < 1e-4
+    assert np.max(np.abs(out.traj.q[k0:k1, B] - out.traj.q[k0, B])) < 1e-9   # the link held
+    assert abs(r["errors"]["qB"]) <= 2e-3 and r["errors"]["p_mm"] <= 0.5

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ftc_core import build
-from ftc_core.recovery import plan_or_error
+from ftc_core.recovery import held_plan_or_error, plan_or_error
 from ftc_core.params import load
 from ftc_core.plan_worker import PlanWorker
 from ftc_core.replan import PlanningError
@@ -29,16 +29,27 @@ def _inputs():
 def test_the_worker_plans_what_the_caller_would():
     inputs = _inputs()
     worker = PlanWorker()
+    want = plan_or_error(inputs)
+    # and the re-plan around the link held by friction at 0.3 rad from q_B^d
+    q_held = want.final.q_desired.copy()
+    q_held[4] += 0.3
+    held = (inputs[0], inputs[1], 4, q_held)
     try:
         fut = worker.submit(inputs)
         fut.result(timeout=60)
         got = worker.result(fut)
+        fut = worker.plan_held(held)
+        fut.result(timeout=60)
+        got_held = worker.result(fut)
     finally:
         worker.close()
-    want = plan_or_error(inputs)
     assert np.array_equal(got.final.q_desired, want.final.q_desired)
     assert got.driving_joint == want.driving_joint
     assert got.coupling == want.coupling
+    want_held = held_plan_or_error(held)
+    assert not isinstance(want_held, PlanningError), want_held
+    assert np.array_equal(got_held.q_desired, want_held.q_desired)
+    assert got_held.q_desired[4] == q_held[4]
 
 
 def test_a_dead_worker_is_a_failed_plan():

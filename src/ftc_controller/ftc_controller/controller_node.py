@@ -32,17 +32,16 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import SetBool, Trigger
 
 from ftc_core import build
-from ftc_core.params import ParameterError
 from ftc_core.phase2 import fast_drive
 from ftc_core.plan_worker import PlanWorker
 from ftc_core.detector import Detection
 from ftc_core.rewind import Rewindable
 from ftc_ros import qos
-from ftc_ros.mapping import (MessageError, command_order, effort_array_to_msg,
+from ftc_ros.mapping import (MessageError, effort_array_to_msg,
                              effort_command_to_msg, fault_from_msg, faults_known_from_msg,
                              joint_state_from_msg, step_of, summary_to_values,
                              verdict_from_msg)
-from ftc_ros.node_kit import INF, FtcNode, RetryingCall, StepBuffer
+from ftc_ros.node_kit import INF, FtcNode, RetryingCall, StepBuffer, effort_controller_order
 from ftc_ros.runtime import run, wall_timer
 
 # no /joint_states for this long means the sim is gone (lockstep: it re-offers a waiting
@@ -88,6 +87,7 @@ class ControllerNode(FtcNode):
         self._plan: Future | None = None
         if self._worker is not None:
             self.rew.obj.decide_beside(self._submit_decision)
+            self.rew.obj.plan_held_beside(self._worker.plan_held)
         self.unanswered = 0          # realtime: periods a callback kept the loop from answering
         self.stale_after = (STALE_STATE_LOCKSTEP_S if self.lockstep
                             else max(STALE_STATE_MIN_S, STALE_STATE_PERIODS * self.h))
@@ -109,10 +109,7 @@ class ControllerNode(FtcNode):
         p = self.p
         if p["interface.commands"] != "ros2_control":
             return None, None
-        try:
-            order = command_order(self.names, p["interface.command_joints"])
-        except ValueError as exc:
-            raise ParameterError("interface.command_joints", str(exc)) from None
+        order = effort_controller_order(p, self.names)
         topic = p["interface.command_topic"]
         self.get_logger().info(f"commanding {topic} (std_msgs/Float64MultiArray, joints "
                                f"{[self.names[i] for i in order]})")

@@ -8,9 +8,11 @@ one frozen view of it that results, the node's /diagnostics and the demo all use
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 import dataclasses
 import enum
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -27,7 +29,7 @@ from .params import default
 from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
                        SegmentKind, cyclic_profile)
 from .recovery import RecoveryPlan, plan_or_error
-from .replan import PlanningError, plan_held_configuration
+from .replan import Plan, PlanningError, plan_held_configuration
 from .rewind import AppendLog
 from .robot import Robot, wrap_angle
 
@@ -136,6 +138,16 @@ class ControllerSummary:
         return self.phase is Phase.STOPPED
 
 
+@dataclasses.dataclass(frozen=True)
+class _HeldAsk:
+    """A re-plan around a held link asked beside the loop: its future and what it is for."""
+
+    future: Future
+    qB: float
+    where: str
+    withstood: float
+
+
 class FaultTolerantController:
     def __init__(self, robot: Robot, cfg: ControllerConfig) -> None:
         if cfg.law not in ("paper", "predictive"):
@@ -194,6 +206,9 @@ class FaultTolerantController:
         self.hold_settle_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
+        # realtime: that re-plan computed beside the loop (plan_held_beside)
+        self._held_submit: Callable[[tuple], Future] | None = None
+        self._held_pending: _HeldAsk | None = None
         # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
         self.gravity_hold: GravityHold | None = None
         self.ahead = (DecisionsAhead(cfg.decision_lead, cfg.period)
@@ -207,6 +222,13 @@ class FaultTolerantController:
         self.ahead = DecisionsAhead(max(self.cfg.decision_lead, MIN_PERIODS * h), h, submit)
         self.ahead.lead = max(self.ahead.lead, FIRST_LEAD_S)
         return self.ahead
+
+    def plan_held_beside(self, submit: Callable[[tuple], Future]) -> None:
+        """Re-plans around a link that friction holds computed by ``submit`` (the inputs of
+        :func:`~ftc_core.recovery.held_plan_or_error` -> a future of its answer), beside
+        the control loop: the actuated joints hold still (and the link with them) until it
+        is in."""
+        self._held_submit = submit
 
     # ------------------------------------------------------------- the state
     @property
@@ -349,6 +371,7 @@ class FaultTolerantController:
         self.profile = _Hold(q[self.active].copy())
         if self.ahead is not None:
             self.ahead.cancel()
+        self._held_pending = None
         self._enter(t, phase)
         self.replan_result = ReplanResult(False, reason, message)
         return self.replan_result
@@ -467,6 +490,10 @@ class FaultTolerantController:
                 # the driver just stopped: watch the free link a moment before deciding
                 self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, SegmentKind.OBSERVE)]
                 return self._hold_driving(t, q, v)
+            if self._held_pending is not None:
+                step = self._await_held(t, q, v)
+                if step is not None:
+                    return step
             if self.held_replans:
                 if self._held_decide(t, q, v):
                     return self._transfer_step(t, q, v)
@@ -543,13 +570,14 @@ class FaultTolerantController:
         """The free link is held by friction where it is: re-plan q^d around it
         (q_B^d = q_B, g_B(q^d) = 0) and start a transfer slow enough for it to stay held.
         False (with the reason in the note) when there is no such plan or no time for it.
-        (q_B as measured, not the momentum state: that is where a *free* link would go.)"""
-        B, tn = self.failed, HELD
-        names = self.robot.joint_names
+        (q_B as measured, not the momentum state: that is where a *free* link would go.)
+        Beside the loop (plan_held_beside) True once the plan is asked: the actuated
+        joints hold until it is in (:meth:`_await_held`)."""
+        B = self.failed
         q_now = np.array(q, dtype=float)
         qB = float(q_now[B])
         withstood = self._withstood()
-        where = (f"{names[B]} held by friction at {qB:.4f} rad (withstood "
+        where = (f"{self.robot.joint_names[B]} held by friction at {qB:.4f} rad (withstood "
                  f"{withstood:.3g} N m)")
         # a plan costs 0.2-0.4 s and gives the same answer for a link that has not moved:
         # not again then (a draw held past its joint limit was re-planned after each of 20
@@ -557,14 +585,50 @@ class FaultTolerantController:
         last = self._no_held_plan_at
         if last is not None and abs(float(wrap_angle(qB - last))) < HELD.same_place:
             return False
+        if self._held_submit is not None:
+            inputs = (self.robot.with_own_data(), self.cfg.p_desired, B, q_now)
+            self._held_pending = _HeldAsk(self._held_submit(inputs), qB, where, withstood)
+            self._await_segment(t)
+            if self.phase is Phase.PHASE2:
+                self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (held: re-planning)")
+            return True
         try:
             plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now)
         except PlanningError as exc:
+            plan = exc
+        return self._held_transfer(t, q_now, plan, qB, where, withstood)
+
+    def _await_segment(self, t: float) -> None:
+        self.segments = [Phase2Segment(t, self.cfg.period, 0.0, SegmentKind.DECIDE)]
+
+    def _await_held(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+        """A decision while the re-plan around a held link is computed beside the loop:
+        hold until it is in, then start its transfer (the step's torque), or None: no plan
+        or no time for it, the law decides."""
+        ask = self._held_pending
+        if not ask.future.done():
+            self._await_segment(t)
+            return self._hold_driving(t, q, v)
+        self._held_pending = None
+        try:
+            plan = ask.future.result()
+        except Exception as exc:  # noqa: BLE001 - a worker that died is no plan, not a crash
+            plan = PlanningError("worker_died", f"the re-plan's worker failed: {exc}")
+        if self._held_transfer(t, np.array(q, dtype=float), plan, ask.qB, ask.where,
+                               ask.withstood):
+            return self._transfer_step(t, q, v)
+        return None
+
+    def _held_transfer(self, t: float, q_now: np.ndarray, plan: Plan | PlanningError,
+                       qB: float, where: str, withstood: float) -> bool:
+        """Start the transfer to a re-plan around the held link (True), or say why not."""
+        tn = HELD
+        if isinstance(plan, PlanningError):
             self._no_held_plan_at = qB
-            self.held_note = f"{where}: no re-plan around it ({exc})"
+            self.held_note = f"{where}: no re-plan around it ({plan})"
             return False
         allowed = tn.demand_fraction * withstood
-        tr = transfer_duration(self.robot, q_now, plan.q_desired, B, allowed)
+        tr = transfer_duration(self.robot, q_now, plan.q_desired, self.failed, allowed)
         if tr is None:
             self.held_note = (f"{where}: the straight transfer to its re-plan puts "
                               f"more gravity torque on it than {allowed:.3g} N m")
@@ -660,6 +724,8 @@ class FaultTolerantController:
 
     def _transfer_step(self, t, q, v):
         tr, h = self._transfer, self.cfg.period
+        if tr is None:              # its re-plan is being computed beside the loop
+            return self._hold_driving(t, q, v)
         q_r, v_r, _ = tr.sample(t)
         return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r,
                                tr.mean_accel(t, h), self._disturbance)

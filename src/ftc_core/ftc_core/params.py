@@ -128,11 +128,13 @@ SPECS: tuple[ParamSpec, ...] = (
               "the state predicted for then with the commands in flight (a Smith predictor)",
               _int_range(0, 10)),
     ParamSpec("control.replan_latency", "double", 0.0,
-              "offline runs: the re-plan after a failure lands this long after the detection "
-              "(as in realtime, where it is computed beside the control loop; meanwhile the "
+              "offline runs: the re-plan after a failure lands this long after the detection, "
+              "and one around a link that friction holds this long after it was asked (as "
+              "in realtime, where they are computed beside the control loop; meanwhile the "
               "actuated joints keep their reference, the failed joint free) [s]", _nonneg),
     ParamSpec("control.async_replan", "bool", True,
-              "realtime: compute the re-plan in a worker process while the controller keeps "
+              "realtime: compute the re-plan (and one around a link that friction holds) in a "
+              "worker process while the controller keeps "
               "commanding every period (false: in the state's callback, which holds the "
               "control loop for its 0.1-0.5 s)"),
     ParamSpec("control.decision_lead", "double", 0.0,

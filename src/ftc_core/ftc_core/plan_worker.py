@@ -18,10 +18,10 @@ import signal
 import threading
 import time
 
-from ftc_core.recovery import RecoveryPlan, plan_or_error
+from ftc_core.recovery import RecoveryPlan, held_plan_or_error, plan_or_error
 from ftc_core.phase2 import ahead
 from ftc_core.phase2.laws import Phase2Law
-from ftc_core.replan import PlanningError
+from ftc_core.replan import Plan, PlanningError
 
 # worker_priority first: the fork server's own imports run at the worker's priority
 PRELOAD = ["ftc_core.worker_priority", "ftc_core.controller", "ftc_core.replan",
@@ -73,6 +73,11 @@ class PlanWorker:
     def submit(self, inputs: tuple) -> Future:
         return self._pool.submit(plan_or_error, inputs)
 
+    def plan_held(self, inputs: tuple) -> Future:
+        """The re-plan around a link that friction holds (:func:`~ftc_core.recovery.
+        held_plan_or_error`); read it with :meth:`result`."""
+        return self._pool.submit(held_plan_or_error, inputs)
+
     def decide(self, law: Phase2Law, t: float, qB: float, wB: float) -> Future:
         """A phase-2 decision (:func:`ftc_core.phase2.ahead.decide`): the segments and the
         law as it left it; a dead worker raises from ``result()``, and the controller then
@@ -80,7 +85,7 @@ class PlanWorker:
         return self._pool.submit(ahead.decide, law, t, qB, wB)
 
     @staticmethod
-    def result(fut: Future) -> RecoveryPlan | PlanningError:
+    def result(fut: Future) -> RecoveryPlan | Plan | PlanningError:
         """The plan of a finished ``fut``; a worker that died is a failed plan, not a crash."""
         try:
             return fut.result()

@@ -13,7 +13,7 @@ import numpy as np
 
 from .phase2 import Coupling, coupling_constants
 from .replan import (NotRecoverable, Plan, PlanningError, always_vertical,
-                     plan_final_configuration)
+                     plan_final_configuration, plan_held_configuration)
 from .robot import Robot
 
 
@@ -33,6 +33,16 @@ def plan_or_error(inputs: tuple) -> RecoveryPlan | PlanningError:
     carry their own robot data)."""
     try:
         return plan_recovery(*inputs)
+    except PlanningError as exc:
+        return exc
+
+
+def held_plan_or_error(inputs: tuple) -> Plan | PlanningError:
+    """:func:`~ftc_core.replan.plan_held_configuration` of ``inputs`` (robot with its own
+    data, p^d, the free joint, q now), or the PlanningError that says why there is none
+    (safe in another process: the re-plan around a link that friction holds)."""
+    try:
+        return plan_held_configuration(*inputs)
     except PlanningError as exc:
         return exc
 

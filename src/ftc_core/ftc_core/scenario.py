@@ -20,7 +20,7 @@ import numpy as np
 
 from . import build
 from .controller import FaultTolerantController
-from .recovery import plan_or_error
+from .recovery import held_plan_or_error, plan_or_error
 from .detector import Detection, command_spread, judge
 from .params import Params
 from .results import Trajectory, build_result
@@ -32,6 +32,20 @@ class RunOutput:
     result: dict
     controller: FaultTolerantController
     detection: Detection | None
+
+
+class _Later:
+    """A worker's answer that is in ``latency`` control steps after it was asked (offline,
+    control.replan_latency: what a realtime loop sees of a re-plan computed beside it)."""
+
+    def __init__(self, value: object, due: int, now: Callable[[], int]) -> None:
+        self.value, self.due, self.now = value, due, now
+
+    def done(self) -> bool:
+        return self.now() >= self.due
+
+    def result(self) -> object:
+        return self.value
 
 
 def run_offline(p: Params, progress: Callable[[float], None] | None = None,
@@ -59,7 +73,16 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
     sent: list[np.ndarray] = []           # the answer to each state
     latency = int(round(p["control.replan_latency"] / h))
     due: tuple[int, object] | None = None   # (step, plan) of a re-plan still on its way
+    step = [0]
+
+    def beside(c: FaultTolerantController) -> FaultTolerantController:
+        if latency:
+            c.plan_held_beside(lambda inputs: _Later(held_plan_or_error(inputs),
+                                                     step[0] + latency, lambda: step[0]))
+        return c
+    beside(ctrl)
     for k in range(n_steps + 1):
+        step[0] = k
         m = arm.measure()
         t, q_m, v_m = m.t, m.q, m.v
         if delay:
@@ -79,7 +102,7 @@ def run_offline(p: Params, progress: Callable[[float], None] | None = None,
             ctrl.finish_fault(t, q_m, v_m, due[1])
             due = None
         if k == k_restart:
-            ctrl = build.controller(p, model)
+            ctrl = beside(build.controller(p, model))
             for known in isolator.detections:
                 ctrl.on_fault(known.joint, t, q_m, v_m, known.mode)
         tau = ctrl.step(t, q_m, v_m) if k < n_steps else tau
