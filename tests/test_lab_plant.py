@@ -36,8 +36,9 @@ def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
     thresholds cover the spread of the commands that may be in effect
     (supervisor.command_delay), so before the failure nothing trips and after it joint_5
     is isolated free-swinging -- also when the supervisor reads only the effort
-    controller's unstamped arrays (supervisor.commands ros2_control).  (The recovery after it is not asked here: the controller's
-    re-plan still holds its loop for ~0.2 s.)"""
+    controller's unstamped arrays (supervisor.commands ros2_control).  (The recovery is
+    not asked here: the run ends 0.5 s after the failure; tests/test_stack_plant.py runs
+    one to the end.)"""
     which = tuple(n for n in NODES if n[1] != "ftc_sim")
     over = {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
             "control.command_delay": 1 + delay, "scenario.t_final": 3.5,
