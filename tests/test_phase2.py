@@ -164,6 +164,40 @@ def test_a_slow_link_far_from_the_target_speeds_up_first(coupling):
     assert all(s.v_max == 0 for s in segs[:1]) and w1 == pytest.approx(law.s_a * 0.23)
 
 
+def test_the_long_way_round_is_crossed_at_the_transit_speed(coupling):
+    """A link 1 rad past the target at w_app = 0.4 rad/s, moving the way it can be landed:
+    5.28 rad the long way round, 13.2 s of coasting.  With the coupling identified the law
+    crosses it at the fastest speed one cycle brakes back to w_app near the target (where
+    the coupling brakes that way) with a cycle at w_app left before it: not 1, 0.9 or 0.8
+    rad/s here, 0.7.  By hand (T = 1 s, braked within 0.7 + 4 * 0.4 = 2.3 rad of the
+    target): a cycle up to 0.7 (0.55 rad), 2.43 s across, a cycle back to 0.4 (0.55 rad),
+    1.75 rad at w_app: 9.8 s, 3.4 s sooner.  Not before the coupling is identified, and not
+    just past the target, where the coupling brakes."""
+    def law(identified):
+        out = PredictiveLaw(coupling, Q_D[4], Phase2Config())
+        out.predict.identified = identified
+        return out
+    w_app, s_a = law(True).w_app, law(True).s_a
+    assert w_app == pytest.approx(0.4) and law(True).w_transit == pytest.approx(1.0)
+    assert [law(True)._brakes_from(w) for w in (1.0, 0.9, 0.8, 0.7)] == [False] * 3 + [True]
+    past = Q_D[4] + s_a * 1.0
+    segs, _, w1 = _after(law(False), past, s_a * w_app)
+    assert [s.kind for s in segs] == ["coast"] and w1 == pytest.approx(s_a * w_app)
+    segs, _, _ = _after(law(True), Q_D[4] + s_a * 0.1, s_a * w_app)
+    assert [s.kind for s in segs] == ["coast"]
+    segs, _, w1 = _after(law(True), past, s_a * w_app)
+    assert [s.kind for s in segs] == ["cycle"] and w1 == pytest.approx(s_a * 0.7, rel=1e-6)
+    # across: 3 rad to go at 0.7 rad/s coasts on; within the way, a coast timed so that
+    # the braking cycle after it leaves the link at w_app a cycle's way short of the target
+    segs, _, w1 = _after(law(True), Q_D[4] - s_a * 3.0, s_a * 0.7)
+    assert [s.kind for s in segs] == ["coast"] and w1 == pytest.approx(s_a * 0.7)
+    for ahead in (2.3, 2.0, 1.5, 1.0):
+        segs, e1, w1 = _after(law(True), Q_D[4] - s_a * ahead, s_a * 0.7)
+        assert [s.kind for s in segs][-1] == "cycle" and len(segs) <= 2, ahead
+        assert w1 == pytest.approx(s_a * w_app, rel=1e-6), ahead
+        assert -e1 * s_a >= w_app * 1.0, (ahead, e1)
+
+
 def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_params):
     """A joint-6 campaign draw (seed 11, #8; a 0.5 kg tool 5 cm off the axis): its second
     reversal left the link at 0.26 rad/s, 5 rad the long way round; coasting on it landed at

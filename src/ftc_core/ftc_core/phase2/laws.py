@@ -133,6 +133,13 @@ class PredictiveTuning:
     speed_up_saving_cycles: float = 3.0
     # farther than this many cycles at the current speed: coast on, re-solved every cycle
     near_target_cycles: float = 3.0
+    # the long way round is crossed at up to transit_ratio w_app, and no faster than one
+    # braking cycle of approach_brake_fraction of the largest takes back to w_app, when that
+    # lands speed_up_saving_cycles sooner than coasting at w_app (links just past the target
+    # at w_app coasted 5 rad, 13 s, and landed too late to stay parked; braked back from
+    # 2.5 w_app with all the braking there is, one passed the target).  Only with the
+    # coupling identified: before, the side of the approach itself may be wrong
+    transit_ratio: float = 2.5
     # near the target with no landing found: halve the speed (factor on qdot_B), or slow
     # further, to what a staged landing needs, times this margin, in the way left
     slow_down_factor: float = 0.5
@@ -186,7 +193,9 @@ class PredictiveLaw(Phase2Law):
        so that coast + one cycle ends at (q_B^d, 0) -- or, when fast, at an intermediate
        slow creep short of it, so a second, small braking cycle lands with a small error;
     2. otherwise shapes qdot_B toward the approach speed with one cycle where the coupling
-       has the needed sign, or coasts (at most one cycle) to where it has.
+       has the needed sign, or coasts (at most one cycle) to where it has;
+    3. the long way round (the right direction, the target far ahead) is crossed faster
+       than w_app where one cycle can brake the link back near the target (the transit).
     A coast never exceeds one cycle: every decision re-measures, so the law is feedback.
     """
 
@@ -215,6 +224,7 @@ class PredictiveLaw(Phase2Law):
         self._unbrakable: float | None = None
         self.predict: CyclePredictor = predictor or ContinuousCyclePredictor(coupling, cfg.T)
         self.step_gain = StepGain()    # friction steps' measured / predicted displacement
+        self._brakes_cache: dict[tuple, bool] = {}     # see _brakes_from
         # no step brings the link in from where it rests: the caller may re-plan around it
         self.wants_rest_replan = False
         self.set_coupling(coupling)
@@ -230,6 +240,8 @@ class PredictiveLaw(Phase2Law):
         self.w_app = min(cfg.approach_velocity, tn.approach_brake_fraction * brake) \
             if brake > 0 else 0.0
         self.w_creep = max(self.w_app / tn.creep_divisor, tn.creep_min_tol_w * cfg.tol_w)
+        self.w_transit = min(tn.transit_ratio * self.w_app,
+                             self.w_app + tn.approach_brake_fraction * brake)
 
     def observe_coast(self, w0: float, dw: float, n_samples: int) -> None:
         self.predict.learn_decay(w0, dw, n_samples)
@@ -416,6 +428,97 @@ class PredictiveLaw(Phase2Law):
         T = self.cfg.T
         return ahead / w - (T + ahead / self.w_app) > self.tuning.speed_up_saving_cycles * T
 
+    def _transit_way(self, w_tr: float) -> float:
+        """How far before the target a transit at w_tr is braked: its braking cycle (about
+        w_tr T), then near_target_cycles and one more at w_app for the landing."""
+        T, w = self.cfg.T, self.w_app
+        return w_tr * T + (self.tuning.near_target_cycles + 1.0) * w * T
+
+    def _transits(self) -> bool:
+        return self.predict.identified and \
+            self.w_transit > self.tuning.landing_window * self.w_app
+
+    def _transit_speed(self, t: float, qB: float, wB: float) -> float | None:
+        """The speed to cross the way round at, or None: for a link going the way it can be
+        landed, no faster than the landing window, the fastest of w_transit down to the
+        window (in steps of w_app / 4) that one cycle can brake back to w_app a cycle's way
+        short of the target (:meth:`_brakes_from`) and that lands speed_up_saving_cycles
+        sooner (a cycle to speed up, one to brake back) than coasting on at w_app -- and
+        before settle_at."""
+        tn, T, w_app = self.tuning, self.cfg.T, self.w_app
+        w = abs(wB)
+        if not self._transits() or wB * self.s_a <= 0 or w > tn.landing_window * w_app:
+            return None
+        ahead = abs(self._target_ahead(qB, wB) - qB)
+        coast = ahead / max(w, w_app)
+        w_tr = self.w_transit
+        while w_tr > tn.landing_window * w_app:
+            way = self._transit_way(w_tr)
+            # speed up (covers (w + w_tr) T / 2), cross, brake (covers (w_tr + w_app) T / 2),
+            # the rest of the way at w_app
+            cross = ahead - way - (w + w_tr) * T / 2
+            transit = 2 * T + cross / w_tr + (way - (w_tr + w_app) * T / 2) / w_app
+            if cross > 0 and coast - transit > tn.speed_up_saving_cycles * T and (
+                    self.settle_at is None or t + transit <= self.settle_at) and \
+                    self._brakes_from(w_tr):
+                return w_tr
+            w_tr -= w_app / 4
+        return None
+
+    def _brakes_from(self, w_tr: float) -> bool:
+        """One cycle brakes a transit at w_tr back to w_app (:meth:`_transit_brake`) from
+        where the first decision within its way may find it (a cycle closer than the way);
+        cached per coupling identified."""
+        key = (self.c, self.predict.beta, self.predict.coulomb, round(w_tr, 9))
+        if key not in self._brakes_cache:
+            start = self.qB_d - self.s_a * (self._transit_way(w_tr) - w_tr * self.cfg.T)
+            self._brakes_cache[key] = self._transit_brake(start, self.s_a * w_tr) is not None
+        return self._brakes_cache[key]
+
+    def _transit(self, t: float, qB: float, wB: float) -> list[Phase2Segment] | None:
+        """Crossing the way round at about w_transit: coast on while farther than the
+        transit way from the target; then the coast (up to max_coast_cycles) and braking
+        cycle that bring the link closest to w_app with at least a cycle at w_app left
+        before the target (the coupling brakes only near it, and the link crosses that
+        region in about one cycle: a braking cycle begun at the next decision came too
+        late).  None: not in transit, or no such braking."""
+        w, T = abs(wB), self.cfg.T
+        # (up to 20 % above w_transit: what a speed-up cycle's prediction error leaves)
+        if not (self._transits() and wB * self.s_a > 0
+                and self.tuning.landing_window * self.w_app < w <= 1.2 * self.w_transit):
+            return None
+        if abs(self._target_ahead(qB, wB) - qB) > self._transit_way(w):
+            return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
+        brake = self._transit_brake(qB, wB)
+        if brake is None:
+            return None
+        tau, v = brake
+        segs = [Phase2Segment(t, tau, 0.0, SegmentKind.COAST)] if tau > 0 else []
+        return segs + [Phase2Segment(t + tau, T, v, SegmentKind.CYCLE)]
+
+    def _transit_brake(self, qB: float, wB: float, steps: int = 10
+                       ) -> tuple[float, float] | None:
+        """(coast tau <= max_coast_cycles T, peak v) of the braking cycle that brings the
+        link closest to w_app, inside the landing window and short of the target by a cycle
+        at w_app, or None when none gets there (at speed the coupling brakes much less than
+        its linear estimate at rest says: a COM-error draw's from 2.5 w_app, 0.3 w_app of
+        the 0.6 w_app needed)."""
+        T, tn = self.cfg.T, self.tuning
+        goal, best = self.s_a * self.w_app, None
+        for i in range(int(round(steps * tn.max_coast_cycles)) + 1):
+            tau = i * T / steps
+            q0, w0 = self.predict.coast(qB, wB, tau)
+            v = self.solve_velocity(q0, w0, goal)
+            if v is None:
+                continue
+            q1, w1 = self.predict(qB, wB, v, tau)
+            left = float(wrap_angle(self.qB_d - q1)) * self.s_a
+            if left < self.w_app * T or not 0 < w1 * self.s_a <= tn.landing_window * self.w_app:
+                continue
+            if best is None or abs(w1 - goal) < best[0] - 1e-9:
+                best = (abs(w1 - goal), tau, v)
+        return None if best is None else best[1:]
+
     def _landing_plan(self, t, qB, wB):
         T = self.cfg.T
         tn = self.tuning
@@ -437,8 +540,8 @@ class PredictiveLaw(Phase2Law):
         tau, v = sol
         if tau > tn.max_coast_cycles * T:  # coast one cycle, re-measure and re-solve
             if (abs(wB) < tn.crawl_fraction * self.w_app and tau > tn.crawl_max_coast_cycles * T
-                    or self._speed_up_pays(qB, wB)):
-                return None  # a crawl far from the target: speed up first (shaping)
+                    or self._speed_up_pays(qB, wB) or self._transit_speed(t, qB, wB)):
+                return None  # a crawl far from the target, or the way round: speed up first
             return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
         segs = [Phase2Segment(t, tau, 0.0, SegmentKind.COAST)] if tau > 0 else []
         return segs + [Phase2Segment(t + tau, T, v, SegmentKind.LANDING)]
@@ -551,14 +654,21 @@ class PredictiveLaw(Phase2Law):
         if settling:
             return self._settle(t, qB, wB)
         w_goal = self.s_a * self.w_app
+        transit = self._transit(t, qB, wB)
+        if transit is not None:
+            return transit
         if wB * self.s_a > 0 and self.w_creep < abs(wB) and in_window:
             # right side but no landing found: coast on (it is re-solved every cycle),
             # unless the link is too fast for one braking cycle near the target
             ahead = abs(self._target_ahead(qB, wB) - qB)
             if ahead > tn.near_target_cycles * abs(wB) * T:
-                if abs(wB) >= tn.crawl_fraction * self.w_app and not self._speed_up_pays(qB, wB):
+                w_tr = self._transit_speed(t, qB, wB)
+                if w_tr is not None:
+                    w_goal = self.s_a * w_tr
+                elif abs(wB) >= tn.crawl_fraction * self.w_app and \
+                        not self._speed_up_pays(qB, wB):
                     return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
-                # a crawl far from the target: fall through and speed up toward w_app
+                # a crawl far from the target, or the way round: fall through and speed up
             else:
                 # near the target, no landing: slow down -- to a speed from which a staged
                 # landing still fits in the way left after this cycle (halving blindly left
