@@ -206,6 +206,10 @@ NEAR_ONLY = dataclasses.replace(GRAVITY_HOLD, capture_q=0.05, capture_w=1e-2, re
 
 @pytest.mark.parametrize("tuning", [GRAVITY_HOLD, NEAR_ONLY], ids=["far", "near_only"])
 def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch):
+    """(Without the law's transit, which crosses this draw's way round fast enough to land
+    it near the target, the hold's reach is what lands it.)"""
+    from ftc_core.phase2 import laws
+    monkeypatch.setattr(laws.PredictiveLaw, "_transits", lambda self: False)
     monkeypatch.setattr(controller, "GravityHold", functools.partial(GravityHold, tuning=tuning))
     res = run_offline(load(CONFIG).updated(FAR_DRAW)).result
     note, e = res["phase2"]["note"], res["errors"]

@@ -407,3 +407,30 @@ def test_second_failure_calls_the_labs_own_stop_when_configured(tmp_path):
     assert set(codes.values()) == {0}, (codes, g.logs())
     assert calls == [1], g.logs()
     assert "brakes engaged" not in g.logs() and "fallback controller active" in g.logs()
+
+
+def test_a_stop_service_that_comes_late_is_still_called_and_the_arm_held_meanwhile(tmp_path):
+    """The lab's stop service is not there when the second failure comes (it is offered
+    only once the monitor has seen that failure, as a service discovered late would be):
+    the controller answers with the actuated joints held at once, and calls the service
+    when it comes (it gave up at once, never calling it, when one attempt was all)."""
+    from std_srvs.srv import Trigger
+    over = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
+            "fault.second_joint": 1, "fault.second_time": 10.0,
+            "interface.safe_stop": "trigger", "interface.brakes_service": "/lab/stop"}
+    calls = []
+
+    def stop(request, response):
+        calls.append(1)
+        response.success, response.message = True, "fallback controller active"
+        return response
+    g = Graph(tmp_path, over)
+    try:
+        assert g.mon.spin_until(lambda: len(g.mon.faults) >= 2, 240.0), g.logs()
+        g.mon.node.create_service(Trigger, "/lab/stop", stop)
+        assert g.mon.spin_until(lambda: bool(calls), 10.0), g.logs()
+        _spin_to(g, 11.0)
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0}, (codes, g.logs())
+    assert calls == [1] and "fallback controller active" in g.logs(), g.logs()

@@ -48,6 +48,10 @@ from ftc_ros.runtime import run, wall_timer
 # state every second, so three missed re-offers; realtime: 20 periods, at least 0.5 s)
 STALE_STATE_LOCKSTEP_S = 3.0
 STALE_STATE_PERIODS = 20
+# a safe stop's service not there at the second failure is called again this often, this
+# many times (2 s)
+STOP_RETRY_S = 0.05
+STOP_RETRIES = 40
 STALE_STATE_MIN_S = 0.5
 WATCHDOG_S = 0.25
 STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on every change)
@@ -375,22 +379,34 @@ class ControllerNode(FtcNode):
                                     "(interface.safe_stop hold)")
             self._publish_answer(k, msg)
             return
-        self.pending.add(k)
+        answered = []
+
+        def answer():
+            if not answered:
+                answered.append(k)
+                self._publish_answer(k, msg)
 
         def done(res):
             self.get_logger().error(f"safe stop: brakes {'on' if res.success else 'refused'}"
                                     f": {res.message}")
-            self._publish_answer(k, msg)
+            answer()
 
         def give_up(why):
             self.diag.warn("no_brakes", f"no brakes ({why}): holding the actuated joints only")
-            self._publish_answer(k, msg)
+            answer()
 
-        # one attempt: a stop must not wait; without brakes the actuated joints still hold
+        # a stop must not wait: with the service there the answer goes out once it took the
+        # call (lockstep: before the sim's next step); not there yet (a service discovered
+        # late on a loaded machine), the holding answer goes out now and the call is tried
+        # again for STOP_RETRIES * STOP_RETRY_S -- without brakes the actuated joints hold
+        if self.brake_client.service_is_ready():
+            self.pending.add(k)
+        else:
+            answer()
         request = (lambda: SetBool.Request(data=True)) if self.p["interface.safe_stop"] == \
             "brakes" else Trigger.Request
         RetryingCall(self, self.brake_client, request, done, give_up,
-                     retry_delay=0.0, max_attempts=1).start()
+                     retry_delay=STOP_RETRY_S, max_attempts=1 + STOP_RETRIES).start()
 
     def heartbeat(self) -> None:
         self._publish_status(force=True)
