@@ -380,22 +380,30 @@ def test_in_the_first_steps_a_command_is_waited_for_through_the_fast_re_offers()
         assert 4 in node.verdicts and node.diag.counts["lost_command"] == 1
 
 
-def test_second_failure_calls_the_labs_own_stop_when_configured(tmp_path):
-    """interface.safe_stop trigger: a stack with no ftc_sim brakes (issue 37, goal 5) has its
-    own stop service called once, and the actuated joints held; ftc_sim's brakes are not."""
-    from std_srvs.srv import Trigger
-    over = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
+# a second failure at 10 s, the lab's own stop (std_srvs/Trigger on /lab/stop) configured
+LAB_STOP = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
             "fault.second_joint": 1, "fault.second_time": 10.0,
             "interface.safe_stop": "trigger", "interface.brakes_service": "/lab/stop"}
-    calls = []
 
+
+def _lab_stop(calls: list[int]):
+    """The lab's stop service callback: counts its calls in ``calls``."""
     def stop(request, response):
         calls.append(1)
         response.success, response.message = True, "fallback controller active"
         return response
+    return stop
+
+
+def test_second_failure_calls_the_labs_own_stop_when_configured(tmp_path):
+    """interface.safe_stop trigger: a stack with no ftc_sim brakes (issue 37, goal 5) has its
+    own stop service called once, and the actuated joints held; ftc_sim's brakes are not."""
+    from std_srvs.srv import Trigger
+    calls: list[int] = []
+    stop = _lab_stop(calls)
     # the lab's stop is there before the controller starts, as a lab's stack is (the
     # controller tries it once, without waiting, when the second failure comes)
-    g = Graph(tmp_path, over, before_start=lambda mon: mon.node.create_service(
+    g = Graph(tmp_path, LAB_STOP, before_start=lambda mon: mon.node.create_service(
         Trigger, "/lab/stop", stop))
     try:
         _spin_to(g, 11.0)
@@ -415,16 +423,9 @@ def test_a_stop_service_that_comes_late_is_still_called_and_the_arm_held_meanwhi
     the controller answers with the actuated joints held at once, and calls the service
     when it comes (it gave up at once, never calling it, when one attempt was all)."""
     from std_srvs.srv import Trigger
-    over = {"sim.expected_subscribers": 3, "scenario.t_final": 11.0,
-            "fault.second_joint": 1, "fault.second_time": 10.0,
-            "interface.safe_stop": "trigger", "interface.brakes_service": "/lab/stop"}
-    calls = []
-
-    def stop(request, response):
-        calls.append(1)
-        response.success, response.message = True, "fallback controller active"
-        return response
-    g = Graph(tmp_path, over)
+    calls: list[int] = []
+    stop = _lab_stop(calls)
+    g = Graph(tmp_path, LAB_STOP)
     try:
         assert g.mon.spin_until(lambda: len(g.mon.faults) >= 2, 240.0), g.logs()
         g.mon.node.create_service(Trigger, "/lab/stop", stop)

@@ -3,10 +3,10 @@
 For every /joint_states sample k it runs the generalized-momentum residual with the command
 the controller sent for sample k-1 (matched by stamp; with ``supervisor.commands``
 ros2_control, the effort controller's unstamped array in effect then), so only position,
-velocity and the *commanded* torque are used.  On a trip it publishes /ftc/fault once per failed joint
-(reliable, transient_local: a late joiner still learns of it), gives the verdict of sample k
-on /ftc/supervisor/step (every known failure), and calls /ftc_controller/replan, reporting the
-answer on /diagnostics.  A second failure during the recovery is isolated too.
+velocity and the *commanded* torque are used.  On a trip it publishes /ftc/fault once per
+failed joint (reliable, transient_local: a late joiner still learns of it), gives the
+verdict of sample k on /ftc/supervisor/step (every known failure), and calls
+/ftc_controller/replan, reporting the answer on /diagnostics.  A second failure during the recovery is isolated too.
 
 The failure state is kept in ``supervisor.state_file``: a restarted supervisor restores it
 (same run only, see ftc_ros.persist), re-offers it on the latched /ftc/fault marked
