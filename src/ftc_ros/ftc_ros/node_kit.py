@@ -9,11 +9,12 @@ from typing import Callable, Generic, TypeVar
 from rclpy.node import Node
 
 from ftc_core.description import load_arm
+from ftc_core.params import ParameterError
 
 from . import qos
 from .diagnostics import Diagnostics
 from .guard import PublisherGuard
-from .mapping import step_of
+from .mapping import command_order, step_of
 from .parameters import declare_all
 from .runtime import wall_timer
 
@@ -62,8 +63,6 @@ def configured_topic(p, topic: str) -> str:
 def effort_controller_order(p, names: tuple[str, ...]):
     """interface.command_joints as indices into the arm's joints (ftc_ros.mapping.command_order);
     ParameterError (the node does not start) on joints that are not the arm's."""
-    from ftc_core.params import ParameterError
-    from .mapping import command_order
     try:
         return command_order(names, p["interface.command_joints"])
     except ValueError as exc:

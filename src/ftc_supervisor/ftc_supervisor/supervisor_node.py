@@ -72,7 +72,8 @@ class SupervisorNode(FtcNode):
         self.pub_verdict = self.create_publisher(Header, qos.TOPIC_VERDICT, qos.VERDICT)
         self.subscribe(JointState, qos.TOPIC_STATE, self._on_state, qos.READER)
         self.newest_state: int | None = None
-        self.q_seen: StepBuffer[np.ndarray] = StepBuffer()   # for g(q) of a command
+        self.array_gravity = False
+        self.q_seen: StepBuffer[np.ndarray] = StepBuffer()   # for g(q) of an array
         self._subscribe_commands()
         # a failure latched by another live publisher of /ftc/fault is known, not new
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault, qos.FAULT)
@@ -200,7 +201,8 @@ class SupervisorNode(FtcNode):
             self.next_k = k
         self.states[k] = (t, q, v) + step_info_from_msg(msg)
         self.newest_state = k if self.newest_state is None else max(self.newest_state, k)
-        self.q_seen[k] = q
+        if self.array_gravity:
+            self.q_seen[k] = q
         self.cmd_at_state[k] = self.newest_cmd
         self._process()
 

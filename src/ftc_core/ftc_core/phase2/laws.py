@@ -135,10 +135,8 @@ class PredictiveTuning:
     near_target_cycles: float = 3.0
     # the long way round is crossed at up to transit_ratio w_app, and no faster than one
     # braking cycle of approach_brake_fraction of the largest takes back to w_app, when that
-    # lands speed_up_saving_cycles sooner than coasting at w_app (links just past the target
-    # at w_app coasted 5 rad, 13 s, and landed too late to stay parked; braked back from
-    # 2.5 w_app with all the braking there is, one passed the target).  Only with the
-    # coupling identified: before, the side of the approach itself may be wrong
+    # lands speed_up_saving_cycles sooner than coasting at w_app (docs/tuning.md).  Only
+    # with the coupling identified: before, the side of the approach itself may be wrong
     transit_ratio: float = 2.5
     # near the target with no landing found: halve the speed (factor on qdot_B), or slow
     # further, to what a staged landing needs, times this margin, in the way left
@@ -480,8 +478,8 @@ class PredictiveLaw(Phase2Law):
         transit way from the target; then the coast (up to max_coast_cycles) and braking
         cycle that bring the link closest to w_app with at least a cycle at w_app left
         before the target (the coupling brakes only near it, and the link crosses that
-        region in about one cycle: a braking cycle begun at the next decision came too
-        late).  None: not in transit, or no such braking."""
+        region in about one cycle, so the cycle is timed, not started at a decision).
+        None: not in transit, or no such braking."""
         w, T = abs(wB), self.cfg.T
         # (up to 20 % above w_transit: what a speed-up cycle's prediction error leaves)
         if not (self._transits() and wB * self.s_a > 0
@@ -501,8 +499,7 @@ class PredictiveLaw(Phase2Law):
         """(coast tau <= max_coast_cycles T, peak v) of the braking cycle that brings the
         link closest to w_app, inside the landing window and short of the target by a cycle
         at w_app, or None when none gets there (at speed the coupling brakes much less than
-        its linear estimate at rest says: a COM-error draw's from 2.5 w_app, 0.3 w_app of
-        the 0.6 w_app needed)."""
+        its linear estimate at rest says: the predictor decides)."""
         T, tn = self.cfg.T, self.tuning
         goal, best = self.s_a * self.w_app, None
         for i in range(int(round(steps * tn.max_coast_cycles)) + 1):
