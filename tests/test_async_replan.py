@@ -100,3 +100,50 @@ def test_in_realtime_phase_2_decisions_are_computed_beside_the_loop(tmp_path):
     # the lead: the measured decisions' time, times 1.5, and a period; at least two periods
     assert float(ctl["decision_lead"]) >= 0.02, ctl
     assert held <= 2, (held, ctl)
+
+
+def _grandchildren(pid: int) -> list[int]:
+    """The processes whose parent's parent is ``pid`` (the re-plan's worker: a child of the
+    fork server the controller started)."""
+    import os
+    parent = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    parent[int(d)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                pass
+    children = {c for c, p in parent.items() if p == pid}
+    return [c for c, p in parent.items() if p in children]
+
+
+@pytest.mark.realtime
+def test_a_worker_killed_during_the_re_plan_is_replaced_and_the_arm_recovered(tmp_path):
+    """The UR5's re-plan (0.24 s) in flight when its worker process is killed: the
+    controller plans again in a new worker, and the recovery goes on (it once ended in a
+    safe stop: "re-plan failed (worker_died)")."""
+    import os
+    import signal
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 4.0, "fault.time": 1.0},
+              config=UR5)
+    killed = []
+
+    def planning() -> bool:
+        return "re-planning" in g.mon.diag.get("ftc_controller", {}).get("phase", "")
+    try:
+        assert g.mon.spin_until(planning, 30.0), g.logs()
+        for pid in _grandchildren(g.procs["ftc_controller"].pid):
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+        assert g.mon.spin_until(
+            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
+        assert g.mon.spin_until(lambda: int(g.mon.diag.get("ftc_controller", {}).get(
+            "worker_respawns", 0)) >= 1, 5.0), g.mon.diag
+    finally:
+        codes = g.close()
+    logs = g.logs()
+    assert killed and set(codes.values()) == {0} and "Traceback" not in logs
+    assert "re-planning in a new worker" in logs, logs
+    assert "re-plan failed" not in logs, logs
+    assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")]

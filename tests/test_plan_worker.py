@@ -59,6 +59,32 @@ def test_a_dead_worker_is_a_failed_plan():
     assert isinstance(res, PlanningError) and res.reason == "worker_died"
 
 
+def test_a_worker_killed_mid_plan_is_replaced_by_a_new_one():
+    """The plan whose worker was killed is a failed plan; the next call (the controller's
+    retry) runs in a new worker and plans what the caller would."""
+    import os
+    import signal
+    import time
+    inputs = _inputs()
+    want = plan_or_error(inputs)
+    worker = PlanWorker()
+    try:
+        assert worker._pool.submit(time.sleep, 0).result(timeout=60) is None   # it is up
+        pid, = worker._pool._processes
+        fut = worker._pool.submit(time.sleep, 30)
+        os.kill(pid, signal.SIGKILL)
+        died = worker.result(fut)
+        assert isinstance(died, PlanningError) and died.reason == "worker_died"
+        fut = worker.submit(inputs)
+        fut.result(timeout=60)
+        got = worker.result(fut)
+        assert worker.respawns == 1
+        assert pid not in worker._pool._processes
+    finally:
+        worker.close()
+    assert np.array_equal(got.final.q_desired, want.final.q_desired)
+
+
 def test_the_worker_goes_when_its_node_is_killed(tmp_path):
     """A node killed outright (SIGKILL) shuts nothing down: its worker must not outlive it."""
     import os

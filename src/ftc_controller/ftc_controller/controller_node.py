@@ -35,6 +35,7 @@ from ftc_core import build
 from ftc_core.phase2 import fast_drive
 from ftc_core.plan_worker import PlanWorker
 from ftc_core.detector import Detection
+from ftc_core.replan import PlanningError
 from ftc_core.rewind import Rewindable
 from ftc_ros import qos
 from ftc_ros.mapping import (MessageError, effort_array_to_msg,
@@ -53,6 +54,7 @@ STALE_STATE_PERIODS = 20
 STOP_RETRY_S = 0.05
 STOP_RETRIES = 40
 STALE_STATE_MIN_S = 0.5
+PLAN_RETRIES = 2          # new workers tried for one re-plan whose worker died
 WATCHDOG_S = 0.25
 STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on every change)
 # two-hop lockstep: steps between the controller's checkpoints (ftc_core.rewind).  A copy
@@ -89,6 +91,7 @@ class ControllerNode(FtcNode):
         self.async_replan = not self.lockstep and p["control.async_replan"]
         self._worker = PlanWorker() if self.async_replan else None
         self._plan: Future | None = None
+        self._plan_retries = 0
         if self._worker is not None:
             self.rew.obj.decide_beside(self._submit_decision)
             self.rew.obj.plan_held_beside(self._worker.plan_held)
@@ -155,6 +158,8 @@ class ControllerNode(FtcNode):
         failure older than anything this controller has seen -- it joined mid-run -- from the
         state it is answering now); True once all are handled."""
         while self.handled < len(self.faults):
+            if self._plan is not None:
+                return False                            # one plan at a time, in order
             d = self.faults[self.handled]
             joint, mode, t_d = d.joint, d.mode, d.time
             k = step_of(t_d, self.h)
@@ -172,8 +177,6 @@ class ControllerNode(FtcNode):
                     k = max(self.states)  # realtime: re-plan from where the arm is now
             t, q, v = self.states[k]
             if self.async_replan:
-                if self._plan is not None:
-                    return False                        # one plan at a time, in order
                 if self.rew.call("begin_fault", joint, t, q, v, mode) is None:
                     self._plan = self._worker.submit(self.ctrl.plan_inputs())
                     self.get_logger().info(f"re-planning for {self.names[joint]} beside the "
@@ -192,6 +195,15 @@ class ControllerNode(FtcNode):
             return
         self._plan = None
         rp = self._worker.result(fut)
+        if (isinstance(rp, PlanningError) and rp.reason == "worker_died"
+                and self.ctrl.planning is not None and self._plan_retries < PLAN_RETRIES):
+            # a worker lost (killed, out of memory) is not a reason to give up the arm:
+            # the same plan in a new one, the actuated joints held meanwhile
+            self._plan_retries += 1
+            self.get_logger().warn(f"{rp}: re-planning in a new worker")
+            self._plan = self._worker.submit(self.ctrl.plan_inputs())
+            return
+        self._plan_retries = 0
         if self.ctrl.planning is not None:    # not stopped meanwhile (a second failure)
             t, q, v = self.states[k]
             self.rew.call("finish_fault", t, q, v, rp)
@@ -430,6 +442,8 @@ class ControllerNode(FtcNode):
             message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
             values = summary_to_values(s, names=self.names)
             values["periods_without_command"] = self.unanswered
+            if self._worker is not None:
+                values["worker_respawns"] = self._worker.respawns
             ahead = self.ctrl.ahead
             if ahead is not None:
                 values.update(decisions_ahead=ahead.answered, decisions_late=ahead.late,

@@ -60,29 +60,48 @@ def _exit_without(owner: int) -> None:
 
 class PlanWorker:
     """One worker process; :meth:`submit` the controller's ``plan_inputs()``, read the plan
-    (or the PlanningError that says why there is none) from :meth:`result`."""
+    (or the PlanningError that says why there is none) from :meth:`result`.  A worker that
+    died is replaced: the next call starts a new one (:attr:`respawns` counts them)."""
 
     def __init__(self) -> None:
+        self.respawns = 0
+        self._pool = self._start()
+
+    @staticmethod
+    def _start() -> ProcessPoolExecutor:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
-        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
-                                         initializer=_in_background,
-                                         initargs=(os.getpid(),))
-        self._pool.submit(_ready)             # start it now, not at the first failure
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_in_background,
+                                   initargs=(os.getpid(),))
+        pool.submit(_ready)             # start it now, not at the first failure
+        return pool
+
+    def _respawn(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._start()
+        self.respawns += 1
+
+    def _submit(self, fn, *args) -> Future:
+        # a pool whose worker died refuses work at once: a new worker takes it
+        try:
+            return self._pool.submit(fn, *args)
+        except BrokenProcessPool:
+            self._respawn()
+            return self._pool.submit(fn, *args)
 
     def submit(self, inputs: tuple) -> Future:
-        return self._pool.submit(plan_or_error, inputs)
+        return self._submit(plan_or_error, inputs)
 
     def plan_held(self, inputs: tuple) -> Future:
         """The re-plan around a link that friction holds (:func:`~ftc_core.recovery.
         held_plan_or_error`); read it with :meth:`result`."""
-        return self._pool.submit(held_plan_or_error, inputs)
+        return self._submit(held_plan_or_error, inputs)
 
     def decide(self, law: Phase2Law, t: float, qB: float, wB: float) -> Future:
         """A phase-2 decision (:func:`ftc_core.phase2.ahead.decide`): the segments and the
         law as it left it; a dead worker raises from ``result()``, and the controller then
         decides in the step."""
-        return self._pool.submit(ahead.decide, law, t, qB, wB)
+        return self._submit(ahead.decide, law, t, qB, wB)
 
     @staticmethod
     def result(fut: Future) -> RecoveryPlan | Plan | PlanningError:
