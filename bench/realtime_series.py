@@ -7,7 +7,7 @@ the plant's steps run on an older state's answer (held_steps), late decisions.  
 keeps N cores busy with shell loops for the whole series.
 
 Usage: python bench/realtime_series.py [--runs 5] [--stack] [--set key=value ...]
-       [--busy 1] [--compose] [--config config/paper_puma600.yaml]
+       [--busy 1] [--compose] [--config config/paper_puma600.yaml] [--keep-logs DIR]
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ def parse_value(text: str):
     return yaml.safe_load(text)
 
 
-def one_run(config: str, over: dict, timeout: float, compose: bool = False) -> dict:
+def one_run(config: str, over: dict, timeout: float, compose: bool = False,
+            keep_logs: str | None = None) -> dict:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
@@ -79,6 +80,11 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False) -> d
         false = [f for f in faults if (f[0], f[1]) != (names[joint], "free_swinging")]
         if not done or false:
             print(g.logs()[-4000:])       # (what the nodes said: the run's tmp dir goes)
+            if keep_logs:
+                import shutil
+                shutil.copytree(tmp, os.path.join(keep_logs, os.path.basename(tmp)),
+                                ignore=shutil.ignore_patterns("*.mcap"))
+                print(f"logs kept in {keep_logs}/{os.path.basename(tmp)}")
         hit = [f[2] for f in faults if f not in false]
         out = {"finished": done, "exit": sorted(set(codes.values())), "faults": faults,
                "false": len(false), "detected_after_ms":
@@ -116,6 +122,8 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--busy", type=int, default=0, help="cores kept busy meanwhile")
     ap.add_argument("--timeout", type=float, default=150.0)
+    ap.add_argument("--keep-logs", metavar="DIR",
+                    help="copy the whole logs of a run with a false failure here")
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
     a = ap.parse_args()
@@ -130,7 +138,7 @@ def main() -> int:
     runs = []
     try:
         for i in range(a.runs):
-            r = one_run(a.config, over, a.timeout, a.compose)
+            r = one_run(a.config, over, a.timeout, a.compose, a.keep_logs)
             runs.append(r)
             print(f"run {i + 1}: parked {r['parked']} false {r['false']} detected after "
                   f"{r['detected_after_ms']} ms, without command {r['without_command']}, "
