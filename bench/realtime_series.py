@@ -29,6 +29,7 @@ STACK = {"sim.mode": "realtime", "sim.interface": "ros2_control",
          # the stack applies the answer to the state before: one period late
          "control.command_delay": 1}
 OWN = {"sim.mode": "realtime"}
+STALLED_PERIODS = 10    # --keep-logs also keeps a run whose controller lost this many periods
 
 
 def parse_value(text: str):
@@ -50,6 +51,8 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
     p = load(config).updated(over)
     names = joint_names(p)
     with tempfile.TemporaryDirectory() as tmp:
+        if keep_logs:        # and the run's bag, to replay what the supervisor read
+            over = {**over, "sim.record": os.path.join(tmp, "run.mcap")}
         # only what the judgement needs: at 500 Hz a monitor of every stream took 0.4 core
         stack = p["sim.interface"] == "ros2_control"
         which = ((("ftc_compose", "ftc_sim", "sim", "supervisor"),
@@ -78,13 +81,13 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
         joint, t_fault = int(p["fault.joint"]) - 1, float(p["fault.time"])
         faults = [(names[d.joint], d.mode, d.time) for d in g.mon.faults]
         false = [f for f in faults if (f[0], f[1]) != (names[joint], "free_swinging")]
+        stalled = int(ctl.get("periods_without_command") or 0) >= STALLED_PERIODS
         if not done or false:
             print(g.logs()[-4000:])       # (what the nodes said: the run's tmp dir goes)
-            if keep_logs:
-                import shutil
-                shutil.copytree(tmp, os.path.join(keep_logs, os.path.basename(tmp)),
-                                ignore=shutil.ignore_patterns("*.mcap"))
-                print(f"logs kept in {keep_logs}/{os.path.basename(tmp)}")
+        if keep_logs and (not done or false or stalled):
+            import shutil
+            shutil.copytree(tmp, os.path.join(keep_logs, os.path.basename(tmp)))
+            print(f"logs kept in {keep_logs}/{os.path.basename(tmp)}")
         hit = [f[2] for f in faults if f not in false]
         out = {"finished": done, "exit": sorted(set(codes.values())), "faults": faults,
                "false": len(false), "detected_after_ms":
@@ -123,7 +126,8 @@ def main() -> int:
     ap.add_argument("--busy", type=int, default=0, help="cores kept busy meanwhile")
     ap.add_argument("--timeout", type=float, default=150.0)
     ap.add_argument("--keep-logs", metavar="DIR",
-                    help="copy the whole logs of a run with a false failure here")
+                    help="record each run (sim.record) and copy a run with a false "
+                    "failure, or a controller stall, here: its whole logs and its bag")
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
     a = ap.parse_args()

@@ -303,13 +303,17 @@ def _realtime_sim_node(monkeypatch, start_timeout: float, *params: str):
         rclpy.shutdown()
 
 
-def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
-    """A stall of the sim's timer (330 ms, seen once in CI) makes it catch up the missed
-    steps; a report sent in that tick (here the stale-command one) must already count them
-    as late -- CI caught achieved_hz 89 with late_steps 0.  A tick catches up at most
-    MAX_CATCHUP steps: one that caught up everything ran for seconds behind a plant slower
-    than real time, and the node missed SIGINT (CI: killed, exit -9)."""
-    from ftc_sim import clocks
+@pytest.mark.parametrize("answered", [True, False])
+def test_a_realtime_sim_that_stalls_itself_slips_rather_than_run_the_arm_open_loop(
+        monkeypatch, answered):
+    """A stall of the sim's own tick (a DDS publish blocked 330 ms): the steps it missed are
+    not run on the held command -- ten at a time, with the controller's answers arriving in
+    bursts, that threw the PUMA's wrist to 93 rad/s and made the supervisor report two false
+    failures -- the clock slips and the arm waits: one step, counted as slipped, not late.
+    A controller that had answered the newest state is not taken for lost (no brakes); one
+    that had not answered for longer than sim.command_timeout is (brakes, reported with the
+    rate unchanged).  A short lag (40 ms) is still caught up."""
+    from ftc_ros.mapping import effort_command_to_msg
     with _realtime_sim_node(monkeypatch, 0.0) as (node, wall):
         reports = []
         orig = node.report
@@ -317,26 +321,52 @@ def test_realtime_stall_is_counted_before_the_sim_reports_it(monkeypatch):
 
         def report(message, level=None):
             if node.k > 0:                     # (no rate before the first step)
-                reports.append((message, clock.achieved_hz(), clock.late_steps))
+                reports.append((message, clock.achieved_hz()))
             orig(message, level)
         monkeypatch.setattr(node, "report", report)
+
+        def answer(k):
+            node._on_command(effort_command_to_msg(k * node.h, np.zeros(node.robot.nv),
+                                                   names=node.names))
         clock.tick()                                           # start: step 0 out
         for k in range(1, 6):                                  # five steps on time
-            clock.last_cmd_wall = wall[0]
+            if answered or k < 3:
+                answer(k - 1)
             wall[0] = 1000.0 + 0.01 * k
             clock.tick()
         assert node.k == 5 and clock.late_steps == 0
-        wall[0] = 1000.0 + 0.38                                # the stall, no fresh command
+        if answered:
+            answer(5)
+        wall[0] = 1000.0 + 0.38                                # the stall
         clock.tick()
-        assert node.k == 5 + clocks.MAX_CATCHUP                # bounded, not all 33
-        while node.k < 38:
+        after_stall = (node.k, clock.slipped_steps, clock.late_steps, node.arm.brakes_engaged)
+        for k in range(6, 10):                                 # on time again
+            if answered:
+                answer(k)
+            wall[0] = 1000.0 + 0.38 + 0.01 * (k - 5)
             clock.tick()
+        assert node.k == 10
+        if answered:
+            answer(10)
+        wall[0] += 0.04                                        # a short lag: caught up
+        clock.tick()
         monkeypatch.undo()
-        assert node.k == 38
-        assert any("stale command" in m for m, _, _ in reports), reports
-        for message, hz, late in reports:
-            assert 90.0 <= hz <= 110.0 or late > 0, (message, hz, late)
-        assert clock.late_steps == 33 and clock.stale_steps == 33
+    assert after_stall == (6, 32, 0, not answered), after_stall
+    assert node.k == 14 and clock.late_steps == 4 and clock.slipped_steps == 32
+    assert node.diag.counts.get("slipped") == 1
+    assert any("stale command" in m for m, _ in reports) is not answered, reports
+    assert (clock.stale_steps > 0) is not answered
+    for message, hz in reports:
+        assert 90.0 <= hz <= 110.0, (message, hz)
+
+
+def test_a_realtime_clock_catches_up_what_a_command_holds_and_slips_the_rest():
+    """plant_io.slip_steps, both plants' rule: the steps due beyond the current one are run
+    (late, on the held command) up to the hold time; past it all but one are slipped."""
+    from ftc_sim.plant_io import slip_steps
+    assert [slip_steps(d, 0.05, 0.01) for d in (1, 2, 6, 7, 34)] == [0, 0, 0, 6, 33]
+    assert slip_steps(26, 0.05, 0.002) == 0 and slip_steps(27, 0.05, 0.002) == 26   # 500 Hz
+    assert slip_steps(3, 0.001, 0.01) == 2          # (a hold under a period: one step late)
 
 
 def _realtime_run(monkeypatch, early: bool) -> tuple[list, int, int]:

@@ -217,3 +217,31 @@ def test_the_heap_a_node_starts_with_is_frozen_out_of_the_collector():
         assert gc.get_count()[2] == 0
     finally:
         gc.unfreeze()
+
+
+def test_a_callback_that_holds_the_loop_has_its_stack_logged_while_it_runs(capfd):
+    """StallWatch: a callback past its limit gets every thread's stack on stderr, once; a
+    quick one gets nothing."""
+    import time
+
+    from ftc_ros.runtime import StallWatch
+    watch = StallWatch(0.05, "test_node")
+
+    def quick():
+        watch.enter()
+        watch.leave()
+
+    def stuck_in_a_long_step():
+        watch.enter()
+        time.sleep(0.3)
+        watch.leave()
+    for _ in range(100):
+        quick()
+    time.sleep(0.1)
+    assert watch.dumps == 0 and capfd.readouterr().err == ""
+    stuck_in_a_long_step()
+    time.sleep(0.1)
+    err = capfd.readouterr().err
+    assert watch.dumps == 1, err
+    assert "[test_node] a callback has run for" in err
+    assert "stuck_in_a_long_step" in err          # where it was held, not where it ended

@@ -93,6 +93,7 @@ class ControllerNode(FtcNode):
         self._plan: Future | None = None
         self._plan_retries = 0
         if self._worker is not None:
+            self._worker.ready.add_done_callback(partial(self._worker_ready, time.monotonic()))
             self.rew.obj.decide_beside(self._submit_decision)
             self.rew.obj.plan_held_beside(self._worker.plan_held)
         self.unanswered = 0          # realtime: periods a callback kept the loop from answering
@@ -103,7 +104,8 @@ class ControllerNode(FtcNode):
         self.subscribe(JointState, qos.TOPIC_STATE, self._timed(self._on_state), qos.READER)
         self.subscribe(Header, qos.TOPIC_VERDICT, self._timed(self._on_verdict), qos.READER)
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._timed(self._on_fault), qos.FAULT)
-        self.create_service(Trigger, qos.SERVICE_REPLAN, self._timed(self._on_replan))
+        self.create_service(Trigger, qos.SERVICE_REPLAN,
+                            self.watched(self._timed(self._on_replan)))
         stop = p["interface.safe_stop"]
         self.brake_client = None if stop == "hold" else self.create_client(
             SetBool if stop == "brakes" else Trigger, p["interface.brakes_service"])
@@ -209,6 +211,16 @@ class ControllerNode(FtcNode):
             self.rew.call("finish_fault", t, q, v, rp)
         self.handled += 1
         self._report_replan()
+
+    def _worker_ready(self, t_made: float, fut: Future) -> None:
+        """(In the pool's thread.) Its warm-up shares the machine with the first periods:
+        when it ended is logged."""
+        if fut.cancelled():
+            return
+        exc = fut.exception()
+        self.get_logger().info(
+            f"re-plan worker ready {time.monotonic() - t_made:.2f} s after it was started"
+            if exc is None else f"re-plan worker failed to start: {exc}")
 
     def _submit_decision(self, law, t: float, qB: float, wB: float) -> Future:
         """A phase-2 decision to the worker; its wall time sets how far ahead the next one

@@ -65,20 +65,20 @@ class PlanWorker:
 
     def __init__(self) -> None:
         self.respawns = 0
-        self._pool = self._start()
+        self._pool, self.ready = self._start()
 
     @staticmethod
-    def _start() -> ProcessPoolExecutor:
+    def _start() -> tuple[ProcessPoolExecutor, Future]:
+        """The pool, and its warm-up (``ready``: done once the worker can plan at once)."""
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
         pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_in_background,
                                    initargs=(os.getpid(),))
-        pool.submit(_ready)             # start it now, not at the first failure
-        return pool
+        return pool, pool.submit(_ready)    # started now, not at the first failure
 
     def _respawn(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
-        self._pool = self._start()
+        self._pool, self.ready = self._start()
         self.respawns += 1
 
     def _submit(self, fn, *args) -> Future:

@@ -16,7 +16,7 @@ from .diagnostics import Diagnostics
 from .guard import PublisherGuard
 from .mapping import command_order, step_of
 from .parameters import declare_all
-from .runtime import wall_timer
+from .runtime import StallWatch, wall_timer
 
 # samples a node keeps per stream: as deep as its readers' QoS history, so anything the
 # middleware can still deliver late has a place to land
@@ -34,6 +34,8 @@ START_FAST_REOFFERS = 10
 # every node also reports its status on /diagnostics this often (wall clock), as
 # diagnostic_updater does: a reader that matched late, or a run that stopped, still sees it
 HEARTBEAT_S = 1.0
+# a realtime callback that holds the executor this many periods has its stack logged
+STALL_DUMP_PERIODS = 10
 
 T = TypeVar("T")
 
@@ -89,13 +91,31 @@ class FtcNode(Node):
         self.diag = Diagnostics(self, name, hardware_id=arm.name)
         self.allowed = allowed_publishers(self.p)
         self.guard = PublisherGuard(self, self.diag, {t: self.allowed[t] for t in reads})
+        self.stall = None if self.lockstep else StallWatch(STALL_DUMP_PERIODS * self.h,
+                                                           self.get_name())
         wall_timer(self, HEARTBEAT_S, self.heartbeat)
+
+    def watched(self, callback):
+        """callback, in realtime with every thread's stack logged once it has held the
+        executor for STALL_DUMP_PERIODS periods (ftc_ros.runtime.StallWatch)."""
+        watch = self.stall
+        if watch is None:
+            return callback
+
+        def run(*args):
+            watch.enter()
+            try:
+                return callback(*args)
+            finally:
+                watch.leave()
+        return run
 
     def subscribe(self, msg_type, topic: str, callback, qos_profile, tap=None):
         """A subscription that takes samples only from the topic's allowed publisher
-        (``tap``: see ftc_ros.guard.Guard.subscription)."""
+        (``tap``: see ftc_ros.guard.Guard.subscription), :meth:`watched`."""
         self.guard.watch(topic, self.allowed[topic])
-        return self.guard.subscription(msg_type, topic, callback, qos_profile, tap)
+        return self.guard.subscription(msg_type, topic, self.watched(callback), qos_profile,
+                                       tap)
 
     def heartbeat(self) -> None:
         """Publish the node's status on /diagnostics (each node says what its status is)."""

@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from typing import Callable, Sequence
 
 import rclpy
@@ -75,6 +76,41 @@ def stop_on_signals() -> threading.Event:
     import faulthandler
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     return stop
+
+
+class StallWatch:
+    """Every thread's stack written to stderr (the node's log) once a callback has run for
+    ``after`` seconds: what held a realtime loop, seen while it holds it.  The callback
+    marks :meth:`enter` / :meth:`leave` (two assignments); a daemon thread looks every
+    ``after / 2`` (faulthandler.dump_traceback_later costs 60 us a callback, this ~0.1)."""
+
+    def __init__(self, after: float, name: str) -> None:
+        self.after, self.name = after, name
+        self.since: float | None = None
+        self.dumps = 0
+        self._dumped = False
+        threading.Thread(target=self._watch, name="stall-watch", daemon=True).start()
+
+    def enter(self) -> None:
+        self._dumped = False
+        self.since = time.monotonic()
+
+    def leave(self) -> None:
+        self.since = None
+
+    def _watch(self) -> None:
+        import faulthandler
+        while True:
+            time.sleep(self.after / 2)
+            since = self.since
+            if since is None or self._dumped or time.monotonic() - since < self.after:
+                continue
+            self._dumped = True
+            self.dumps += 1
+            print(f"[{self.name}] a callback has run for {time.monotonic() - since:.3f} s "
+                  "(the loop answers nothing meanwhile): every thread's stack",
+                  file=sys.stderr, flush=True)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
 
 
 def drop_event_handlers(node, entities=None) -> int:

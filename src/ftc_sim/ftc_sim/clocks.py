@@ -27,7 +27,7 @@ from ftc_ros import qos
 from ftc_ros.diagnostics import qos_problems
 from ftc_ros.node_kit import INF, START_FAST_REOFFERS, START_STEPS
 
-from .plant_io import MAX_CATCHUP
+from .plant_io import MAX_CATCHUP, slip_steps
 from .start import Action, FirstStateAck, StartHandshake, start_missing
 
 # lockstep start: the expected readers must stay matched this long before step 0 goes out,
@@ -270,9 +270,10 @@ class RealtimeClock(SimClock):
         self.late_steps = 0
         self.stale_steps = 0
         self.held_steps = 0      # on-time steps run without their state's answer
+        self.slipped_steps = 0   # steps the clock slipped by (plant_io.slip_steps)
         # how long after its tick's time on the timer each tick's state was out [s]
         self.state_delays: deque[float] = deque(maxlen=STATE_DELAY_WINDOW)
-        self.timer = node.create_timer(node.h, self.tick)
+        self.timer = node.create_timer(node.h, node.watched(self.tick))
 
     def on_command(self, k: int, tau: np.ndarray, known: int | None) -> None:
         if not self.node.stamp_ok(k, self.last_cmd_k, INF, "command"):
@@ -366,11 +367,21 @@ class RealtimeClock(SimClock):
         n_due = int(round((now - self.t_wall0) / node.h))   # the tick nearest to now
         if n_due <= node.k:
             return
+        timeout = node.p["sim.command_timeout"]
+        behind = slip_steps(n_due - node.k, timeout, node.h)
+        if behind:
+            # the sim itself fell behind (a publish blocked 0.33 s): the world waits
+            self.t_wall0 += behind * node.h
+            n_due -= behind
+            self.slipped_steps += behind
+            node.diag.warn("slipped", f"ftc_sim fell {(behind + 1) * node.h:.3f} s behind the "
+                           "wall clock (its own stall): the simulated arm waited for it")
         late = n_due - node.k > 1          # a whole period was missed: catch up, and say so
         # a stray publisher on the command topic: brake, as on a lost controller
         intruded = node.guard.intruded(qos.TOPIC_COMMAND)
+        # (a controller that answered the newest state has nothing to answer: not lost)
         fresh = (self.last_cmd_wall is not None and not intruded
-                 and now - self.last_cmd_wall <= node.p["sim.command_timeout"])
+                 and (now - self.last_cmd_wall <= timeout or self.last_cmd_k >= node.k))
         stale_why = None
         arm = node.arm
         if fresh:
@@ -413,7 +424,8 @@ class RealtimeClock(SimClock):
 
     def counters(self) -> dict:
         return {"late_steps": self.late_steps, "stale_steps": self.stale_steps,
-                "held_steps": self.held_steps, "early_steps": self.early_steps}
+                "held_steps": self.held_steps, "early_steps": self.early_steps,
+                "slipped_steps": self.slipped_steps}
 
     def behind_steps(self) -> int:
         """The steps the wall clock has made due that are not run yet (a report in the

@@ -36,9 +36,12 @@ from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg,
 from ftc_ros.node_kit import FtcNode, effort_controller_order
 from ftc_ros.parameters import runtime_validator
 
-from .plant_io import MAX_CATCHUP, latch_description
+from .plant_io import MAX_CATCHUP, latch_description, slip_steps
 
 REPORT_EVERY = 100        # cycles between reports on /diagnostics
+# a stall longer than this is slipped, not caught up (plant_io.slip_steps) [s]: the held
+# command caught up for as long as ftc_sim's own mode holds one (sim.command_timeout)
+SLIP_HOLD_S = 0.05
 
 
 class StackNode(FtcNode):
@@ -65,7 +68,8 @@ class StackNode(FtcNode):
         self.t_wall0: float | None = None
         self.finished = False
         self.counts = {"commands": 0, "rejected_commands": 0, "dropped_states": 0,
-                       "late_steps": 0, "clamped_commands": 0}
+                       "late_steps": 0, "clamped_commands": 0,
+                       "slipped_steps": 0}
         self.last_report: tuple = ("waiting for the first command (brakes on)", None)
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE,
                                                qos.BROADCASTER_STATE)
@@ -110,6 +114,13 @@ class StackNode(FtcNode):
             self.get_logger().info("first command: brakes released, the clock starts")
         # absolute deadlines: a late tick runs the cycles that are due, each counted late
         n_due = int(round((now - self.t_wall0) / self.h)) + 1
+        behind = slip_steps(n_due - self.arm.k, SLIP_HOLD_S, self.h)
+        if behind:
+            self.t_wall0 += behind * self.h
+            n_due -= behind
+            self.counts["slipped_steps"] += behind
+            self.diag.warn("slipped", f"the stack fell {(behind + 1) * self.h:.3f} s behind "
+                           "the wall clock (its own stall): the simulated arm waited for it")
         late = n_due - self.arm.k > 1
         for _ in range(MAX_CATCHUP):
             if self.arm.k >= n_due or self.finished:
