@@ -243,5 +243,5 @@ def test_a_callback_that_holds_the_loop_has_its_stack_logged_while_it_runs(capfd
     time.sleep(0.1)
     err = capfd.readouterr().err
     assert watch.dumps == 1, err
-    assert "[test_node] a callback has run for" in err
+    assert "[test_node]: a callback has run for" in err
     assert "stuck_in_a_long_step" in err          # where it was held, not where it ended

@@ -107,9 +107,11 @@ class StallWatch:
                 continue
             self._dumped = True
             self.dumps += 1
-            print(f"[{self.name}] a callback has run for {time.monotonic() - since:.3f} s "
-                  "(the loop answers nothing meanwhile): every thread's stack",
-                  file=sys.stderr, flush=True)
+            # (stamped as ROS log lines are: a stall seen by several nodes at once is the
+            # machine's, not one node's)
+            print(f"[WARN] [{time.time():.9f}] [{self.name}]: a callback has run for "
+                  f"{time.monotonic() - since:.3f} s (the loop answers nothing meanwhile): "
+                  "every thread's stack", file=sys.stderr, flush=True)
             faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
 
 
