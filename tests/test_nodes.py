@@ -147,14 +147,16 @@ def test_realtime_mode_holds_100hz_and_reports_late_steps(tmp_path):
     stamps = sorted(g.mon.states)
     assert np.allclose(np.diff(stamps), 0.01, atol=1e-9)     # one 10 ms step per tick
     # sim time follows the wall clock (absolute deadlines: a late tick runs the steps that
-    # are due and counts them as late): the sim's own rate is 100 Hz, and whatever it falls
-    # short by (a stall on a loaded machine) shows as late steps -- the report is the truth
+    # are due and counts them as late, and the clock slips past what a command holds): the
+    # sim's own rate is 100 Hz, and whatever it falls short by (a stall on a loaded machine)
+    # shows as late or slipped steps -- the report is the truth
     hz, k, late = float(sim["achieved_hz"]), int(sim["step"]), int(sim["late_steps"])
     assert hz <= 101.0 and 0 <= late <= k, sim
     missing = k / hz * 100.0 - k          # steps due in the wall time taken, not run on time
-    # ... run late, or not run yet by the report (one in the middle of a stall: a CI run
-    # reported 19.6 missing, 14 late; the rest was still to be caught up)
-    assert late + int(sim["behind_steps"]) >= missing - 2, (missing, sim)
+    # ... run late, slipped, or not run yet by the report (one in the middle of a stall: a
+    # CI run reported 19.6 missing, 14 late; the rest was still to be caught up)
+    assert late + int(sim["slipped_steps"]) + int(sim["behind_steps"]) >= missing - 2, \
+        (missing, sim)
     assert sim["mode"] == "realtime" and "stale_steps" in sim
     # the steps integrated when their command came in (sim.early_step) are taken by the
     # ticks; how late each tick's state went out is reported
@@ -312,7 +314,7 @@ def test_a_realtime_sim_that_stalls_itself_slips_rather_than_run_the_arm_open_lo
     failures -- the clock slips and the arm waits: one step, counted as slipped, not late.
     A controller that had answered the newest state is not taken for lost (no brakes); one
     that had not answered for longer than sim.command_timeout is (brakes, reported with the
-    rate unchanged).  A short lag (40 ms) is still caught up."""
+    slip that explains the rate).  A short lag (40 ms) is still caught up."""
     from ftc_ros.mapping import effort_command_to_msg
     with _realtime_sim_node(monkeypatch, 0.0) as (node, wall):
         reports = []
@@ -321,7 +323,7 @@ def test_a_realtime_sim_that_stalls_itself_slips_rather_than_run_the_arm_open_lo
 
         def report(message, level=None):
             if node.k > 0:                     # (no rate before the first step)
-                reports.append((message, clock.achieved_hz()))
+                reports.append((message, clock.achieved_hz(), clock.slipped_steps))
             orig(message, level)
         monkeypatch.setattr(node, "report", report)
 
@@ -354,10 +356,10 @@ def test_a_realtime_sim_that_stalls_itself_slips_rather_than_run_the_arm_open_lo
     assert after_stall == (6, 32, 0, not answered), after_stall
     assert node.k == 14 and clock.late_steps == 4 and clock.slipped_steps == 32
     assert node.diag.counts.get("slipped") == 1
-    assert any("stale command" in m for m, _ in reports) is not answered, reports
+    assert any("stale command" in m for m, _, _ in reports) is not answered, reports
     assert (clock.stale_steps > 0) is not answered
-    for message, hz in reports:
-        assert 90.0 <= hz <= 110.0, (message, hz)
+    for message, hz, slipped in reports:      # a rate short of 100 Hz says why
+        assert 90.0 <= hz <= 110.0 or slipped > 0, (message, hz, slipped)
 
 
 def test_a_realtime_clock_catches_up_what_a_command_holds_and_slips_the_rest():

@@ -364,14 +364,13 @@ class RealtimeClock(SimClock):
             return
         # absolute deadlines: sim time k*h follows the wall clock; a late timer tick runs the
         # steps that are due (holding the last command) and counts them as late
-        n_due = int(round((now - self.t_wall0) / node.h))   # the tick nearest to now
+        n_due = self._due(now)              # the tick nearest to now
         if n_due <= node.k:
             return
         timeout = node.p["sim.command_timeout"]
         behind = slip_steps(n_due - node.k, timeout, node.h)
         if behind:
             # the sim itself fell behind (a publish blocked 0.33 s): the world waits
-            self.t_wall0 += behind * node.h
             n_due -= behind
             self.slipped_steps += behind
             node.diag.warn("slipped", f"ftc_sim fell {(behind + 1) * node.h:.3f} s behind the "
@@ -433,7 +432,13 @@ class RealtimeClock(SimClock):
         late_steps + behind_steps is the whole shortfall of achieved_hz."""
         if self.t_wall0 is None or self.node.finished:
             return 0
-        return max(0, int((time.monotonic() - self.t_wall0) / self.node.h) - self.node.k)
+        return max(0, int((time.monotonic() - self.t_wall0) / self.node.h)
+                   - self.slipped_steps - self.node.k)
+
+    def _due(self, now: float) -> int:
+        """The step due at ``now``: the wall clock's since the start, less the slipped ones
+        (achieved_hz keeps the whole wall time)."""
+        return int(round((now - self.t_wall0) / self.node.h)) - self.slipped_steps
 
     def rates(self) -> dict:
         return {**super().rates(), "behind_steps": self.behind_steps(), **self.state_delay()}

@@ -113,10 +113,9 @@ class StackNode(FtcNode):
             self.arm.brakes_engaged = False
             self.get_logger().info("first command: brakes released, the clock starts")
         # absolute deadlines: a late tick runs the cycles that are due, each counted late
-        n_due = int(round((now - self.t_wall0) / self.h)) + 1
+        n_due = int(round((now - self.t_wall0) / self.h)) + 1 - self.counts["slipped_steps"]
         behind = slip_steps(n_due - self.arm.k, SLIP_HOLD_S, self.h)
         if behind:
-            self.t_wall0 += behind * self.h
             n_due -= behind
             self.counts["slipped_steps"] += behind
             self.diag.warn("slipped", f"the stack fell {(behind + 1) * self.h:.3f} s behind "
