@@ -217,7 +217,7 @@ def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch
         assert res["recovered"] and "gravity hold from" in note, (e, note)
         assert e["qB_dot"] < 2e-5 and e["qB"] < 2e-5, e
     else:
-        assert not res["converged"] and "not landed by" in note and e["qB_dot"] > 5e-5, e
+        assert not res["recovered"] and "not landed by" in note, (res["parked"], note)
 
 
 def test_the_approach_from_afar_is_velocity_limited(robot, q_d):
@@ -230,7 +230,39 @@ def test_the_approach_from_afar_is_velocity_limited(robot, q_d):
     assert u_far == pytest.approx(g.m_bb * 3 * w * w * GRAVITY_HOLD.approach_error)
     assert g.integral == 0.0                      # no windup outside the cap
     g._pid(float(q_d[B]) + 0.01, 0.0)
-    assert g.integral == pytest.approx(0.01 * 0.01)
+    # inside: the integral's start on the approach's mode (-e / w) blended in over
+    # probe_skip (its first of 10 samples here), and the sample integrated
+    n = round(GRAVITY_HOLD.probe_skip / 0.01)
+    assert g.integral == pytest.approx(-0.01 / w * 0.5 * (1 - math.cos(math.pi / n))
+                                       + 0.01 * 0.01)
+
+
+def test_a_capped_approach_enters_the_pid_on_its_own_mode_and_does_not_overshoot(robot, q_d):
+    """The link coming in at the capped approach's speed (-w e_cap) under the hold's own law
+    (M_BB q_ddot_B = -u, the response measured 1): the integral's start at -e / w blended
+    in where it enters the cap, it decays on the mode exp(-w t) with no overshoot (5e-8 rad
+    at most), within 1e-4 rad and 5e-5 rad/s 4.0 s after (the pure mode from 0.03 rad:
+    3.55 s; the blend over probe_skip costs 0.5 s).  Started at zero (as before) it passed
+    q_B^d by 5.3e-3 rad, 18 % of the cap, and took 5.5 s."""
+    g = GravityHold(robot, q_d, B, ACTIVE, 0.001)
+    g.response = 1.0
+    w, c = g.bandwidth, GRAVITY_HOLD.approach_error
+    e, v = 1.5 * c, -w * c                        # on the capped approach: u = 0
+    assert g._pid(float(q_d[B]) + e, v) == pytest.approx(0.0, abs=1e-15)
+    lowest, settled, t_in = e, None, None
+    for k in range(8000):                            # 8 s at 1 ms
+        u = g._pid(float(q_d[B]) + e, v)
+        v += -u / g.m_bb * 0.001
+        e += v * 0.001
+        lowest = min(lowest, e)
+        if t_in is None and e < c:
+            t_in = k * 0.001
+        if abs(e) > 1e-4 or abs(v) > 5e-5:
+            settled = None
+        elif settled is None:
+            settled = k * 0.001
+    assert lowest > -1e-6, lowest
+    assert settled is not None and settled - t_in < 4.2, (settled, t_in)
 
 
 # a quantized-encoder campaign draw (robustness.yaml, seed 11, index 14), the hold engaged

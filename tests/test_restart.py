@@ -64,12 +64,13 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     assert res["errors"]["p_mm"] <= 0.5
 
 
-T_KILLED = 14.0
+T_KILLED = 35.0
 
 
 def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
-    # t_f well after the kill: the in-process monitor may lag the sim by a second of wall
-    # time on a busy machine, and with t_f = 8 s the run once ended before the kill (CI)
+    # t_f well after the kill: the in-process monitor may lag the sim by over a second of
+    # wall time on a busy machine, ~10 s of a lockstep run (with t_f = 8 s, and once with
+    # 14 s, the run ended before the kill)
     over = {"sim.expected_subscribers": 3, "scenario.t_final": T_KILLED}
     g = Graph(tmp_path, over)
     try:

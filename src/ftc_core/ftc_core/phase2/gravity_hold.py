@@ -188,6 +188,9 @@ class GravityHold:
         self._doublet_t0: float | None = None
         self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
+        # the error inside approach_error at the last PID sample (None: no sample yet)
+        self._inside: bool | None = None
+        self._preset: tuple[float, int] | None = None   # (integral's start, samples in)
         self.u = 0.0
         self._measured_at: tuple[float, float] | None = None   # (t, |q_B - q_B^d|) then
         self._ramp = (0.0, 0.0)    # (since when, from which u) the PID's output is blended in
@@ -245,6 +248,7 @@ class GravityHold:
             self._doublet_t0 = None
             self._probe = (AppendLog(), AppendLog())
             self.integral = 0.0
+            self._inside, self._preset = None, None
             self._ramp = (t, 0.0)
             self._dither_t0 = None
             self._measured_at = None
@@ -325,13 +329,32 @@ class GravityHold:
 
     def _pid(self, qB: float, wB: float) -> float:
         """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), e capped at approach_error (a
-        velocity-limited approach from afar), with anti-windup."""
+        velocity-limited approach from afar), with anti-windup.  A link that comes in through
+        the cap has its integral started at -e / w: on the approach's own mode
+        e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap) enters on; started
+        at 0 it passed q_B^d by 18 % of the cap and settled later (5.5 s against 4.0 s at
+        2 rad/s, to 1e-4 rad and 5e-5 rad/s).  The start is blended in over probe_skip; a
+        PID that starts inside the cap starts at 0 (the link need not be on that mode), and
+        so does a dithered hold (a quantized encoder: the start lost 5 of those 60 draws to
+        a landed link's wobble just over 5e-5 rad/s and landed none more; why, not found)."""
         w = self.bandwidth
         e = float(wrap_angle(qB - self.qB_d))
         e_max = self.tuning.approach_error
+        inside = abs(e) < e_max
+        if inside and self._inside is False and not self.dither:
+            # blended in over probe_skip (a step of -M_BB w^2 e in u is a step of the held
+            # joints' reference: at 1 ms control it rang the wrist)
+            self._preset = (-e / w, 0)
+        self._inside = inside
+        if self._preset is not None:
+            target, i = self._preset
+            n = max(1, int(round(self.tuning.probe_skip / self.h)))
+            step = 0.5 * (math.cos(math.pi * i / n) - math.cos(math.pi * (i + 1) / n))
+            self.integral += target * step
+            self._preset = (target, i + 1) if i + 1 < n else None
         e_s = min(max(e, -e_max), e_max)
         u = self.m_bb * (3 * w * wB + 3 * w * w * e_s + w ** 3 * self.integral)
-        if abs(u / (self.response or 1.0)) < self.u_max and abs(e) < e_max:
+        if abs(u / (self.response or 1.0)) < self.u_max and inside:
             self.integral += e * self.h
         return u
 
