@@ -120,26 +120,39 @@ def _grandchildren(pid: int) -> list[int]:
 
 @pytest.mark.realtime
 def test_a_worker_killed_during_the_re_plan_is_replaced_and_the_arm_recovered(tmp_path):
-    """The UR5's re-plan (0.24 s) in flight when its worker process is killed: the
-    controller plans again in a new worker, and the recovery goes on (it once ended in a
-    safe stop: "re-plan failed (worker_died)")."""
+    """The UR5's re-plan in flight when its worker process is killed: the controller plans
+    again in a new worker, and the recovery goes on (it once ended in a safe stop: "re-plan
+    failed (worker_died)").  The worker is stopped (SIGSTOP) once it is ready, so the plan
+    is surely in flight when it is killed."""
     import os
     import signal
+    import time
     g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 4.0, "fault.time": 1.0},
               config=UR5)
     killed = []
 
-    def planning() -> bool:
-        return "re-planning" in g.mon.diag.get("ftc_controller", {}).get("phase", "")
+    def controller_said(text: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            g.mon.spin_until(lambda: False, 0.02)
+            if text in open(tmp_path / "ftc_controller.log").read():
+                return True
+        return False
     try:
-        assert g.mon.spin_until(planning, 30.0), g.logs()
-        for pid in _grandchildren(g.procs["ftc_controller"].pid):
+        assert controller_said("re-plan worker ready", 30.0), g.logs()
+        workers = _grandchildren(g.procs["ftc_controller"].pid)
+        for pid in workers:
+            os.kill(pid, signal.SIGSTOP)
+        assert workers and controller_said("re-planning for wrist_2_joint", 30.0), g.logs()
+        for pid in workers:
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
         assert g.mon.spin_until(
             lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
         assert g.mon.spin_until(lambda: int(g.mon.diag.get("ftc_controller", {}).get(
             "worker_respawns", 0)) >= 1, 5.0), g.mon.diag
+        # (the latched report: this monitor may take it in after the controller did)
+        assert g.mon.spin_until(lambda: bool(g.mon.faults), 10.0), g.logs()
     finally:
         codes = g.close()
     logs = g.logs()
