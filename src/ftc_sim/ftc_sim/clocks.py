@@ -370,7 +370,7 @@ class RealtimeClock(SimClock):
         timeout = node.p["sim.command_timeout"]
         behind = slip_steps(n_due - node.k, timeout, node.h)
         if behind:
-            # the sim itself fell behind (a publish blocked 0.33 s): the world waits
+            # the sim itself fell behind (a blocked publish): the world waits
             n_due -= behind
             self.slipped_steps += behind
             node.diag.warn("slipped", f"ftc_sim fell {(behind + 1) * node.h:.3f} s behind the "

@@ -14,9 +14,9 @@ def slip_steps(due: int, hold: float, h: float) -> int:
     """Of ``due`` steps a realtime tick finds due, those the clock slips by instead of
     running (0 when it runs them all).  Steps run late hold the last command: up to ``hold``
     seconds of them (what a command is good for) are caught up.  Past that the sim itself
-    has stalled (a DDS publish that blocked 0.33 s, the machine) and a real arm would not
-    have: the missed steps run on one command, with no feedback over them, threw the PUMA's
-    wrist to 93 rad/s, and the world waits instead -- the clock slips to one step due."""
+    has stalled (a blocked publish, the machine), which a real arm does not: the missed
+    steps run on one command with no feedback over them would put on the arm what no
+    controller commanded, so the world waits instead -- the clock slips to one step due."""
     return due - 1 if due - 1 > max(1, int(round(hold / h))) else 0
 
 

@@ -6,7 +6,8 @@ ros2_control, the effort controller's unstamped array in effect then), so only p
 velocity and the *commanded* torque are used.  On a trip it publishes /ftc/fault once per
 failed joint (reliable, transient_local: a late joiner still learns of it), gives the
 verdict of sample k on /ftc/supervisor/step (every known failure), and calls
-/ftc_controller/replan, reporting the answer on /diagnostics.  A second failure during the recovery is isolated too.
+/ftc_controller/replan, reporting the answer on /diagnostics.  A second failure during the
+recovery is isolated too.
 
 The failure state is kept in ``supervisor.state_file``: a restarted supervisor restores it
 (same run only, see ftc_ros.persist), re-offers it on the latched /ftc/fault marked

@@ -330,13 +330,11 @@ class GravityHold:
     def _pid(self, qB: float, wB: float) -> float:
         """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), e capped at approach_error (a
         velocity-limited approach from afar), with anti-windup.  A link that comes in through
-        the cap has its integral started at -e / w: on the approach's own mode
-        e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap) enters on; started
-        at 0 it passed q_B^d by 18 % of the cap and settled later (5.5 s against 4.0 s at
-        2 rad/s, to 1e-4 rad and 5e-5 rad/s).  The start is blended in over probe_skip; a
-        PID that starts inside the cap starts at 0 (the link need not be on that mode), and
-        so does a dithered hold (a quantized encoder: the start lost 5 of those 60 draws to
-        a landed link's wobble just over 5e-5 rad/s and landed none more; why, not found)."""
+        the cap has its integral started at -e / w, on the approach's own mode
+        e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap) enters on: started at
+        0 it passes q_B^d by 18 % of the cap.  The start is blended in over probe_skip; a
+        PID that starts inside the cap (the link need not be on that mode) and a dithered
+        hold start at 0 (docs/tuning.md, "The gravity hold")."""
         w = self.bandwidth
         e = float(wrap_angle(qB - self.qB_d))
         e_max = self.tuning.approach_error
