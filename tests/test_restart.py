@@ -35,7 +35,9 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     over = {"sim.expected_subscribers": 3, "scenario.t_final": 45.0}
     g = Graph(tmp_path, over)
     try:
-        _spin_to(g, 12.0)                         # phase 2 (it starts at 5 s)
+        # phase 2 (from 5 s; landed at 18.15 s): early in it, as the monitor may lag the
+        # lockstep sim by several seconds of its time
+        _spin_to(g, 7.0)
         assert g.mon.diag["ftc_controller"]["phase"].startswith("phase2"), g.mon.diag
         g.kill("ftc_controller")
         # the lockstep sim waits, and says why; its own step count (not the monitor's view,
