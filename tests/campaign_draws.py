@@ -10,8 +10,9 @@ from ftc_core.params import load
 SPEC = Path(__file__).resolve().parents[1] / "config" / "campaigns" / "robustness.yaml"
 
 
-def campaign_draw(variation: str, index: int, seed: int = 11) -> dict:
-    """The overrides of one scenario of robustness.yaml, as ftc_campaign draws it."""
-    spec = load_spec(str(SPEC))
+def campaign_draw(variation: str, index: int, seed: int = 11, spec_path: Path = SPEC) -> dict:
+    """The overrides of one scenario of a shipped campaign (robustness.yaml unless named),
+    as ftc_campaign draws it."""
+    spec = load_spec(str(spec_path))
     v = next(v for v in spec.variations if v.name == variation)
     return draw_overrides(load(spec.base), {**spec.common, **v.params}, seed, variation, index)

@@ -77,6 +77,42 @@ def test_a_frictionless_joint_identifies_no_coulomb_friction():
     assert idf.beta == pytest.approx(0.05, rel=0.1)
 
 
+# a UR5 wrist_2 carrying a 2 kg tool: a weak coupling on a heavy link (a2bar / M_BB 0.67,
+# M_BB ~0.36 kg m^2), so 45 mN m of Coulomb friction is only 0.12 rad/s^2
+WEAK = Coupling(a2bar=0.67 * 0.36, a3bar=0.36, m_bb=0.36, qB_offset=-1.37,
+                a2bar_geometric=0.24, fit_residual=0.0)
+
+
+@pytest.mark.parametrize("c", [0.0, 0.12])
+def test_friction_on_a_weakly_coupled_heavy_link_is_identified(c):
+    """The misfit floor scales with the coupling on an arm weaker than the PUMA: 0.12
+    rad/s^2 is under the PUMA's 0.15 floor, yet 0.67 x 0.058 = 0.039 here."""
+    samples, _ = drive(WEAK, [3.0, 0.0, 3.0, 0.0, 2.0], c=c, beta=0.0)
+    idf = CouplingIdentifier(WEAK, H)
+    for s in samples:
+        idf.add(*s)
+    assert idf.identified
+    if c:
+        assert idf.coulomb == pytest.approx(c, rel=0.05)
+    else:
+        assert idf.coulomb == 0.0
+
+
+def test_a_ur5_link_friction_stops_far_from_q_B_d_lands_and_stays_parked():
+    """UR5 campaign, Coulomb 45 mN m on wrist_2: identified, the link is stepped in and
+    re-planned around where friction holds it (with the PUMA's absolute floor the friction
+    went unseen, and the link sat 1.32 rad off from 13 s to t_f, where the coupling's
+    cycles hardly move it)."""
+    draw = campaign_draw("coulomb friction on the failed joint", 15,
+                         spec_path=CONFIG / "campaigns" / "ur5.yaml")
+    run = run_offline(load(CONFIG / "ur5.yaml").updated(draw))
+    res = run.result
+    assert res["fault"]["detected_joint"] == "wrist_2_joint"
+    assert run.controller.law.predict.coulomb == pytest.approx(
+        draw["robot.coulomb"][4] / run.controller.law.c.m_bb, rel=0.1)
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
 def _predictor(c: float) -> SampledCyclePredictor:
     p = SampledCyclePredictor(TRUE, 1.0, H, 0.0, 0.0)
     p.use_identified(TRUE, 0.0, c)

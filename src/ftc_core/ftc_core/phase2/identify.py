@@ -53,10 +53,15 @@ class IdentificationTuning:
     # but the bits
     coulomb_significance: float = 4.0
     # ... and at least this large [rad/s^2]: the 2R reduction's misfit reads as friction on
-    # a frictionless joint (masses 20 % and COMs 1 cm off: 0.08 "significant" after one
-    # cycle, 0 after two), while the lab arm's weakest, 1 mN m on a 5.5e-3 kg m^2 link, is
-    # 0.18
+    # a frictionless joint (PUMA, a2bar / M_BB = 2.59, masses 20 % and COMs 1 cm off: 0.08
+    # "significant" after one cycle, 0 after two), while the lab arm's weakest, 1 mN m on a
+    # 5.5e-3 kg m^2 link, is 0.18 ...
     coulomb_min: float = 0.15
+    # ... or, on an arm whose coupling is weaker than the PUMA's, this fraction of its
+    # a2bar / M_BB (the misfit is a part of the coupling it models; 0.15 at the PUMA's): a
+    # UR5 wrist carrying a 2 kg tool (a2bar / M_BB = 0.67, M_BB ~0.36 kg m^2) turns 45 mN m
+    # of friction into only 0.12 rad/s^2 (docs/tuning.md)
+    coulomb_min_ratio: float = 0.058
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
@@ -185,7 +190,8 @@ class CouplingIdentifier:
         # and only with a viscous decay that stays physical: with a quantized encoder's
         # differenced velocity the two columns traded off, beta -0.75 /s against c 0.18
         tn = self.tuning
-        if full[4] > max(tn.coulomb_significance * std_c, tn.coulomb_min) and \
+        floor = min(tn.coulomb_min, tn.coulomb_min_ratio * self.model.ratio)
+        if full[4] > max(tn.coulomb_significance * std_c, floor) and \
                 full[3] > -tn.coulomb_significance * std_beta:
             return full
         return np.append(np.linalg.solve(self._info4, self._rhs4), 0.0)
