@@ -317,3 +317,72 @@ def test_a_ur5_failure_the_hold_takes_far_from_q_B_d_is_parked():
         {"fault.time": 3.2})).result
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def _ur5_hold():
+    from ftc_core import build
+    p = load(os.path.join(ROOT_DIR, "config", "ur5.yaml"))
+    rob = build.model_robot(p)
+    joint = p["fault.joint"] - 1
+    act = np.array([j for j in range(rob.nv) if j != joint])
+    qd = plan_final_configuration(rob, np.array(p["scenario.p_desired"]), joint,
+                                  np.array(p["scenario.q0"])).q_desired
+    return GravityHold(rob, qd, joint, act, 0.01)
+
+
+def test_the_tilt_limit_gives_the_link_the_same_acceleration_on_a_heavy_wrist(robot, q_d):
+    """The PUMA's wrist link: 0.02 rad (the floor) already gives 0.64 rad/s^2.  The UR5's
+    wrist with its 2 kg tool would get only ~0.07 rad/s^2 from 0.02 rad, less than the PID
+    asks at its approach cap (3 w^2 x 0.03 = 0.36): its tilt limit is the one giving
+    tilt_accel, here capped at tilt_range's top (0.15 rad: 0.35 rad/s^2)."""
+    lo, hi = GRAVITY_HOLD.tilt_range
+    puma = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+    assert puma.max_tilt == lo
+    assert puma.u_max / puma.m_bb > GRAVITY_HOLD.tilt_accel       # already strong enough
+    ur5 = _ur5_hold()
+    wanted = GRAVITY_HOLD.tilt_accel * ur5.m_bb / ur5.authority
+    assert ur5.max_tilt == pytest.approx(min(max(wanted, lo), hi), rel=1e-12)
+    assert ur5.max_tilt > 5 * lo
+    assert ur5.u_max / ur5.m_bb == pytest.approx(
+        min(GRAVITY_HOLD.tilt_accel, hi * ur5.authority / ur5.m_bb), rel=1e-9)
+    assert lo * ur5.authority / ur5.m_bb < 3 * ur5.bandwidth ** 2 * GRAVITY_HOLD.approach_error
+
+
+def test_a_weak_coupling_hands_faster_links_to_the_hold():
+    gh = _ur5_hold()
+    qB = gh.qB_d + 0.3
+    assert not gh.captures(qB, 0.25)
+    gh.weak_coupling(True)
+    assert gh.captures(qB, 0.25) and gh.capture_region() == (
+        GRAVITY_HOLD.capture_q, GRAVITY_HOLD.capture_w_weak)
+    assert gh.keeps(qB, 0.5) and not gh.keeps(qB, 0.7)
+    gh.weak_coupling(False)
+    assert not gh.captures(qB, 0.25) and not gh.keeps(qB, 0.5)
+
+
+def test_a_hold_too_slow_to_land_by_the_settle_time_gives_up(robot, q_d):
+    """Friction the hold does not know slows its capped approach (a UR5 Coulomb draw:
+    0.027 rad/s for 0.55 rad, landed after t_f - 6 s): at that rate it hands the link back
+    to the law, which identifies the friction; the same rate with time enough is kept."""
+    for land_by, fails in ((27.0, True), (40.0, False)):
+        gh = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+        gh.engage(6.0)
+        gh.response = 1.0
+        for t in np.arange(6.0, 11.05, 0.01):
+            gh.check_progress(float(t), float(q_d[B]) + 0.6 - 0.027 * (t - 6.0), land_by)
+        assert bool(gh.failed) == fails, gh.failed
+        if fails:
+            assert "not in by 27.00 s" in gh.failed and not gh.available
+
+
+# UR5 campaign (config/campaigns/ur5.yaml, seed 11), a 1-3 kg tool: the law approaches at
+# 0.14-0.3 rad/s; with the hold taking over only below 0.1 rad/s, at its 0.02 rad tilt
+# limit, the link was still 0.05-3 rad off at the settle time
+@pytest.mark.parametrize("index", [16, 17])
+def test_a_weakly_coupled_ur5_draw_lands_through_the_hold(index):
+    from campaign_draws import campaign_draw
+    draw = campaign_draw("tool mass", index, spec_path=os.path.join(
+        ROOT_DIR, "config", "campaigns", "ur5.yaml"))
+    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -456,7 +456,7 @@ class FaultTolerantController:
             return self._transfer_step(t, q, v)
         gh = self.gravity_hold
         if gh is not None and gh.engaged_at is not None:
-            gh.check_progress(t, float(q[B]))
+            gh.check_progress(t, float(q[B]), self.cfg.settle_at)
             if gh.keeps(float(q[B]), float(v[B])):
                 return self._gravity_step(t, q, v)
             # knocked out of its reach: the law decides again (from the next decision)
@@ -523,6 +523,8 @@ class FaultTolerantController:
             if isinstance(self.law, PredictiveLaw):
                 # where the hold would take over at a decision (_engage_gravity), so the law
                 # can brake a link into it rather than send it round
+                if gh is not None:
+                    gh.weak_coupling(self.law.w_app < self.cfg.phase2.approach_velocity)
                 self.law.set_capture(gh.capture_region() if gh is not None and gh.available
                                      and not self.held_replans else None)
             if ahead is not None and got is not ahead.FAILED:

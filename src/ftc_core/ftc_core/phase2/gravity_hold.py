@@ -15,8 +15,11 @@ asymptotically stable rest point; its integral takes up a constant tilt the sens
 see.  The tilts are small: 1e-3 rad of error asks ~1e-5 rad of the held joints.
 
 The hold also brings the link in from afar: it takes over at any decision of the law with
-the link within 0.5 rad and 0.1 rad/s of rest at q_B^d, its position error capped (an
-approach at ~bandwidth x 0.03 rad/s, the tilt far inside its limit).  Near the target the
+the link within 0.5 rad and 0.1 rad/s of rest at q_B^d (0.4 rad/s where the coupling is too
+weak for the law's own approach speed), its position error capped (an approach at
+~bandwidth x 0.03 rad/s).  The tilt's limit is the one that gives the link the same
+acceleration on every arm (a heavy tool's link needs a larger tilt than the PUMA's wrist),
+and a hold whose approach would not bring the link in by the settle time gives it back.  Near the target the
 coupling can only brake a link coming in the landing's way (it would speed it up only the
 other way), so a landing that left a slow crawl short of q_B^d was there to stay; the tilt
 pushes either way.
@@ -65,16 +68,25 @@ class GravityHoldTuning:
     bandwidth: float = 2.0
     # ... and with noisy ones (the estimator runs), where the joint loop's lag limits it
     bandwidth_noisy: float = 1.0
-    # at most this much tilt of the held joints [rad] (the final hold needs ~1e-5 rad)
-    max_tilt: float = 0.02
+    # the held joints tilt at most as far as gives the free link this acceleration under the
+    # model [rad/s^2], within these bounds [rad] (the final hold needs ~1e-5 rad): 0.02 rad
+    # gives the PUMA's wrist link 0.64 rad/s^2, a UR5 wrist carrying a 2 kg tool only 0.07,
+    # under the PID's demand at the approach cap, so its approach saturated the tilt
+    tilt_accel: float = 0.5
+    tilt_range: tuple[float, float] = (0.02, 0.15)
     # the hold takes over from the law at a decision this close [rad] and slow [rad/s]:
     # near the target the coupling can only brake a link coming in the landing's way, the
-    # tilt pushes either way (its limit is 0.64 rad/s^2 on the PUMA's wrist link)
+    # tilt pushes either way
     capture_q: float = 0.5
     capture_w: float = 0.1
     # ... which is this far [rad] or fast [rad/s]: the law decides again
     release_q: float = 0.8
     release_w: float = 0.2
+    # ... and up to this fast where the coupling at q_B^d is too weak for the law to approach
+    # at its phase2.approach_velocity (a UR5 wrist: 0.03-0.3 rad/s), released this fast: the
+    # law's landing there is slower than the tilt's (docs/tuning.md)
+    capture_w_weak: float = 0.4
+    release_w_weak: float = 0.6
     # ... and the PID's position error is capped at this [rad], so a hold engaged far away
     # approaches at about bandwidth x this, its integral runs only inside the cap and the
     # held joints tilt less on the way
@@ -178,7 +190,12 @@ class GravityHold:
         self.shape = tilt_response_shape(robot, q_d, joint, active, self.d) \
             if self.authority > 0 else 0.0
         self.m_bb = float(robot.mass_matrix(np.asarray(q_d, float))[joint, joint])
-        self.u_max = tuning.max_tilt / max(float(np.linalg.norm(self.d)), 1e-300)
+        # |d| = 1 / authority: u_max is the torque of the tilt limit
+        lo, hi = tuning.tilt_range
+        self.max_tilt = min(max(tuning.tilt_accel * self.m_bb / max(self.authority, 1e-300),
+                                lo), hi)
+        self.u_max = self.max_tilt / max(float(np.linalg.norm(self.d)), 1e-300)
+        self.capture_w, self.release_w = tuning.capture_w, tuning.release_w
         self.probe_half = tuning.probe_half_noisy if noisy else tuning.probe_half
         self.u_probe = tuning.probe_dw * self.m_bb / self.probe_half
         self.engaged_at: float | None = None
@@ -209,19 +226,27 @@ class GravityHold:
     def available(self) -> bool:
         return self.authority >= self.tuning.min_authority and not self.failed
 
+    def weak_coupling(self, weak: bool) -> None:
+        """The law approaches slower than its phase2.approach_velocity (a weak coupling at
+        q_B^d): take faster links over (capture_w_weak)."""
+        tn = self.tuning
+        self.capture_w, self.release_w = ((tn.capture_w_weak, tn.release_w_weak) if weak
+                                          else (tn.capture_w, tn.release_w))
+
     def captures(self, qB: float, wB: float) -> bool:
         """Close and slow enough to take over."""
-        tn = self.tuning
-        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.capture_q
-                and abs(wB) < tn.capture_w)
+        return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < self.tuning.capture_q
+                and abs(wB) < self.capture_w)
 
     def capture_region(self) -> tuple[float, float]:
         """(|q_B - q_B^d|, |qdot_B|) below which :meth:`captures` takes over."""
-        return self.tuning.capture_q, self.tuning.capture_w
+        return self.tuning.capture_q, self.capture_w
 
-    def check_progress(self, t: float, qB: float) -> None:
-        """Give up (``failed``, the reason) on a hold that has not moved the link: see
-        GravityHoldTuning.stall_time."""
+    def check_progress(self, t: float, qB: float, land_by: float | None = None) -> None:
+        """Give up (``failed``, the reason) on a hold that has not moved the link, or that
+        at the rate it brings it in would not have it in by ``land_by`` [s] (friction it
+        does not know slows its approach; the law, which identifies friction, has other
+        ways): see GravityHoldTuning.stall_time."""
         if self.response is None or self.failed:
             return
         err = abs(float(wrap_angle(qB - self.qB_d)))
@@ -231,16 +256,21 @@ class GravityHold:
         t0, e0 = self._measured_at
         tn = self.tuning
         if t - t0 >= tn.stall_time:
+            rate = (e0 - err) / (t - t0)
             if err > tn.stall_fraction * e0 and err > tn.stall_min_error:
                 self.failed = (f"the gravity hold left the link {err:.3g} rad off "
                                f"({e0:.3g} at {t0:.2f} s): friction holds it, no gravity hold")
+            elif land_by is not None and err > tn.stall_min_error and \
+                    t + err / rate > land_by:
+                self.failed = (f"the gravity hold brings the link in at {rate:.2g} rad/s, "
+                               f"{err:.3g} rad off at {t:.2f} s: not in by {land_by:.2f} s")
             self._measured_at = (t, err)
 
     def keeps(self, qB: float, wB: float) -> bool:
         """Still within reach once engaged."""
         tn = self.tuning
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.release_q
-                and abs(wB) < tn.release_w)
+                and abs(wB) < self.release_w)
 
     def engage(self, t: float) -> None:
         if self.engaged_at is None:
