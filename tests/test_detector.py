@@ -1,11 +1,15 @@
 """The momentum residual: no false alarm fault-free, fast isolation of the failed joint."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from ftc_core.controller import Phase
 from ftc_core.params import Params
 from ftc_core.scenario import run_offline
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +109,40 @@ def test_the_recoverys_motion_makes_no_false_second_failure(over, t_final, secon
         f"joint_{over.get('fault.joint', 5)}"]
     off = run_offline(p.updated({"detector.dynamic_threshold": 0.0})).result["detections"]
     assert [d["joint"] for d in off][1:] == [second]      # what it did without
+
+
+def test_the_gravity_spread_is_each_links_part_in_magnitude():
+    """Robot.gravity_spread: the links' parts J_com^T m g, whose signed sum is g(q), counted
+    in magnitude (the Panda's joint 2 at this pose: g 16.4 N m, spread 23.1)."""
+    import pinocchio as pin
+    from ftc_core import build
+    from ftc_core.params import load
+    p = load("config/panda.yaml")
+    rob = build.model_robot(p)
+    q = np.array(p["scenario.q0"], float) + 0.3
+    parts = []
+    for k in range(1, rob.model.njoints):
+        one = rob.model.copy()
+        for j in range(1, one.njoints):
+            if j != k:
+                one.inertias[j] = pin.Inertia.Zero()
+        parts.append(pin.computeGeneralizedGravity(one, one.createData(), q))
+    np.testing.assert_allclose(sum(parts), rob.gravity(q), atol=1e-9)
+    np.testing.assert_allclose(np.abs(parts).sum(axis=0), rob.gravity_spread(q), atol=1e-9)
+    assert rob.gravity_spread(q)[1] > 1.3 * abs(rob.gravity(q)[1])
+
+
+# Panda campaign (config/campaigns/panda.yaml, seed 11, masses 10 %): with beta's margin
+# on the net gravity, panda_joint5 read 0.065 N m over its 0.052 at 12.12 s
+@pytest.mark.parametrize("index", [1, 16])
+def test_a_panda_with_masses_off_makes_no_false_second_failure(index):
+    from campaign_draws import campaign_draw
+    from ftc_core.params import load
+    draw = campaign_draw("model masses 10 %", index, spec_path=ROOT / "config" / "campaigns"
+                         / "panda.yaml")
+    res = run_offline(load(ROOT / "config" / "panda.yaml").updated(draw)).result
+    assert [(d["joint"], d["mode"]) for d in res["detections"]] == [
+        ("panda_joint6", "free_swinging")]
 
 
 @pytest.mark.parametrize("t_fault", [2.503, 3.0038, 3.4840, 1.2345, 0.9876])

@@ -76,7 +76,7 @@ class MomentumObserver:
         # the spread of the commands that may have been in effect, through the same filter:
         # where the plant does not say which it applied, r is off by up to this
         self.spread_filtered = np.zeros(self.robot.nv)
-        self._balance: tuple | None = None     # (M, M_prev, v, v_prev, beta, h) of the last step
+        self._balance: tuple | None = None     # (M, M_prev, v, v_prev, beta, h, q, g) of the last step
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -152,7 +152,7 @@ class MomentumObserver:
                                     + self._Kh * np.asarray(spread, dtype=float)) / self._c_new
         self.t, self.p_prev, self.beta_prev, self.r = t, p, beta, r_new
         v = np.asarray(v, dtype=float)
-        self._balance = (M, self._M_prev, v, self._v_prev, beta, h)
+        self._balance = (M, self._M_prev, v, self._v_prev, beta, h, q, g)
         self._M_prev, self._v_prev = M, v
         if self.sq or self.sv:
             self.noise_std = self._noise_std(M, g, h)
@@ -160,12 +160,16 @@ class MomentumObserver:
 
     def dynamic_scale(self) -> np.ndarray:
         """Per joint, the size of the momentum balance's terms over the last interval [N m]:
-        p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta (computed on
-        demand: only an isolator that knows a failure asks)."""
+        p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta = g - C^T v
+        with g counted link by link in magnitude (Robot.gravity_spread: a 7-joint arm's
+        held wrist has parts of g that cancel, and masses off by 10 % do not cancel; a Panda
+        campaign's false second failures read 1-25 % over |beta|'s margin).  Computed on
+        demand: only an isolator that knows a failure asks."""
         if self._balance is None:
             return np.zeros(self.robot.nv)
-        M, M_prev, v, v_prev, beta, h = self._balance
-        return np.abs(M @ (v - v_prev)) / h + np.abs((M - M_prev) @ v_prev) / h + np.abs(beta)
+        M, M_prev, v, v_prev, beta, h, q, g = self._balance
+        return (np.abs(M @ (v - v_prev)) / h + np.abs((M - M_prev) @ v_prev) / h
+                + np.abs(beta - g) + self.robot.gravity_spread(q))
 
     def _noise_std(self, M: np.ndarray, g: np.ndarray, h: float) -> np.ndarray:
         """The residual's std from white sensor noise: r_k = a r_(k-1) + b rhs_k (above),

@@ -226,6 +226,27 @@ class Robot:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
 
+    def gravity_spread(self, q: np.ndarray) -> np.ndarray:
+        """Per joint, sum over the links of |J_com,k^T m_k g|: the gravity torque counted
+        link by link in magnitude.  The generalized gravity is the signed sum; where the
+        links' parts cancel there, a mass error does not (each link's part scales with its
+        own mass)."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, np.asarray(q, float))
+        g_vec = model.gravity.linear
+        out = np.zeros(model.nv)
+        world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for k in range(1, model.njoints):
+            inertia = model.inertias[k]
+            if inertia.mass == 0.0:
+                continue
+            J = pin.getJointJacobian(model, data, k, world)
+            r = data.oMi[k].rotation @ inertia.lever
+            f = inertia.mass * g_vec
+            # J_com^T f = J_v^T f + J_w^T (r x f)
+            out += np.abs(J[:3].T @ f + J[3:].T @ np.cross(r, f))
+        return out
+
     def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return pin.computeCoriolisMatrix(self.model, self.data, q, v).copy()
 
