@@ -386,3 +386,24 @@ def test_a_weakly_coupled_ur5_draw_lands_through_the_hold(index):
     res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_the_holds_bandwidth_follows_the_sensors(robot, q_d):
+    tn = GRAVITY_HOLD
+    assert GravityHold(robot, q_d, B, ACTIVE, 0.01).bandwidth == tn.bandwidth
+    assert GravityHold(robot, q_d, B, ACTIVE, 0.01, noisy=True).bandwidth == tn.bandwidth_noisy
+    assert GravityHold(robot, q_d, B, ACTIVE, 0.01, noisy=True,
+                       quantized=True).bandwidth == tn.bandwidth_quantized
+    assert tn.bandwidth_quantized < tn.bandwidth_noisy < tn.bandwidth
+
+
+def test_a_noisy_panda_draw_the_hold_brings_in_is_parked():
+    """Panda campaign (seed 11), sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link
+    0.14 rad out at 23.3 s; with the triple pole at 1 rad/s (t^2 e^-t from 1e-2 rad takes
+    6 s to 6e-4) it was 3e-4 rad off and turning at 1e-4 rad/s over the last 3 s."""
+    from campaign_draws import campaign_draw
+    draw = campaign_draw("sensor noise 1e-6", 5, spec_path=os.path.join(
+        ROOT_DIR, "config", "campaigns", "panda.yaml"))
+    res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -354,7 +354,8 @@ class FaultTolerantController:
             if self.cfg.gravity_hold:
                 gh = GravityHold(self.robot, plan.q_desired, joint, self.active,
                                  self.cfg.period, noisy=self.estimator.enabled,
-                                 dither=self.cfg.hold_dither)
+                                 dither=self.cfg.hold_dither,
+                                 quantized=self.estimator.cfg.quantization > 0)
                 self.gravity_hold = gh if gh.available else None
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)

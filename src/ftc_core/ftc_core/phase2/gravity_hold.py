@@ -66,8 +66,10 @@ class GravityHoldTuning:
 
     # the triple pole [rad/s] with exact sensors: 4e-2 rad of error down to 1e-4 in ~5 s
     bandwidth: float = 2.0
-    # ... and with noisy ones (the estimator runs), where the joint loop's lag limits it
-    bandwidth_noisy: float = 1.0
+    # ... and with noisy ones (the estimator runs), where the joint loop's lag limits it;
+    # under a quantized encoder (held joints dithered) slower (docs/tuning.md)
+    bandwidth_noisy: float = 1.5
+    bandwidth_quantized: float = 1.0
     # the held joints tilt at most as far as gives the free link this acceleration under the
     # model [rad/s^2], within these bounds [rad] (the final hold needs ~1e-5 rad): 0.02 rad
     # gives the PUMA's wrist link 0.64 rad/s^2, a UR5 wrist carrying a 2 kg tool only 0.07,
@@ -182,9 +184,10 @@ class GravityHold:
 
     def __init__(self, robot: Robot, q_d: np.ndarray, joint: int, active: np.ndarray,
                  period: float, noisy: bool = False, dither: float = 0.0,
-                 tuning: GravityHoldTuning = GRAVITY_HOLD) -> None:
+                 tuning: GravityHoldTuning = GRAVITY_HOLD, quantized: bool = False) -> None:
         self.tuning, self.h = tuning, period
-        self.bandwidth = tuning.bandwidth_noisy if noisy else tuning.bandwidth
+        self.bandwidth = (tuning.bandwidth_quantized if quantized else
+                          tuning.bandwidth_noisy if noisy else tuning.bandwidth)
         self.qB_d = float(q_d[joint])
         self.d, self.authority = tilt_direction(robot, q_d, joint, active)
         self.shape = tilt_response_shape(robot, q_d, joint, active, self.d) \
