@@ -94,8 +94,15 @@ def test_the_doublet_is_shorter_with_exact_sensors(robot, q_d, noisy):
         if gh.response is not None and t_measured is None:
             t_measured = t
     # no step of the held joints' reference: +-u_p and into the PID along raised cosines
-    # (a step rang the joint-6 draws' wrist); a step would be 2 u_p at the doublet's middle
-    assert np.max(np.abs(np.diff(us))) <= 0.2 * 2 * gh.u_probe
+    # (a step rang the joint-6 draws' wrist); a step would be 2 u_p at the doublet's middle,
+    # and the whole change from -u_p to the PID's output at its start
+    k = int(round(t_measured / h))
+    n = int(round(GRAVITY_HOLD.probe_skip / h))
+    assert np.max(np.abs(np.diff(us[:k + 1]))) <= 0.2 * 2 * gh.u_probe
+    entry = abs(us[k + n] - us[k])
+    assert entry > gh.u_probe
+    assert np.max(np.abs(np.diff(us[k:k + n + 1]))) <= 0.25 * entry    # a step: all of it
+    assert np.max(np.abs(np.diff(us[k + n:]))) <= 0.2 * 2 * gh.u_probe
     half = GRAVITY_HOLD.probe_half_noisy if noisy else GRAVITY_HOLD.probe_half
     assert half == (1.0 if noisy else 0.5)
     assert t_measured == pytest.approx(2 * half + h, abs=1.5 * h)
