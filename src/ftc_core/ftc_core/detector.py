@@ -160,7 +160,7 @@ class MomentumObserver:
 
     def dynamic_scale(self) -> np.ndarray:
         """Per joint, the size of the momentum balance's terms over the last interval [N m]:
-        p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta = g - C^T v
+        p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta = C^T v - g
         with g counted link by link in magnitude (Robot.gravity_spread: a 7-joint arm's
         held wrist has parts of g that cancel, and masses off by 10 % do not cancel; a Panda
         campaign's false second failures read 1-25 % over |beta|'s margin).  Computed on
@@ -169,7 +169,7 @@ class MomentumObserver:
             return np.zeros(self.robot.nv)
         M, M_prev, v, v_prev, beta, h, q, g = self._balance
         return (np.abs(M @ (v - v_prev)) / h + np.abs((M - M_prev) @ v_prev) / h
-                + np.abs(beta - g) + self.robot.gravity_spread(q))
+                + np.abs(beta + g) + self.robot.gravity_spread(q))
 
     def _noise_std(self, M: np.ndarray, g: np.ndarray, h: float) -> np.ndarray:
         """The residual's std from white sensor noise: r_k = a r_(k-1) + b rhs_k (above),

@@ -19,8 +19,8 @@ the link within 0.5 rad and 0.1 rad/s of rest at q_B^d (0.4 rad/s where the coup
 weak for the law's own approach speed), its position error capped (an approach at
 ~bandwidth x 0.03 rad/s).  The tilt's limit is the one that gives the link the same
 acceleration on every arm (a heavy tool's link needs a larger tilt than the PUMA's wrist),
-and a hold whose approach would not bring the link in by the settle time gives it back.  Near the target the
-coupling can only brake a link coming in the landing's way (it would speed it up only the
+and a hold whose approach would not bring the link in by the settle time gives it back.
+Near the target the coupling can only brake a link coming in the landing's way (it would speed it up only the
 other way), so a landing that left a slow crawl short of q_B^d was there to stay; the tilt
 pushes either way.
 
