@@ -76,7 +76,8 @@ class MomentumObserver:
         # the spread of the commands that may have been in effect, through the same filter:
         # where the plant does not say which it applied, r is off by up to this
         self.spread_filtered = np.zeros(self.robot.nv)
-        self._balance: tuple | None = None     # (M, M_prev, v, v_prev, beta, h, q, g) of the last step
+        # (M, M_prev, v, v_prev, beta, h, q, g) of the last step
+        self._balance: tuple | None = None
 
     def _beta(self, q, v, g):
         # beta = C^T qdot - g: the momentum derivative without the input (pdot = tau + beta)
@@ -161,10 +162,9 @@ class MomentumObserver:
     def dynamic_scale(self) -> np.ndarray:
         """Per joint, the size of the momentum balance's terms over the last interval [N m]:
         p - p_prev = M (v - v_prev) + (M - M_prev) v_prev, each part, and beta = C^T v - g
-        with g counted link by link in magnitude (Robot.gravity_spread: a 7-joint arm's
-        held wrist has parts of g that cancel, and masses off by 10 % do not cancel; a Panda
-        campaign's false second failures read 1-25 % over |beta|'s margin).  Computed on
-        demand: only an isolator that knows a failure asks."""
+        with g counted link by link in magnitude (Robot.gravity_spread: where the links'
+        parts of g cancel, as at a 7-joint arm's held wrist, a mass error does not;
+        docs/results.md).  Computed on demand: only an isolator that knows a failure asks."""
         if self._balance is None:
             return np.zeros(self.robot.nv)
         M, M_prev, v, v_prev, beta, h, q, g = self._balance

@@ -20,9 +20,9 @@ weak for the law's own approach speed), its position error capped (an approach a
 ~bandwidth x 0.03 rad/s).  The tilt's limit is the one that gives the link the same
 acceleration on every arm (a heavy tool's link needs a larger tilt than the PUMA's wrist),
 and a hold whose approach would not bring the link in by the settle time gives it back.
-Near the target the coupling can only brake a link coming in the landing's way (it would speed it up only the
-other way), so a landing that left a slow crawl short of q_B^d was there to stay; the tilt
-pushes either way.
+Near the target the coupling can only brake a link coming in the landing's way (it would
+speed it up only the other way), so a landing that left a slow crawl short of q_B^d was
+there to stay; the tilt pushes either way.
 
 The model's gravity authority is not trusted: with COMs off by up to 1 cm the true response
 of the PUMA's wrist to the model's tilt was 0.45 to 4.2 times the model's, and of the opposite
@@ -72,8 +72,8 @@ class GravityHoldTuning:
     bandwidth_quantized: float = 1.0
     # the held joints tilt at most as far as gives the free link this acceleration under the
     # model [rad/s^2], within these bounds [rad] (the final hold needs ~1e-5 rad): 0.02 rad
-    # gives the PUMA's wrist link 0.64 rad/s^2, a UR5 wrist carrying a 2 kg tool only 0.07,
-    # under the PID's demand at the approach cap, so its approach saturated the tilt
+    # gives the PUMA's wrist link 0.64 rad/s^2 but a UR5 wrist carrying a 2 kg tool only
+    # 0.07, less than the PID asks at its approach cap (0.36)
     tilt_accel: float = 0.5
     tilt_range: tuple[float, float] = (0.02, 0.15)
     # the hold takes over from the law at a decision this close [rad] and slow [rad/s]:
