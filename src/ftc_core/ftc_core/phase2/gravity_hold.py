@@ -56,6 +56,7 @@ import pinocchio as pin
 
 from ..rewind import AppendLog
 from ..robot import Robot, wrap_angle
+from .friction_brake import FrictionBrake
 from .predictor import fit_coast
 
 
@@ -219,6 +220,7 @@ class GravityHold:
                           if dither > 0 else np.zeros((0, len(active))))
         self._dither_w = 2 * np.pi * np.asarray(tuning.dither_hz[:len(self._dither_d)])
         self._dither_t0: float | None = None
+        self.brake = FrictionBrake()   # a landed link held by a large tilt: left to friction
 
     @property
     def holding(self) -> bool:
@@ -303,12 +305,34 @@ class GravityHold:
                 self._doublet_t0 = t
             u = self._doublet(t, qB, wB)
         else:
-            t0, u0 = self._ramp
-            u = self._blend(t - t0, u0, self._pid(qB, wB) / (self.response * self._k(qB)))
+            u = self._left_to_friction(t, qB, wB)
+            if u is None:
+                t0, u0 = self._ramp
+                u = self._blend(t - t0, u0, self._pid(qB, wB) / (self.response * self._k(qB)))
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
         return self.d * self.u
+
+    def _left_to_friction(self, t: float, qB: float, wB: float) -> float | None:
+        """The eased torque while a landed link is left to friction (phase2/friction_brake),
+        or None: the PID's.  A link that slipped is taken back by the PID from the torque
+        the easing had reached (its integral set to give it)."""
+        fb = self.brake
+        e = float(wrap_angle(qB - self.qB_d))
+        if fb.wants(e, wB, abs(self.u) * float(np.max(np.abs(self.d)))):
+            fb.start(t, self.u, e)
+        if not fb.active:
+            return None
+        u = fb.u(t, e)
+        if u is None:
+            w = self.bandwidth
+            e_max = self.tuning.approach_error
+            e_s = min(max(e, -e_max), e_max)
+            pid = fb.u_slip * self.response * self._k(qB) / self.m_bb
+            self.integral = (pid - 3 * w * wB - 3 * w * w * e_s) / w ** 3
+            self._ramp = (t, fb.u_slip)
+        return u
 
     def _dither(self, t: float) -> np.ndarray:
         if not self.holding or not len(self._dither_d):
@@ -399,4 +423,4 @@ class GravityHold:
         measured = (f", measured {self.response:.2g} x the model's"
                     if self.response is not None else "")
         return past + (f"gravity hold from {self.engaged_at:.2f} s (free axis tilted in the task's "
-                       f"null space, {self.authority:.3g} N m/rad{measured})")
+                       f"null space, {self.authority:.3g} N m/rad{measured})") + self.brake.note()
