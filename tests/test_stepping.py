@@ -8,6 +8,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ftc_core.params import load
@@ -27,10 +28,13 @@ MODEL = Coupling(a2bar=2.591, a3bar=1.0, m_bb=1.0, qB_offset=-0.261, a2bar_geome
 TRUE = dataclasses.replace(MODEL, a2bar=1.1 * 2.591, qB_offset=-0.261 + 0.3)
 
 
-def drive(coupling: Coupling, cycles, c: float, beta: float = 0.0, qB=0.4, wB=0.0):
+def drive(coupling: Coupling, cycles, c: float, beta: float = 0.0, qB=0.4, wB=0.0,
+          driven_misfit: float = 0.0):
     """Samples (qd1, qd1 reference, qB, qdB) every 10 ms of the 2R passive row driven by
     Fig. 3 cycles on a zero-order hold (each sample's mean acceleration), with Coulomb
-    deceleration c: explicit stick-slip at 0.1 ms, written apart from the predictor's."""
+    deceleration c: explicit stick-slip at 0.1 ms, written apart from the predictor's.
+    ``driven_misfit``: a deceleration against the link's motion only while the driver moves
+    (what the 2R reduction leaves out reads as friction in the driven rows)."""
     f = coupling.passive_accel
     sub = 100
     hs = H / sub
@@ -45,6 +49,8 @@ def drive(coupling: Coupling, cycles, c: float, beta: float = 0.0, qB=0.4, wB=0.
             for i in range(sub):
                 vd = v0 + a1 * i * hs
                 pull = f(qB, vd, a1) - beta * wB
+                if vd != 0.0:
+                    pull -= driven_misfit * math.copysign(1.0, wB) if wB else 0.0
                 if wB == 0.0 and abs(pull) <= c:
                     continue
                 s = math.copysign(1.0, wB if wB != 0.0 else pull)
@@ -75,6 +81,47 @@ def test_a_frictionless_joint_identifies_no_coulomb_friction():
     idf = identify(samples)
     assert idf.identified and idf.coulomb == 0.0   # not significant: predictions unchanged
     assert idf.beta == pytest.approx(0.05, rel=0.1)
+
+
+# a Panda joint 6 with a 1 kg tool: a2bar / M_BB ~1, so the misfit floor is ~0.058 rad/s^2,
+# over what 5-10 mN m of Coulomb friction gives its link
+PANDA_LIKE = Coupling(a2bar=0.1, a3bar=0.1, m_bb=0.1, qB_offset=0.4, a2bar_geometric=0.1,
+                      fit_residual=0.0)
+
+
+@pytest.mark.parametrize("c, misfit, found", [(0.04, 0.0, True), (0.0, 0.05, False),
+                                              (0.0, 0.0, False)])
+def test_friction_under_the_misfit_floor_is_identified_when_the_coasts_confirm_it(
+        c, misfit, found):
+    """0.04 rad/s^2 is under the floor 0.058 a2bar / M_BB, but the coasts (driver at rest,
+    no coupling, no misfit) slow the link by it: identified.  A deceleration against the
+    motion only while the driver moves (a misfit of the 2R reduction: its sliding rows'
+    estimate 0.028 at 50 std) is not friction: the coasts, at two speeds, do not confirm it."""
+    samples, _ = drive(PANDA_LIKE, [2.0, 1.5, 2.0, 0.0, 1.5, 2.0, 0.0], c=c, beta=0.0,
+                       wB=0.3, driven_misfit=misfit)
+    idf = CouplingIdentifier(PANDA_LIKE, H)
+    for s in samples:
+        idf.add(*s)
+    assert idf.identified
+    floor = 0.058 * PANDA_LIKE.ratio
+    full = np.linalg.solve(idf._info, idf._rhs)
+    if c or misfit:
+        # the sliding rows' estimate: significant, but under the floor
+        std_c = math.sqrt(np.linalg.inv(idf._info)[4, 4])
+        assert 4.0 * std_c < full[4] < floor, (full[4], std_c, floor)
+    if found:
+        assert idf.coulomb == pytest.approx(c, rel=0.05)
+    else:
+        assert idf.coulomb == 0.0
+
+
+def test_a_panda_lab_arm_draw_whose_coasts_show_its_friction_lands():
+    """Panda campaign (seed 11), lab arm draw 4: 6.6 mN m of Coulomb friction on joint 6
+    with a 0.77 kg tool, identified only through the coasts; unseen, the link coasted to
+    rest 0.4 rad short of q_B^d and stayed there."""
+    draw = campaign_draw("lab arm", 4, spec_path=CONFIG / "campaigns" / "panda.yaml")
+    res = run_offline(load(str(CONFIG / "panda.yaml")).updated(draw)).result
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
 
 
 # a UR5 wrist_2 carrying a 2 kg tool: a weak coupling on a heavy link (a2bar / M_BB 0.67,

@@ -62,6 +62,14 @@ class IdentificationTuning:
     # UR5 wrist carrying a 2 kg tool (a2bar / M_BB = 0.67, M_BB ~0.36 kg m^2) turns 45 mN m
     # of friction into only 0.12 rad/s^2 (docs/tuning.md)
     coulomb_min_ratio: float = 0.058
+    # ... unless the coasts confirm it: rows with the driver at rest (its reference still and
+    # its acceleration under coast_accel [rad/s^2]) carry no coupling, so no misfit of the
+    # 2R reduction; their own fit in (beta, c), the model's coupling taken out of the
+    # driver's settling tail, with c coulomb_significance std above zero.  A Panda joint 6
+    # with 6.6 mN m and a 0.77 kg tool slowed by 0.059 rad/s per second in each of five
+    # coasts (0.35 -> 0.05 rad/s: Coulomb, not viscous), its sliding rows' c 0.057 at 80 std
+    # but under the 0.058 a2bar / M_BB floor: the law coasted it to rest 0.4 rad short
+    coast_accel: float = 1e-2
     # per-sample error of the free joint's mean acceleration the 2R row leaves out (the
     # held joints' small motions) [rad/s^2]; sensor noise adds sqrt(2) std_v / h
     row_std: float = 1e-2
@@ -115,6 +123,10 @@ class CouplingIdentifier:
         self._rhs = self._info @ prior
         self._info4 = self._info[:4, :4].copy()
         self._rhs4 = self._rhs[:4].copy()
+        # the coasts' own fit in (beta, c), the model's coupling taken out (theta)
+        self._coupling_prior = prior[:3]
+        self._info_coast = np.diag(1.0 / std[3:] ** 2)
+        self._rhs_coast = np.zeros(2)
         # differenced readings: rows of `block` samples each, their mean acceleration the
         # velocity change over the block, long enough that its reading error stays under
         # row_std (14 samples for 2^18 steps a turn at 10 ms)
@@ -153,6 +165,8 @@ class CouplingIdentifier:
             coulomb = 0.0                         # moving, not one way: in that fit, no c
         else:
             coulomb = None                        # at rest: left out of that fit
+        if sliding and v1_ref == 0.0 and v1_refa == 0.0 and abs(a) < self.tuning.coast_accel:
+            self._add_coast_row(phi, y, coulomb)
         if self.block == 1:
             self._add_row(phi, y, coulomb)
             return
@@ -175,6 +189,18 @@ class CouplingIdentifier:
             self._info += w * np.outer(phi5, phi5)
             self._rhs += w * y * phi5
 
+    def _add_coast_row(self, phi: np.ndarray, y: float, coulomb: float) -> None:
+        """A sliding row with the driver at rest, into the coasts' (beta, c) fit."""
+        w = self._weight
+        row = np.array([phi[3], coulomb])
+        self._info_coast += w * np.outer(row, row)
+        self._rhs_coast += w * (y - float(phi[:3] @ self._coupling_prior)) * row
+
+    def coast_friction(self) -> tuple[float, float]:
+        """(c, its posterior std) of the coasts' own fit (coast_accel)."""
+        est = np.linalg.solve(self._info_coast, self._rhs_coast)
+        return float(est[1]), math.sqrt(float(np.linalg.inv(self._info_coast)[1, 1]))
+
     @property
     def identified(self) -> bool:
         return self.excitation >= self.tuning.min_excitation
@@ -191,9 +217,13 @@ class CouplingIdentifier:
         # differenced velocity the two columns traded off, beta -0.75 /s against c 0.18
         tn = self.tuning
         floor = min(tn.coulomb_min, tn.coulomb_min_ratio * self.model.ratio)
-        if full[4] > max(tn.coulomb_significance * std_c, floor) and \
+        if full[4] > tn.coulomb_significance * std_c and \
                 full[3] > -tn.coulomb_significance * std_beta:
-            return full
+            if full[4] > floor:
+                return full
+            c_coast, std_coast = self.coast_friction()
+            if c_coast > tn.coulomb_significance * std_coast:
+                return full
         return np.append(np.linalg.solve(self._info4, self._rhs4), 0.0)
 
     def coupling(self) -> Coupling:
