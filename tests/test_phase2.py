@@ -248,3 +248,19 @@ def test_cycles_that_sped_a_fast_link_up_are_not_driven_again_at_that_speed(coup
     law.decide(0.0, qB, fast)
     law.decide(1.1, qB, 1.1 * fast)
     assert law.decide(2.2, qB, 1.2 * fast)[0].v_max > 0 and "sped" not in law.note
+
+
+def test_a_panda_link_reversed_to_a_crawl_crosses_the_way_round_in_time():
+    """Panda campaign (seed 11), time and target, draw 1: a cycle reversed the link to
+    0.076 rad/s, 4.5 rad the long way from q_B^d, at 18.5 s.  The transit at 0.9 rad/s
+    comes in by the settle time, but the law judged the speed-up late by the way in at
+    w_app (0.4 rad/s: 30.8 s) and coasted to t_f, 2.6 rad off."""
+    import os
+    from campaign_draws import campaign_draw
+    from ftc_core.params import load
+    from ftc_core.scenario import run_offline
+    root = os.path.join(os.path.dirname(__file__), "..")
+    draw = campaign_draw("time and target", 1, spec_path=os.path.join(
+        root, "config", "campaigns", "panda.yaml"))
+    res = run_offline(load(os.path.join(root, "config", "panda.yaml")).updated(draw)).result
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

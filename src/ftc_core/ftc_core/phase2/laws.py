@@ -687,9 +687,11 @@ class PredictiveLaw(Phase2Law):
         # speeding up a link already going the way it can be landed only shortens the way
         # round: that is late only if it cannot be back by the deadline.  Sent the way it
         # can be landed, the way in is to the copy of q_B^d ahead (a reversal of a slow link
-        # just past the target is not a turn round): late only if that is too far.
-        way_in = (t + abs(self._target_ahead(qB, w_goal) - qB) / self.w_app + T
-                  if self.w_app > 0 and w_goal * self.s_a > 0 else math.inf)
+        # just past the target is not a turn round), at the speed it is sent at (a
+        # transit's, which _transit_speed found in time, or w_app): late only if that is
+        # too far.
+        way_in = (t + abs(self._target_ahead(qB, w_goal) - qB) / max(abs(w_goal), self.w_app)
+                  + T if self.w_app > 0 and w_goal * self.s_a > 0 else math.inf)
         speed_up_late = late and way_in > (self.settle_at or math.inf) and not (
             wB * w_goal > 0 and wB * self.s_a > 0 and (
                 self.deadline is None or t + 2 * math.pi / self.w_app <= self.deadline - T))
