@@ -414,3 +414,42 @@ def test_a_noisy_panda_draw_the_hold_brings_in_is_parked():
     res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_late_hold_runs_as_fast_as_its_tilt_limit_allows(robot, q_d):
+    """With exact sensors, a hold whose capped approach (at bandwidth x approach_error) and
+    tail (tail_poles / bandwidth) would land the link after land_by runs its PID at up to
+    bandwidth_late, no faster than 3 w^2 approach_error = the link's acceleration at the
+    tilt limit; in time, or with noisy sensors, it keeps its bandwidth."""
+    tn = GRAVITY_HOLD
+    g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+    g.response, g.land_by = 1.0, 32.0
+    w, cap = tn.bandwidth, tn.approach_error
+    e = 0.13
+    on_time = 32.0 - (e - cap) / (w * cap) - tn.tail_poles / w
+    assert g._late_bandwidth(on_time - 0.01, float(q_d[B]) + e) == w
+    a_max = g.u_max / g.m_bb
+    late = min(tn.bandwidth_late, math.sqrt(a_max / (3 * cap)))
+    assert late > w
+    assert g._late_bandwidth(on_time + 0.01, float(q_d[B]) + e) == pytest.approx(late)
+    # chosen at the PID's first sample, and back to the base at the next engagement
+    g.engage(0.0)
+    assert not g._late_checked
+    g.bandwidth, g._late_checked = late, True
+    g.release(1.0)
+    g.engage(2.0)
+    assert g.bandwidth == w and not g._late_checked
+    noisy = GravityHold(robot, q_d, B, ACTIVE, 0.01, noisy=True)
+    noisy.engage(0.0)
+    assert noisy._late_checked and noisy.bandwidth == tn.bandwidth_noisy
+
+
+def test_a_panda_draw_the_hold_takes_late_is_parked():
+    """Panda campaign (seed 11), tool mass draw 2: the hold took the link 0.14 rad out at
+    26.9 s; at 2 rad/s it landed at 34.3 s, after the parked window began."""
+    from campaign_draws import campaign_draw
+    draw = campaign_draw("tool mass", 2, spec_path=os.path.join(
+        ROOT_DIR, "config", "campaigns", "panda.yaml"))
+    res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -356,6 +356,8 @@ class FaultTolerantController:
                                  self.cfg.period, noisy=self.estimator.enabled,
                                  dither=self.cfg.hold_dither,
                                  quantized=self.estimator.cfg.quantization > 0)
+                if self.cfg.deadline is not None:
+                    gh.land_by = self.cfg.deadline - self.cfg.phase2.park_time
                 self.gravity_hold = gh if gh.available else None
         else:
             self.law = PaperLaw(coupling, qB_d, self.cfg.phase2)

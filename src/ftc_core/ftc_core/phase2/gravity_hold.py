@@ -71,6 +71,13 @@ class GravityHoldTuning:
     # under a quantized encoder (held joints dithered) slower (docs/tuning.md)
     bandwidth_noisy: float = 1.5
     bandwidth_quantized: float = 1.0
+    # with exact sensors, a hold that at `bandwidth` would land after land_by (its capped
+    # approach, then a tail of about tail_poles / bandwidth [s]) runs faster, up to this, and
+    # no faster than the tilt limit allows its PID (3 w^2 approach_error of acceleration:
+    # a UR5 wrist with a 2 kg tool saturates at 3 rad/s); at 3 rad/s a PUMA joint-6 payload
+    # draw's wrist rang (docs/tuning.md)
+    bandwidth_late: float = 2.5
+    tail_poles: float = 8.0
     # the held joints tilt at most as far as gives the free link this acceleration under the
     # model [rad/s^2], within these bounds [rad] (the final hold needs ~1e-5 rad): 0.02 rad
     # gives the PUMA's wrist link 0.64 rad/s^2 but a UR5 wrist carrying a 2 kg tool only
@@ -209,6 +216,10 @@ class GravityHold:
         self._doublet_t0: float | None = None
         self.let_go: list[tuple[float, float]] = []   # (engaged, released) of past holds
         self.integral = 0.0
+        # the time by which the link should be in (None: no deadline): see bandwidth_late
+        self.land_by: float | None = None
+        self._bandwidth0 = self.bandwidth
+        self._late_checked = True
         # the error inside approach_error at the last PID sample (None: no sample yet)
         self._inside: bool | None = None
         self._preset: tuple[float, int] | None = None   # (integral's start, samples in)
@@ -284,6 +295,9 @@ class GravityHold:
             self._probe = (AppendLog(), AppendLog())
             self.integral = 0.0
             self._inside, self._preset = None, None
+            # exact sensors only: the noisy and quantized bandwidths are the joint loop's
+            self.bandwidth = self._bandwidth0
+            self._late_checked = self.bandwidth != self.tuning.bandwidth
             self._ramp = (t, 0.0)
             self._dither_t0 = None
             self._measured_at = None
@@ -307,12 +321,29 @@ class GravityHold:
         else:
             u = self._left_to_friction(t, qB, wB)
             if u is None:
+                if not self._late_checked:
+                    self._late_checked = True
+                    self.bandwidth = self._late_bandwidth(t, qB)
                 t0, u0 = self._ramp
                 u = self._blend(t - t0, u0, self._pid(qB, wB) / (self.response * self._k(qB)))
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
         return self.d * self.u
+
+    def _late_bandwidth(self, t: float, qB: float) -> float:
+        """The PID's bandwidth from its first sample on: ``bandwidth``, or, where at that
+        the capped approach and its tail would land the link after land_by, faster (see
+        GravityHoldTuning.bandwidth_late): a Panda hold engaged 0.14 rad out at 26.9 s
+        landed at 34.3 s at 2 rad/s."""
+        tn, w = self.tuning, self.bandwidth
+        if self.land_by is None:
+            return w
+        e, cap = abs(float(wrap_angle(qB - self.qB_d))), tn.approach_error
+        if t + max(e - cap, 0.0) / (w * cap) + tn.tail_poles / w <= self.land_by:
+            return w
+        a_max = self.u_max * abs(self.response or 1.0) / self.m_bb
+        return max(w, min(tn.bandwidth_late, math.sqrt(a_max / (3.0 * cap))))
 
     def _left_to_friction(self, t: float, qB: float, wB: float) -> float | None:
         """The eased torque while a landed link is left to friction (phase2/friction_brake),
