@@ -42,6 +42,11 @@ put neither a gravity torque (dg_B/dq_A d = 0) nor an inertial one (M_BA d = 0) 
 joint, so each held joint crosses its cells every fraction of a second and the filter pins it
 down at each crossing.
 
+Once landed, a tilt the integral built against friction the model does not know is eased off
+and the link left to stiction (:mod:`.friction_brake`).  With exact sensors a hold engaged too
+late for its capped approach and tail to land the link by the parked window runs its PID
+faster, as far as the tilt limit allows (``bandwidth_late``).
+
 Not from the paper: its h(q) = 0 is what makes gravity vanish; this leaves it by micro-
 radians once the link is landed or phase 2 has only braking left.
 """
