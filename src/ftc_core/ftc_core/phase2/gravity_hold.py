@@ -237,6 +237,7 @@ class GravityHold:
         self._dither_w = 2 * np.pi * np.asarray(tuning.dither_hz[:len(self._dither_d)])
         self._dither_t0: float | None = None
         self.brake = FrictionBrake()   # a landed link held by a large tilt: left to friction
+        self._tilt_per_u = float(np.max(np.abs(self.d)))   # the largest held joint's tilt / u
 
     @property
     def holding(self) -> bool:
@@ -356,7 +357,7 @@ class GravityHold:
         the easing had reached (its integral set to give it)."""
         fb = self.brake
         e = float(wrap_angle(qB - self.qB_d))
-        if fb.wants(e, wB, abs(self.u) * float(np.max(np.abs(self.d)))):
+        if fb.wants(e, wB, abs(self.u) * self._tilt_per_u):
             fb.start(t, self.u, e)
         if not fb.active:
             return None

@@ -196,6 +196,10 @@ class CouplingIdentifier:
         self._info_coast += w * np.outer(row, row)
         self._rhs_coast += w * (y - float(phi[:3] @ self._coupling_prior)) * row
 
+    def _coasts_confirm(self) -> bool:
+        c, std = self.coast_friction()
+        return c > self.tuning.coulomb_significance * std
+
     def coast_friction(self) -> tuple[float, float]:
         """(c, its posterior std) of the coasts' own fit (coast_accel)."""
         est = np.linalg.solve(self._info_coast, self._rhs_coast)
@@ -218,12 +222,9 @@ class CouplingIdentifier:
         tn = self.tuning
         floor = min(tn.coulomb_min, tn.coulomb_min_ratio * self.model.ratio)
         if full[4] > tn.coulomb_significance * std_c and \
-                full[3] > -tn.coulomb_significance * std_beta:
-            if full[4] > floor:
-                return full
-            c_coast, std_coast = self.coast_friction()
-            if c_coast > tn.coulomb_significance * std_coast:
-                return full
+                full[3] > -tn.coulomb_significance * std_beta and \
+                (full[4] > floor or self._coasts_confirm()):
+            return full
         return np.append(np.linalg.solve(self._info4, self._rhs4), 0.0)
 
     def coupling(self) -> Coupling:
