@@ -99,10 +99,13 @@ def test_the_doublet_is_shorter_with_exact_sensors(robot, q_d, noisy):
     k = int(round(t_measured / h))
     n = int(round(GRAVITY_HOLD.probe_skip / h))
     assert np.max(np.abs(np.diff(us[:k + 1]))) <= 0.2 * 2 * gh.u_probe
-    entry = abs(us[k + n] - us[k])
-    assert entry > gh.u_probe
-    assert np.max(np.abs(np.diff(us[k:k + n + 1]))) <= 0.25 * entry    # a step: all of it
-    assert np.max(np.abs(np.diff(us[k + n:]))) <= 0.2 * 2 * gh.u_probe
+    # (the approach, planned once the link is at rest or coming in and that blend is done,
+    # blends in from where the output is: two blends, each of at most pi / 2n = 0.16 of its
+    # move a sample; a step: all of a move)
+    entry = np.ptp(us[k:k + 2 * n + 1])
+    assert entry > 0.5 * gh.u_probe      # from -u_p to the approach's start (~0): a step to see
+    assert np.max(np.abs(np.diff(us[k:k + 2 * n + 1]))) <= 0.2 * entry
+    assert np.max(np.abs(np.diff(us[k + 2 * n:]))) <= 0.2 * 2 * gh.u_probe
     half = GRAVITY_HOLD.probe_half_noisy if noisy else GRAVITY_HOLD.probe_half
     assert half == (1.0 if noisy else 0.5)
     assert t_measured == pytest.approx(2 * half + h, abs=1.5 * h)
@@ -417,21 +420,21 @@ def test_a_noisy_panda_draw_the_hold_brings_in_is_parked():
 
 
 def test_a_late_hold_runs_as_fast_as_its_tilt_limit_allows(robot, q_d):
-    """With exact sensors, a hold whose capped approach (at bandwidth x approach_error) and
-    tail (tail_poles / bandwidth) would land the link after land_by runs its PID at up to
+    """With exact sensors, a hold whose approach (its reference's duration) and tail
+    (tail_poles / bandwidth) would land the link after land_by runs its PID at up to
     bandwidth_late, no faster than 3 w^2 approach_error = the link's acceleration at the
     tilt limit; in time, or with noisy sensors, it keeps its bandwidth."""
     tn = GRAVITY_HOLD
     g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
     g.response, g.land_by = 1.0, 32.0
     w, cap = tn.bandwidth, tn.approach_error
-    e = 0.13
-    on_time = 32.0 - (e - cap) / (w * cap) - tn.tail_poles / w
-    assert g._late_bandwidth(on_time - 0.01, float(q_d[B]) + e) == w
+    approach = g._plan_approach(float(q_d[B]) + 0.13, 0.0).duration
+    on_time = 32.0 - approach - tn.tail_poles / w
+    assert g._late_bandwidth(on_time - 0.01, approach) == w
     a_max = g.u_max / g.m_bb
     late = min(tn.bandwidth_late, math.sqrt(a_max / (3 * cap)))
     assert late > w
-    assert g._late_bandwidth(on_time + 0.01, float(q_d[B]) + e) == pytest.approx(late)
+    assert g._late_bandwidth(on_time + 0.01, approach) == pytest.approx(late)
     # chosen at the PID's first sample, and back to the base at the next engagement
     g.engage(0.0)
     assert not g._late_checked

@@ -16,13 +16,16 @@ see.  The tilts are small: 1e-3 rad of error asks ~1e-5 rad of the held joints.
 
 The hold also brings the link in from afar: it takes over at any decision of the law with
 the link within 0.5 rad and 0.1 rad/s of rest at q_B^d (0.4 rad/s where the coupling is too
-weak for the law's own approach speed), its position error capped (an approach at
-~bandwidth x 0.03 rad/s).  The tilt's limit is the one that gives the link the same
-acceleration on every arm (a heavy tool's link needs a larger tilt than the PUMA's wrist),
-and a hold whose approach would not bring the link in by the settle time gives it back.
-Near the target the coupling can only brake a link coming in the landing's way (it would
-speed it up only the other way), so a landing that left a slow crawl short of q_B^d was
-there to stay; the tilt pushes either way.
+weak for the law's own approach speed).  A link moving away is braked with the PID's
+position error capped (at the tilt limit); at rest or coming in, the PID tracks a reference
+from the link's own state to q_B^d (:mod:`.approach`: up to 0.15 rad/s, half the tilt's
+acceleration), so it lands when the reference ends rather than after a capped approach at
+~bandwidth x 0.03 rad/s and the triple pole's tail.  The tilt's limit is the one that gives
+the link the same acceleration on every arm (a heavy tool's link needs a larger tilt than
+the PUMA's wrist), and a hold whose approach would not bring the link in by the settle time
+gives it back.  Near the target the coupling can only brake a link coming in the landing's
+way (it would speed it up only the other way), so a landing that left a slow crawl short of
+q_B^d was there to stay; the tilt pushes either way.
 
 The model's gravity authority is not trusted: with COMs off by up to 1 cm the true response
 of the PUMA's wrist to the model's tilt was 0.45 to 4.2 times the model's, and of the opposite
@@ -61,6 +64,7 @@ import pinocchio as pin
 
 from ..rewind import AppendLog
 from ..robot import Robot, wrap_angle
+from .approach import ApproachReference, plan_approach
 from .friction_brake import FrictionBrake
 from .predictor import fit_coast
 
@@ -106,6 +110,11 @@ class GravityHoldTuning:
     # approaches at about bandwidth x this, its integral runs only inside the cap and the
     # held joints tilt less on the way
     approach_error: float = 0.03
+    # the PID tracks a reference from where it finds the link to q_B^d (phase2/approach.py)
+    # at up to this speed [rad/s] and this fraction of the acceleration the tilt limit gives
+    # along the way (the rest is the feedback's)
+    approach_speed: float = 0.15
+    approach_accel: float = 0.5
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
@@ -225,6 +234,8 @@ class GravityHold:
         self.land_by: float | None = None
         self._bandwidth0 = self.bandwidth
         self._late_checked = True
+        # the approach the PID tracks, and when it began (None: not planned yet)
+        self._ref: tuple[float, ApproachReference] | None = None
         # the error inside approach_error at the last PID sample (None: no sample yet)
         self._inside: bool | None = None
         self._preset: tuple[float, int] | None = None   # (integral's start, samples in)
@@ -304,6 +315,7 @@ class GravityHold:
             # exact sensors only: the noisy and quantized bandwidths are the joint loop's
             self.bandwidth = self._bandwidth0
             self._late_checked = self.bandwidth != self.tuning.bandwidth
+            self._ref = None
             self._ramp = (t, 0.0)
             self._dither_t0 = None
             self._measured_at = None
@@ -327,37 +339,60 @@ class GravityHold:
         else:
             u = self._left_to_friction(t, qB, wB)
             if u is None:
-                if not self._late_checked:
-                    self._late_checked = True
-                    self.bandwidth = self._late_bandwidth(t, qB)
+                if self._ref is None and float(wrap_angle(qB - self.qB_d)) * wB <= 0 and \
+                        t - self._ramp[0] >= self.tuning.probe_skip - 1e-9:
+                    # at rest or coming in, the PID tracks an approach (a link moving away
+                    # is braked by the capped PID first, at the tilt limit); blended in
+                    # from the output it had, once the last blend is done
+                    self._ref = (t, self._plan_approach(qB, wB))
+                    self._ramp = (t, self.u)
+                    if not self._late_checked:
+                        self._late_checked = True
+                        self.bandwidth = self._late_bandwidth(t, self._ref[1].duration)
                 t0, u0 = self._ramp
-                u = self._blend(t - t0, u0, self._pid(qB, wB) / (self.response * self._k(qB)))
+                ref = self._ref[1].at(t - self._ref[0]) if self._ref else (0.0, 0.0, 0.0)
+                u = self._blend(t - t0, u0, self._pid(qB, wB, ref, self._approaching(t))
+                                / (self.response * self._k(qB)))
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
         return self.d * self.u
 
-    def _late_bandwidth(self, t: float, qB: float) -> float:
-        """The PID's bandwidth from its first sample on: ``bandwidth``, or, where at that
-        the capped approach and its tail would land the link after land_by, faster (see
-        GravityHoldTuning.bandwidth_late): a Panda hold engaged 0.14 rad out at 26.9 s
-        landed at 34.3 s at 2 rad/s."""
+    def _approaching(self, t: float) -> bool:
+        """The PID tracks its approach's reference, not yet ended."""
+        return self._ref is not None and t - self._ref[0] < self._ref[1].duration
+
+    def _plan_approach(self, qB: float, wB: float) -> ApproachReference:
+        """The reference the PID tracks from (q_B, qdot_B) (at rest or coming in) to q_B^d:
+        at most approach_speed and approach_accel of the acceleration the tilt limit gives
+        where the response is weakest between the link and q_B^d."""
+        tn = self.tuning
+        e = float(wrap_angle(qB - self.qB_d))
+        a_full = self.u_max * abs(self.response or 1.0) / self.m_bb
+        way = np.linspace(min(e, 0.0), max(e, 0.0), 33)
+        k_min = min(abs(self._k(self.qB_d + float(x))) for x in way)
+        return plan_approach(e, wB, tn.approach_speed, tn.approach_accel * a_full * k_min,
+                             shortest=3.0 / self.bandwidth)
+
+    def _late_bandwidth(self, t: float, approach: float) -> float:
+        """The PID's bandwidth from its first sample on: ``bandwidth``, or, where the
+        approach (``approach`` [s] long) and its tail would land the link after land_by,
+        faster (see GravityHoldTuning.bandwidth_late): a Panda hold engaged 0.14 rad out at
+        26.9 s landed at 34.3 s at 2 rad/s."""
         tn, w = self.tuning, self.bandwidth
-        if self.land_by is None:
-            return w
-        e, cap = abs(float(wrap_angle(qB - self.qB_d))), tn.approach_error
-        if t + max(e - cap, 0.0) / (w * cap) + tn.tail_poles / w <= self.land_by:
+        if self.land_by is None or t + approach + tn.tail_poles / w <= self.land_by:
             return w
         a_max = self.u_max * abs(self.response or 1.0) / self.m_bb
-        return max(w, min(tn.bandwidth_late, math.sqrt(a_max / (3.0 * cap))))
+        return max(w, min(tn.bandwidth_late, math.sqrt(a_max / (3.0 * tn.approach_error))))
 
     def _left_to_friction(self, t: float, qB: float, wB: float) -> float | None:
         """The eased torque while a landed link is left to friction (phase2/friction_brake),
         or None: the PID's.  A link that slipped is taken back by the PID from the torque
-        the easing had reached (its integral set to give it)."""
+        the easing had reached (its integral set to give it).  Not while the approach runs
+        (the link passes through the landed window on its way in)."""
         fb = self.brake
         e = float(wrap_angle(qB - self.qB_d))
-        if fb.wants(e, wB, abs(self.u) * self._tilt_per_u):
+        if not self._approaching(t) and fb.wants(e, wB, abs(self.u) * self._tilt_per_u):
             fb.start(t, self.u, e)
         if not fb.active:
             return None
@@ -421,16 +456,21 @@ class GravityHold:
             return u_to
         return u_from + (u_to - u_from) * 0.5 * (1.0 - math.cos(math.pi * dt / skip))
 
-    def _pid(self, qB: float, wB: float) -> float:
-        """u = M_BB (3 w q_dot_B + 3 w^2 e + w^3 int e), e capped at approach_error (a
-        velocity-limited approach from afar), with anti-windup.  A link that comes in through
-        the cap has its integral started at -e / w, on the approach's own mode
-        e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap) enters on: started at
-        0 it passes q_B^d by 18 % of the cap.  The start is blended in over probe_skip; a
-        PID that starts inside the cap (the link need not be on that mode) and a dithered
-        hold start at 0 (docs/tuning.md, "The gravity hold")."""
+    def _pid(self, qB: float, wB: float, ref: tuple[float, float, float] = (0.0, 0.0, 0.0),
+             approaching: bool = False) -> float:
+        """u = M_BB (3 w (q_dot_B - r_dot) + 3 w^2 e + w^3 int e - r_ddot), e = q_B - q_B^d
+        - r on the approach's reference r (phase2/approach.py; 0 once it has ended) capped
+        at approach_error (a velocity-limited way back to it), with anti-windup; the
+        integral held while approaching (a lag behind the reference under friction the model
+        does not know wound it up: a UR5 lab-arm link passed q_B^d by 2.6e-3 rad and stuck).
+        A link that comes in through the cap has its integral started at -e / w, on the
+        approach's own mode e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap)
+        enters on: started at 0 it passes q_B^d by 18 % of the cap.  The start is blended in
+        over probe_skip; a PID that starts inside the cap (the link need not be on that
+        mode) and a dithered hold start at 0 (docs/tuning.md, "The gravity hold")."""
         w = self.bandwidth
-        e = float(wrap_angle(qB - self.qB_d))
+        r, rd, rdd = ref
+        e = float(wrap_angle(qB - self.qB_d)) - r
         e_max = self.tuning.approach_error
         inside = abs(e) < e_max
         if inside and self._inside is False and not self.dither:
@@ -445,8 +485,8 @@ class GravityHold:
             self.integral += target * step
             self._preset = (target, i + 1) if i + 1 < n else None
         e_s = min(max(e, -e_max), e_max)
-        u = self.m_bb * (3 * w * wB + 3 * w * w * e_s + w ** 3 * self.integral)
-        if abs(u / (self.response or 1.0)) < self.u_max and inside:
+        u = self.m_bb * (3 * w * (wB - rd) + 3 * w * w * e_s + w ** 3 * self.integral - rdd)
+        if abs(u / (self.response or 1.0)) < self.u_max and inside and not approaching:
             self.integral += e * self.h
         return u
 

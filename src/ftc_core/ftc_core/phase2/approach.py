@@ -1,0 +1,72 @@
+"""The gravity hold's approach: a reference from where the hold found the link to q_B^d.
+
+A PID that regulates the free link to q_B^d straight from afar either asks a tilt past its
+limit or, with its error capped, approaches at bandwidth x cap (0.045 rad/s with noisy
+sensors: 0.5 rad took 11 s).  Tracking a reference instead -- a quintic in time from the
+link's own (e, qdot_B, 0) to (0, 0, 0), its speed and acceleration bounded -- keeps the
+PID's error at the size of the model's error all the way in, so the approach is as fast as
+the tilt limit allows and lands with no tail from an initial error (the reference starts
+on the link).  The PID adds the reference's acceleration as a feedforward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class ApproachReference:
+    """r(s) = e0 + w0 s + a3 s^3 + a4 s^4 + a5 s^5 for 0 <= s <= duration, then 0."""
+
+    coeffs: tuple[float, float, float, float, float, float]   # of s^0 .. s^5
+    duration: float
+
+    def at(self, s: float) -> tuple[float, float, float]:
+        """(r, r_dot, r_ddot) at s [s] after the start."""
+        if s >= self.duration:
+            return 0.0, 0.0, 0.0
+        r, rd, rdd = _evaluate(self.coeffs, max(s, 0.0))
+        return float(r), float(rd), float(rdd)
+
+
+def _evaluate(c, s):
+    """(p, p', p'') of the quintic with coefficients c at s (a float or an array)."""
+    c0, c1, c2, c3, c4, c5 = c
+    p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+    pd = c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+    pdd = 2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+    return p, pd, pdd
+
+
+def _quintic(e0: float, w0: float, D: float) -> tuple[float, ...]:
+    """Coefficients of the quintic from (e0, w0, 0) at 0 to (0, 0, 0) at D."""
+    A = np.array([[D ** 3, D ** 4, D ** 5],
+                  [3 * D ** 2, 4 * D ** 3, 5 * D ** 4],
+                  [6 * D, 12 * D ** 2, 20 * D ** 3]])
+    a = np.linalg.solve(A, np.array([-e0 - w0 * D, -w0, 0.0]))
+    return float(e0), float(w0), 0.0, float(a[0]), float(a[1]), float(a[2])
+
+
+def plan_approach(e0: float, w0: float, v_max: float, a_max: float, shortest: float,
+                  longest: float = 120.0, samples: int = 64) -> ApproachReference:
+    """The shortest quintic from (e0, w0) (durations a factor 1.05 apart from ``shortest``
+    [s]: no faster than the PID's own response, whose feedback it is) whose speed stays
+    within max(v_max, |w0|), whose acceleration stays within a_max, and which crosses
+    q_B^d before its end at most once, and only coming in (a quintic stops a link far less
+    sharply than a_max could: the shortest may pass the target and come back; the hold's
+    tilt pushes either way); the longest tried if none fits."""
+    x = np.linspace(0.0, 1.0, samples)[1:-1]
+    v_lim = max(v_max, abs(w0)) * (1 + 1e-9)
+    a_lim = a_max * (1 + 1e-9)
+    crossings = int(e0 * w0 < 0)
+    D = shortest
+    while True:
+        c = _quintic(e0, w0, D)
+        r, rd, rdd = _evaluate(c, x * D)
+        sides = np.sign(r[r != 0.0])
+        if D >= longest or (np.max(np.abs(rd)) <= v_lim and np.max(np.abs(rdd)) <= a_lim
+                            and int(np.sum(sides[1:] != sides[:-1])) <= crossings):
+            return ApproachReference(c, D)
+        D = min(D * 1.05, longest)

@@ -1,0 +1,127 @@
+"""The gravity hold's approach reference (phase2/approach.py): bounded, starting on the link,
+ending at rest on q_B^d, and a hold that tracks it lands sooner than its capped approach."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftc_core.phase2.approach import plan_approach
+from ftc_core.phase2.gravity_hold import GRAVITY_HOLD, GravityHold
+from ftc_core.replan import plan_final_configuration
+from ftc_core.robot import Robot
+
+P_D = np.array([0.594, 0.288, -0.393])
+Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])
+B = 4
+ACTIVE = np.array([0, 1, 2, 3, 5])
+
+
+def _profile(ref, n=2000):
+    s = np.linspace(0.0, ref.duration, n)
+    return s, np.array([ref.at(float(x)) for x in s])
+
+
+@pytest.mark.parametrize("e0, w0", [(0.5, 0.0), (0.5, -0.1), (0.3, 0.1), (-0.2, 0.05),
+                                    (0.003, 0.0024)])
+def test_the_reference_starts_on_the_link_ends_at_rest_and_keeps_its_bounds(e0, w0):
+    v_max, a_max = 0.15, 0.1
+    ref = plan_approach(e0, w0, v_max, a_max, shortest=1.5)
+    assert ref.at(0.0) == pytest.approx((e0, w0, 0.0), abs=1e-12)
+    assert ref.at(ref.duration) == (0.0, 0.0, 0.0)
+    assert np.allclose(ref.at(ref.duration * (1 - 1e-9)), 0.0, atol=1e-9)
+    _, (r, rd, rdd) = _profile(ref)[0], _profile(ref)[1].T
+    assert np.max(np.abs(rd)) <= max(v_max, abs(w0)) * 1.001
+    assert np.max(np.abs(rdd)) <= a_max * 1.02            # checked on 62 samples
+    inner = np.sign(r[1:-1][np.abs(r[1:-1]) > 1e-12])
+    assert np.all(inner == inner[0])                       # never past q_B^d before its end
+    assert ref.duration >= 1.5
+    # the shortest that fits: 5 % shorter breaks a bound or crosses q_B^d
+    if ref.duration > 1.5 * 1.05:
+        shorter = plan_approach(e0, w0, v_max, a_max, shortest=1.5, longest=ref.duration / 1.05)
+        _, prof = _profile(shorter)
+        r2, rd2, rdd2 = prof.T
+        side = np.sign(r2[1:-1][np.abs(r2[1:-1]) > 1e-12])
+        assert (np.max(np.abs(rd2)) > max(v_max, abs(w0)) or np.max(np.abs(rdd2)) > a_max * 0.99
+                or np.any(side != side[0]))
+
+
+def test_a_link_too_fast_to_stop_short_crosses_q_B_d_once():
+    fast = plan_approach(0.01, -0.4, 0.15, 0.1, shortest=1.5)     # stops 0.8 rad on
+    _, prof = _profile(fast)
+    r = prof[:, 0]
+    sides = np.sign(r[1:-1][np.abs(r[1:-1]) > 1e-12])
+    assert int(np.sum(sides[1:] != sides[:-1])) == 1
+    assert np.max(np.abs(prof[:, 2])) <= 0.1 * 1.02
+
+
+def test_the_hold_tracking_its_approach_lands_sooner_than_its_capped_approach():
+    """The hold's own law (M_BB q_ddot_B = -u, the response measured 1) from 0.4 rad off at
+    rest: tracking the reference it lands (1e-4 rad, 5e-5 rad/s) within 1 s of the
+    reference's end (5.1 s) and passes q_B^d by at most 5 % of phase2.tol_q (1.2e-5 rad);
+    regulating to q_B^d with its error capped (the approach at bandwidth x approach_error)
+    it lands at 10.4 s."""
+    robot = Robot()
+    q_d = plan_final_configuration(robot, P_D, B, Q_FAIL).q_desired
+    h = 0.001
+
+    def land(track: bool):
+        g = GravityHold(robot, q_d, B, ACTIVE, h)
+        g.response = 1.0
+        e, v = 0.4, 0.0
+        ref = g._plan_approach(float(q_d[B]) + e, v)
+        lowest, landed = e, None
+        for k in range(int(30 / h)):
+            t = k * h
+            u = g._pid(float(q_d[B]) + e, v, ref.at(t) if track else (0.0, 0.0, 0.0))
+            u = min(max(u / g._k(float(q_d[B]) + e), -g.u_max), g.u_max) * g._k(
+                float(q_d[B]) + e)
+            v += -u / g.m_bb * h
+            e += v * h
+            lowest = min(lowest, e)
+            if abs(e) > 1e-4 or abs(v) > 5e-5:
+                landed = None
+            elif landed is None:
+                landed = t
+        return landed, lowest, ref.duration
+
+    tracked, low, duration = land(True)
+    capped, _, _ = land(False)
+    assert tracked is not None and capped is not None
+    assert tracked <= duration + 1.0, (tracked, duration)
+    assert low > -0.05 * 5e-4
+    assert capped - tracked > 2.0, (capped, tracked)
+    assert duration >= 3.0 / GRAVITY_HOLD.bandwidth
+
+
+def _campaign_run(arm: str, variation: str, index: int) -> dict:
+    import os
+
+    from campaign_draws import campaign_draw
+    from ftc_core.params import load
+    from ftc_core.scenario import run_offline
+    root = os.path.join(os.path.dirname(__file__), "..")
+    draw = campaign_draw(variation, index, spec_path=os.path.join(
+        root, "config", "campaigns", f"{arm}.yaml"))
+    return run_offline(load(os.path.join(root, "config", f"{arm}.yaml")).updated(draw)).result
+
+
+@pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2)])
+def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
+    """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-25 s; its
+    capped approach (1.5 rad/s x 0.03 rad) and the triple pole's tail landed it at 33.8 s
+    (UR5) and 33.6 s (Panda), after the parked window began."""
+    res = _campaign_run(arm, "sensor noise 1e-6", index)
+    note = res["phase2"]["note"]
+    assert "gravity hold from 2" in note, note
+    assert res["recovered"], (res["parked"], note)
+
+
+def test_an_approach_against_friction_the_model_does_not_know_lands_on_q_A_d():
+    """UR5 lab arm (seed 11, draw 13: Coulomb friction on wrist_2): the link lags its
+    reference while it slides; an integral that ran meanwhile wound up, passed q_B^d by
+    2.6e-3 rad where friction held it, and tilted the held joints 0.02 rad off q_A^d."""
+    res = _campaign_run("ur5", "lab arm", 13)
+    note = res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], note)
+    assert res["parked"]["qA_max"] < 1e-4 and "left to friction" in note
