@@ -106,11 +106,13 @@ def _campaign_run(arm: str, variation: str, index: int) -> dict:
     return run_offline(load(os.path.join(root, "config", f"{arm}.yaml")).updated(draw)).result
 
 
-@pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2)])
+@pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2), ("ur5", 14)])
 def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
-    """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-25 s; its
+    """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-26 s; its
     capped approach (1.5 rad/s x 0.03 rad) and the triple pole's tail landed it at 33.8 s
-    (UR5) and 33.6 s (Panda), after the parked window began."""
+    (UR5 0) and 33.6 s (Panda 2), after the parked window began.  UR5 14: with the
+    integral held all the way in, a steady lag of 1.1e-3 rad at the reference's end was
+    left for the tail (landed at 34 s)."""
     res = _campaign_run(arm, "sensor noise 1e-6", index)
     note = res["phase2"]["note"]
     assert "gravity hold from 2" in note, note
@@ -125,3 +127,14 @@ def test_an_approach_against_friction_the_model_does_not_know_lands_on_q_A_d():
     note = res["phase2"]["note"]
     assert res["recovered"], (res["parked"], note)
     assert res["parked"]["qA_max"] < 1e-4 and "left to friction" in note
+
+
+def test_a_link_braked_from_moving_away_is_judged_from_where_its_approach_began():
+    """UR5, seed 11, time and target draw 10: the hold took the link 0.32 rad out and moving
+    away at 0.17 rad/s, braked it at the tilt limit to rest 0.48 rad out and tracked its
+    approach from there; judged from where it was taken, the link was still 90 % of that
+    error 5 s later, and the hold gave up on it as held by friction (there is none)."""
+    res = _campaign_run("ur5", "time and target", 10)
+    note = res["phase2"]["note"]
+    assert "friction holds it" not in note, note
+    assert res["recovered"], (res["parked"], note)

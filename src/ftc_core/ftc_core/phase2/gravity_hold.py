@@ -93,6 +93,10 @@ class GravityHoldTuning:
     # 0.07, less than the PID asks at its approach cap (0.36)
     tilt_accel: float = 0.5
     tilt_range: tuple[float, float] = (0.02, 0.15)
+    # ... and change by at most that limit in this long [s]: a PID saturating back and forth
+    # swung a UR5's held joints through +-0.1 rad four times a second, whose inertial torque
+    # kicked the link by +-0.2 rad/s, which the PID's D term answered (it never landed)
+    tilt_slew: float = 0.5
     # the hold takes over from the law at a decision this close [rad] and slow [rad/s]:
     # near the target the coupling can only brake a link coming in the landing's way, the
     # tilt pushes either way
@@ -115,6 +119,12 @@ class GravityHoldTuning:
     # along the way (the rest is the feedback's)
     approach_speed: float = 0.15
     approach_accel: float = 0.5
+    # ... its integral running meanwhile only within this fraction of approach_error of the
+    # reference: a link lagging it under friction the model does not know wound the
+    # integral up (a UR5 lab-arm link passed q_B^d by 2.6e-3 rad and stuck), while a
+    # small steady lag, held, was left for the tail (a noisy UR5 draw 1.1e-3 rad off at
+    # the reference's end landed after the parked window began)
+    approach_integral: float = 0.1
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
@@ -346,6 +356,9 @@ class GravityHold:
                     # from the output it had, once the last blend is done
                     self._ref = (t, self._plan_approach(qB, wB))
                     self._ramp = (t, self.u)
+                    # its progress is judged from here (check_progress), not from where
+                    # a link that was moving away was taken
+                    self._measured_at = (t, abs(float(wrap_angle(qB - self.qB_d))))
                     if not self._late_checked:
                         self._late_checked = True
                         self.bandwidth = self._late_bandwidth(t, self._ref[1].duration)
@@ -353,6 +366,8 @@ class GravityHold:
                 ref = self._ref[1].at(t - self._ref[0]) if self._ref else (0.0, 0.0, 0.0)
                 u = self._blend(t - t0, u0, self._pid(qB, wB, ref, self._approaching(t))
                                 / (self.response * self._k(qB)))
+        du = self.u_max * self.h / self.tuning.tilt_slew
+        u = min(max(u, self.u - du), self.u + du)
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
@@ -460,9 +475,8 @@ class GravityHold:
              approaching: bool = False) -> float:
         """u = M_BB (3 w (q_dot_B - r_dot) + 3 w^2 e + w^3 int e - r_ddot), e = q_B - q_B^d
         - r on the approach's reference r (phase2/approach.py; 0 once it has ended) capped
-        at approach_error (a velocity-limited way back to it), with anti-windup; the
-        integral held while approaching (a lag behind the reference under friction the model
-        does not know wound it up: a UR5 lab-arm link passed q_B^d by 2.6e-3 rad and stuck).
+        at approach_error (a velocity-limited way back to it), with anti-windup; while
+        approaching, the integral runs only within approach_integral of the reference.
         A link that comes in through the cap has its integral started at -e / w, on the
         approach's own mode e ~ exp(-w t), which the capped approach (q_dot_B = -w e_cap)
         enters on: started at 0 it passes q_B^d by 18 % of the cap.  The start is blended in
@@ -486,7 +500,8 @@ class GravityHold:
             self._preset = (target, i + 1) if i + 1 < n else None
         e_s = min(max(e, -e_max), e_max)
         u = self.m_bb * (3 * w * (wB - rd) + 3 * w * w * e_s + w ** 3 * self.integral - rdd)
-        if abs(u / (self.response or 1.0)) < self.u_max and inside and not approaching:
+        if abs(u / (self.response or 1.0)) < self.u_max and inside and (
+                not approaching or abs(e) < self.tuning.approach_integral * e_max):
             self.integral += e * self.h
         return u
 
