@@ -456,3 +456,35 @@ def test_a_panda_draw_the_hold_takes_late_is_parked():
     res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_the_tilt_changes_by_at_most_its_limit_in_tilt_slew(robot, q_d):
+    """A PID that saturates one way, then the other (its D term on a link kicked by the held
+    joints' own motion) swings the tilt from one limit to the other no faster than 2
+    tilt_slew: the held joints' inertial torque on the link stays bounded."""
+    h = 0.01
+    g = GravityHold(robot, q_d, B, ACTIVE, h)
+    g.engage(0.0)
+    g.response = 1.0
+    us = []
+    for k, w in enumerate([5.0] * 50 + [-5.0] * 150):     # moving away: no approach yet
+        g.offset(1.0 + k * h, float(q_d[B]) + math.copysign(0.01, w), w,
+                 np.zeros(len(ACTIVE)))
+        us.append(g.u)
+    assert max(us) == pytest.approx(g.u_max) and us[-1] == pytest.approx(-g.u_max)
+    assert np.max(np.abs(np.diff(us))) <= g.u_max * h / GRAVITY_HOLD.tilt_slew * (1 + 1e-9)
+    swing = [k for k, u in enumerate(us) if abs(u) < g.u_max * (1 - 1e-9)]
+    assert (swing[-1] - swing[0] + 1) * h >= 2 * GRAVITY_HOLD.tilt_slew - 2 * h
+
+
+def test_a_ur5_draw_whose_hold_saturated_back_and_forth_is_parked():
+    """UR5 campaign (seed 11), time and target draw 8: the hold's PID flipped between its
+    tilt limits about four times a second, the held joints' motion kicking the link by
+    +-0.2 rad/s, until the link left the hold's reach (let go at 8.65 s and 13.76 s); with
+    the tilt's slew bounded it lands at 14.2 s."""
+    from campaign_draws import campaign_draw
+    draw = campaign_draw("time and target", 8, spec_path=os.path.join(
+        ROOT_DIR, "config", "campaigns", "ur5.yaml"))
+    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
+    assert "let go" not in res["phase2"]["note"], res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
