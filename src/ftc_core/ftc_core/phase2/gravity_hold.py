@@ -349,11 +349,15 @@ class GravityHold:
         else:
             u = self._left_to_friction(t, qB, wB)
             if u is None:
-                if self._ref is None and float(wrap_angle(qB - self.qB_d)) * wB <= 0 and \
+                if self._ref is None and not self.dither and \
+                        float(wrap_angle(qB - self.qB_d)) * wB <= 0 and \
                         t - self._ramp[0] >= self.tuning.probe_skip - 1e-9:
                     # at rest or coming in, the PID tracks an approach (a link moving away
                     # is braked by the capped PID first, at the tilt limit); blended in
-                    # from the output it had, once the last blend is done
+                    # from the output it had, once the last blend is done.  Not dithered
+                    # (a quantized encoder): its landed link's wobble is at the goal's edge
+                    # and the tracked approach and slew bound lost more draws to it than
+                    # they won (docs/tuning.md)
                     self._ref = (t, self._plan_approach(qB, wB))
                     self._ramp = (t, self.u)
                     # its progress is judged from here (check_progress), not from where
@@ -366,8 +370,9 @@ class GravityHold:
                 ref = self._ref[1].at(t - self._ref[0]) if self._ref else (0.0, 0.0, 0.0)
                 u = self._blend(t - t0, u0, self._pid(qB, wB, ref, self._approaching(t))
                                 / (self.response * self._k(qB)))
-        du = self.u_max * self.h / self.tuning.tilt_slew
-        u = min(max(u, self.u - du), self.u + du)
+        if not self.dither:
+            du = self.u_max * self.h / self.tuning.tilt_slew
+            u = min(max(u, self.u - du), self.u + du)
         self.u = float(min(max(u, -self.u_max), self.u_max))   # (np.clip on a scalar: 4 us)
         if self.dither > 0:
             return self.d * self.u + self._dither(t)
