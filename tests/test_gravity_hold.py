@@ -481,7 +481,7 @@ def test_a_ur5_draw_whose_hold_saturated_back_and_forth_is_parked():
     """UR5 campaign (seed 11), time and target draw 8: the hold's PID flipped between its
     tilt limits about four times a second, the held joints' motion kicking the link by
     +-0.2 rad/s, until the link left the hold's reach (let go at 8.65 s and 13.76 s); with
-    the tilt's slew bounded it lands at 14.2 s."""
+    the tilt's slew bounded it lands at 13.5 s."""
     from campaign_draws import campaign_draw
     draw = campaign_draw("time and target", 8, spec_path=os.path.join(
         ROOT_DIR, "config", "campaigns", "ur5.yaml"))
