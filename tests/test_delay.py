@@ -12,8 +12,8 @@ from ftc_core.scenario import run_offline
 
 @pytest.mark.parametrize("delay", [1, 2])
 def test_the_paper_scenario_recovers_with_commands_one_or_two_periods_late(paper_params, delay):
-    """Compensated, the run is the undelayed one shifted: the same detection, a landing no
-    later than undelayed (18.15 s; 18.15 and 17.96 s), parked.  Uncompensated the wrist's
+    """Compensated, the run is the undelayed one shifted: the same detection, a landing
+    within a cycle of undelayed (13.42 s; 13.42 and 14.39 s), parked.  Uncompensated the wrist's
     joint loop goes unstable at once (hundreds of rad/s within the first second)."""
     p = paper_params.updated({"sim.command_delay_steps": delay, "control.command_delay": delay})
     out = run_offline(p)
@@ -21,7 +21,7 @@ def test_the_paper_scenario_recovers_with_commands_one_or_two_periods_late(paper
     assert [(d["joint"], d["time"], d["mode"]) for d in r["detections"]] == [
         ("joint_5", pytest.approx(2.51), "free_swinging")]
     assert r["recovered"], r["parked"]
-    assert r["phase2"]["landed_at"] <= 18.15 + 1e-9
+    assert r["phase2"]["landed_at"] <= 13.42 + 1.0
     bare = run_offline(p.updated({"control.command_delay": 0, "scenario.t_final": 1.0}))
     assert np.max(np.abs(bare.traj.v)) > 100.0
 

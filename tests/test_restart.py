@@ -35,7 +35,7 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     over = {"sim.expected_subscribers": 3, "scenario.t_final": 45.0}
     g = Graph(tmp_path, over)
     try:
-        # phase 2 (from 5 s; landed at 18.15 s): early in it, as the monitor may lag the
+        # phase 2 (from 5 s; landed at 13.42 s): early in it, as the monitor may lag the
         # lockstep sim by several seconds of its time
         _spin_to(g, 7.0)
         assert g.mon.diag["ftc_controller"]["phase"].startswith("phase2"), g.mon.diag
