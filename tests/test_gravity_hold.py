@@ -479,7 +479,7 @@ def test_the_tilt_changes_by_at_most_its_limit_in_tilt_slew(robot, q_d):
 
 def test_a_ur5_draw_whose_hold_saturated_back_and_forth_is_parked():
     """UR5 campaign (seed 11), time and target draw 8: the hold's PID flipped between its
-    tilt limits about four times a second, the held joints' motion kicking the link by
+    tilt limits for seconds, the held joints' motion kicking the link by
     +-0.2 rad/s, until the link left the hold's reach (let go at 8.65 s and 13.76 s); with
     the tilt's slew bounded it lands at 13.5 s."""
     from campaign_draws import campaign_draw

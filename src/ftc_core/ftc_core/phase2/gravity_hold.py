@@ -94,8 +94,8 @@ class GravityHoldTuning:
     tilt_accel: float = 0.5
     tilt_range: tuple[float, float] = (0.02, 0.15)
     # ... and change by at most that limit in this long [s]: a PID saturating back and forth
-    # swung a UR5's held joints through +-0.1 rad four times a second, whose inertial torque
-    # kicked the link by +-0.2 rad/s, which the PID's D term answered (it never landed);
+    # swung a UR5's held joints through +-0.1 rad for seconds, whose inertial torque kicked
+    # the link by +-0.2 rad/s, which the PID's D term answered (it never landed);
     # at 0.5 s the bound's own lag set a PUMA wrist's hold swinging at ~0.5 Hz
     tilt_slew: float = 0.25
     # the hold takes over from the law at a decision this close [rad] and slow [rad/s]:
