@@ -16,3 +16,11 @@ def campaign_draw(variation: str, index: int, seed: int = 11, spec_path: Path = 
     spec = load_spec(str(spec_path))
     v = next(v for v in spec.variations if v.name == variation)
     return draw_overrides(load(spec.base), {**spec.common, **v.params}, seed, variation, index)
+
+
+def campaign_result(campaign: str, variation: str, index: int, seed: int = 11) -> dict:
+    """result.json of one draw of config/campaigns/<campaign>.yaml, run offline on its base."""
+    from ftc_core.scenario import run_offline
+    path = SPEC.parent / f"{campaign}.yaml"
+    draw = campaign_draw(variation, index, seed=seed, spec_path=path)
+    return run_offline(load(load_spec(str(path)).base).updated(draw)).result

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from campaign_draws import campaign_result
 from ftc_core.phase2.approach import plan_approach
 from ftc_core.phase2.gravity_hold import GRAVITY_HOLD, GravityHold
 from ftc_core.replan import plan_final_configuration
@@ -94,18 +95,6 @@ def test_the_hold_tracking_its_approach_lands_sooner_than_its_capped_approach():
     assert duration >= 3.0 / GRAVITY_HOLD.bandwidth
 
 
-def _campaign_run(arm: str, variation: str, index: int) -> dict:
-    import os
-
-    from campaign_draws import campaign_draw
-    from ftc_core.params import load
-    from ftc_core.scenario import run_offline
-    root = os.path.join(os.path.dirname(__file__), "..")
-    draw = campaign_draw(variation, index, spec_path=os.path.join(
-        root, "config", "campaigns", f"{arm}.yaml"))
-    return run_offline(load(os.path.join(root, "config", f"{arm}.yaml")).updated(draw)).result
-
-
 @pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2), ("ur5", 14)])
 def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
     """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-26 s; its
@@ -113,7 +102,7 @@ def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
     (UR5 0) and 33.6 s (Panda 2), after the parked window began.  UR5 14: with the
     integral held all the way in, a steady lag of 1.1e-3 rad at the reference's end was
     left for the tail (landed at 34 s)."""
-    res = _campaign_run(arm, "sensor noise 1e-6", index)
+    res = campaign_result(arm, "sensor noise 1e-6", index)
     note = res["phase2"]["note"]
     assert "gravity hold from 2" in note, note
     assert res["recovered"], (res["parked"], note)
@@ -123,7 +112,7 @@ def test_an_approach_against_friction_the_model_does_not_know_lands_on_q_A_d():
     """UR5 lab arm (seed 11, draw 13: Coulomb friction on wrist_2): the link lags its
     reference while it slides; an integral that ran meanwhile wound up, passed q_B^d by
     2.6e-3 rad where friction held it, and tilted the held joints 0.02 rad off q_A^d."""
-    res = _campaign_run("ur5", "lab arm", 13)
+    res = campaign_result("ur5", "lab arm", 13)
     note = res["phase2"]["note"]
     assert res["recovered"], (res["parked"], note)
     assert res["parked"]["qA_max"] < 1e-4 and "left to friction" in note
@@ -134,7 +123,7 @@ def test_a_link_braked_from_moving_away_is_judged_from_where_its_approach_began(
     away at 0.17 rad/s, braked it at the tilt limit to rest 0.48 rad out and tracked its
     approach from there; judged from where it was taken, the link was still 90 % of that
     error 5 s later, and the hold gave up on it as held by friction (there is none)."""
-    res = _campaign_run("ur5", "time and target", 10)
+    res = campaign_result("ur5", "time and target", 10)
     note = res["phase2"]["note"]
     assert "friction holds it" not in note, note
     assert res["recovered"], (res["parked"], note)

@@ -4,19 +4,15 @@ stiction, and taken back by the PID when friction does not hold it (phase2/frict
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
 
-from ftc_core.params import load
 from ftc_core.phase2.friction_brake import FRICTION_BRAKE, FrictionBrake
 from ftc_core.phase2.gravity_hold import GravityHold
 from ftc_core.replan import plan_final_configuration
 from ftc_core.robot import Robot
-from ftc_core.scenario import run_offline
 
-ROOT_DIR = os.path.join(os.path.dirname(__file__), "..")
 P_D = np.array([0.594, 0.288, -0.393])
 Q_FAIL = np.array([-0.69, 0.01, 0.745, 0.655, 2.32, 0.61])
 B = 4
@@ -126,10 +122,8 @@ def test_a_ur5_lab_arm_draw_landed_against_friction_is_parked_on_q_A_d():
     """UR5 campaign, seed 11, lab arm draw 5 (25 mN m of Coulomb friction on wrist_2 with a
     2.2 kg tool): the hold brought the link in against the friction the model does not
     know and landed it; with the tilt kept the held joints were 0.019 rad off q_A^d."""
-    from campaign_draws import campaign_draw
-    draw = campaign_draw("lab arm", 5, spec_path=os.path.join(
-        ROOT_DIR, "config", "campaigns", "ur5.yaml"))
-    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
+    from campaign_draws import campaign_result
+    res = campaign_result("ur5", "lab arm", 5)
     assert "left to friction from" in res["phase2"]["note"], res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
     assert res["parked"]["qA_max"] < 1e-4

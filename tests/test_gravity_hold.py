@@ -390,10 +390,8 @@ def test_a_hold_too_slow_to_land_by_the_settle_time_gives_up(robot, q_d):
 # limit, the link was still 0.05-3 rad off at the settle time
 @pytest.mark.parametrize("index", [16, 17])
 def test_a_weakly_coupled_ur5_draw_lands_through_the_hold(index):
-    from campaign_draws import campaign_draw
-    draw = campaign_draw("tool mass", index, spec_path=os.path.join(
-        ROOT_DIR, "config", "campaigns", "ur5.yaml"))
-    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
+    from campaign_draws import campaign_result
+    res = campaign_result("ur5", "tool mass", index)
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
 
@@ -411,10 +409,8 @@ def test_a_noisy_panda_draw_the_hold_brings_in_is_parked():
     """Panda campaign (seed 11), sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link
     0.14 rad out at 23.3 s; with the triple pole at 1 rad/s (t^2 e^-t from 1e-2 rad takes
     6 s to 6e-4) it was 3e-4 rad off and turning at 1e-4 rad/s over the last 3 s."""
-    from campaign_draws import campaign_draw
-    draw = campaign_draw("sensor noise 1e-6", 5, spec_path=os.path.join(
-        ROOT_DIR, "config", "campaigns", "panda.yaml"))
-    res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
+    from campaign_draws import campaign_result
+    res = campaign_result("panda", "sensor noise 1e-6", 5)
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
 
@@ -450,10 +446,8 @@ def test_a_late_hold_runs_as_fast_as_its_tilt_limit_allows(robot, q_d):
 def test_a_panda_draw_the_hold_takes_late_is_parked():
     """Panda campaign (seed 11), tool mass draw 2: the hold took the link 0.14 rad out at
     26.9 s; at 2 rad/s it landed at 34.3 s, after the parked window began."""
-    from campaign_draws import campaign_draw
-    draw = campaign_draw("tool mass", 2, spec_path=os.path.join(
-        ROOT_DIR, "config", "campaigns", "panda.yaml"))
-    res = run_offline(load(os.path.join(ROOT_DIR, "config", "panda.yaml")).updated(draw)).result
+    from campaign_draws import campaign_result
+    res = campaign_result("panda", "tool mass", 2)
     assert "gravity hold from" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
 
@@ -482,9 +476,7 @@ def test_a_ur5_draw_whose_hold_saturated_back_and_forth_is_parked():
     tilt limits for seconds, the held joints' motion kicking the link by
     +-0.2 rad/s, until the link left the hold's reach (let go at 8.65 s and 13.76 s); with
     the tilt's slew bounded it lands at 13.5 s."""
-    from campaign_draws import campaign_draw
-    draw = campaign_draw("time and target", 8, spec_path=os.path.join(
-        ROOT_DIR, "config", "campaigns", "ur5.yaml"))
-    res = run_offline(load(os.path.join(ROOT_DIR, "config", "ur5.yaml")).updated(draw)).result
+    from campaign_draws import campaign_result
+    res = campaign_result("ur5", "time and target", 8)
     assert "let go" not in res["phase2"]["note"], res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
