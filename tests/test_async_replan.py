@@ -36,23 +36,33 @@ def test_a_re_plan_that_lands_late_still_recovers_the_paper_run(latency):
 UR5 = str(Path(CONFIG).parent / "ur5.yaml")
 
 
-def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, list]:
+def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, int, list]:
+    """The controller's periods without a command, and the plant's steps held on an older
+    state's answer from 0.5 s before the failure to 1.5 s after it (the run's first second,
+    where the re-plan worker's interpreter starts beside the loop, is not counted: a stall
+    there is not the re-plan's)."""
     tmp_path.mkdir()
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.0, "fault.time": 1.0,
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 3.5, "fault.time": 1.5,
                          "control.async_replan": async_replan}, config=UR5)
+
+    def sim_step() -> int:
+        return int(g.mon.diag.get("ftc_sim", {}).get("step", 0))
     try:
-        assert g.mon.spin_until(lambda: bool(g.mon.faults), 30.0), g.logs()
-        assert g.mon.spin_until(
-            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
         # the sim reports at every 100th step
+        assert g.mon.spin_until(lambda: sim_step() >= 100, 30.0), g.logs()
+        assert sim_step() < 150, g.mon.diag     # the window opens before the failure
+        held_from = int(g.mon.diag["ftc_sim"]["held_steps"])
+        assert g.mon.spin_until(lambda: bool(g.mon.faults), 10.0), g.logs()
         assert g.mon.spin_until(
-            lambda: int(g.mon.diag.get("ftc_sim", {}).get("step", 0)) >= 200, 10.0), g.logs()
+            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0), \
+            g.mon.diag
+        assert g.mon.spin_until(lambda: sim_step() >= 300, 10.0), g.logs()
         # (the controller's full status: after the run's end its stale-state warning, which
         # has no counters, can be the last one here until its next heartbeat)
         assert g.mon.spin_until(lambda: "periods_without_command" in g.mon.diag.get(
             "ftc_controller", {}), 5.0), g.mon.diag
         n = int(g.mon.diag["ftc_controller"]["periods_without_command"])
-        held = int(g.mon.diag["ftc_sim"]["held_steps"])
+        held = int(g.mon.diag["ftc_sim"]["held_steps"]) - held_from
     finally:
         codes = g.close()
     assert set(codes.values()) == {0} and "Traceback" not in g.logs()
@@ -148,7 +158,8 @@ def test_a_worker_killed_during_the_re_plan_is_replaced_and_the_arm_recovered(tm
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
         assert g.mon.spin_until(
-            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0)
+            lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get("phase", ""), 10.0), \
+            g.mon.diag
         assert g.mon.spin_until(lambda: int(g.mon.diag.get("ftc_controller", {}).get(
             "worker_respawns", 0)) >= 1, 5.0), g.mon.diag
         # (the latched report: this monitor may take it in after the controller did)
