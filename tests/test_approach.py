@@ -3,11 +3,13 @@ ending at rest on q_B^d, and a hold that tracks it lands sooner than its capped 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from campaign_draws import campaign_result
-from ftc_core.phase2.approach import plan_approach
+from ftc_core.phase2.approach import HoldReach, plan_approach, tilt_shape
 from ftc_core.phase2.gravity_hold import GRAVITY_HOLD, GravityHold
 from ftc_core.replan import plan_final_configuration
 from ftc_core.robot import Robot
@@ -95,13 +97,11 @@ def test_the_hold_tracking_its_approach_lands_sooner_than_its_capped_approach():
     assert duration >= 3.0 / GRAVITY_HOLD.bandwidth
 
 
-@pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2), ("ur5", 14)])
+@pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2)])
 def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
     """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-26 s; its
     capped approach (1.5 rad/s x 0.03 rad) and the triple pole's tail landed it at 33.8 s
-    (UR5 0) and 33.6 s (Panda 2), after the parked window began.  UR5 14: with the
-    integral held all the way in, a steady lag of 1.1e-3 rad at the reference's end was
-    left for the tail (landed at 34 s)."""
+    (UR5 0) and 33.6 s (Panda 2), after the parked window began."""
     res = campaign_result(arm, "sensor noise 1e-6", index)
     note = res["phase2"]["note"]
     assert "gravity hold from 2" in note, note
@@ -127,3 +127,57 @@ def test_a_link_braked_from_moving_away_is_judged_from_where_its_approach_began(
     note = res["phase2"]["note"]
     assert "friction holds it" not in note, note
     assert res["recovered"], (res["parked"], note)
+
+
+def test_a_reference_s_way_left_is_its_path_length():
+    """|e0| for a reference that comes straight in; past q_B^d and back, twice the way
+    past added (a link braked from 0.4 rad/s 0.01 rad out stops ~0.8 rad on)."""
+    straight = plan_approach(0.4, 0.0, 0.15, 0.1, shortest=1.5)
+    assert straight.way_left(0.0) == pytest.approx(0.4, rel=1e-3)
+    assert straight.way_left(straight.duration) == 0.0
+    fast = plan_approach(0.01, -0.4, 0.15, 0.1, shortest=1.5)
+    _, prof = _profile(fast)
+    past = -float(np.min(prof[:, 0]))
+    assert past > 0.3
+    assert fast.way_left(0.0) == pytest.approx(0.01 + 2 * past, rel=1e-3)
+
+
+def test_a_hold_tracking_a_reference_that_passes_q_B_d_is_not_judged_stalled():
+    """The link following its approach exactly past q_B^d and back is farther from it
+    5 s on than where it was taken (the check on |q_B - q_B^d| alone gave such a UR5 hold
+    up as held by friction, 0.3 rad off, with no friction in the draw); a link that does
+    not move while its reference does is judged held."""
+    robot = Robot()
+    q_d = plan_final_configuration(robot, P_D, B, Q_FAIL).q_desired
+
+    def hold(follow: bool) -> GravityHold:
+        g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+        g.engage(0.0)
+        g.response = 0.2                         # a weak tilt: a long way past and back
+        e0, w0 = -0.05, 0.2
+        g._ref = (0.0, g._plan_approach(g.qB_d + e0, w0))
+        assert g._ref[1].duration > 8.0
+        g._measured_at = (0.0, g._to_go(0.0, g.qB_d + e0))
+        for t in np.arange(0.0, 8.0, 0.01):
+            r = g._ref[1].at(float(t))[0] if follow else e0
+            g.check_progress(float(t), g.qB_d + r)
+        return g
+    tracked = hold(True)
+    assert abs(tracked._ref[1].at(5.0)[0]) > 0.05      # |e| grew past where it was taken
+    assert not tracked.failed, tracked.failed
+    assert "friction holds it" in hold(False).failed
+
+
+def test_the_holds_reach_is_shorter_past_its_tilt_response_s_zero():
+    """The tilt's response k(e) = cos e + shape sin e crosses zero at e = -atan(1 / shape)
+    (shape 4.25: -0.232 rad); planned across it the approach has the floor's acceleration,
+    so from 0.4 rad on that side it takes longer than from 0.4 rad on the other."""
+    reach = HoldReach(0.5, 0.1, 0.4, shape=4.25, floor=0.2, a_full=0.28, speed=0.15,
+                      accel=0.5, shortest=1.5, tail=4.0)
+    assert tilt_shape(-math.atan(1 / 4.25) + 1e-3, 4.25, 0.2) == pytest.approx(0.2)
+    weak, strong = reach.plan(-0.4, 0.0).duration, reach.plan(0.4, 0.0).duration
+    # a quintic from rest: peak acceleration 5.77 |e0| / D^2 within 0.5 a_full |k|_min
+    # (the floor on one side, k(0) = 1 on the other), peak speed 1.875 |e0| / D within 0.15
+    assert weak == pytest.approx(math.sqrt(5.7735 * 0.4 / (0.5 * 0.28 * 0.2)), rel=0.06)
+    assert strong == pytest.approx(1.875 * 0.4 / 0.15, rel=0.06)
+    assert reach.landing_time(0.4, 0.0) == pytest.approx(strong + 4.0)

@@ -480,3 +480,39 @@ def test_a_ur5_draw_whose_hold_saturated_back_and_forth_is_parked():
     res = campaign_result("ur5", "time and target", 8)
     assert "let go" not in res["phase2"]["note"], res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_link_coming_against_the_laws_landing_is_taken_over_faster():
+    """The law's cycles brake a link near q_B^d only coming its landing's way (s_a): one
+    coming the other way at 0.25 rad/s is taken over (capture_w_weak) and kept up to
+    release_w_weak; coming the landing's way it is left to the law (capture_w)."""
+    gh = _ur5_hold()
+    qB = gh.qB_d + 0.3
+    gh.weak_coupling(False, landing_way=1.0)
+    assert gh.captures(qB, -0.25) and not gh.captures(qB, 0.25)
+    reach = gh.reach()
+    assert (reach.capture_w, reach.capture_w_against) == (
+        GRAVITY_HOLD.capture_w, GRAVITY_HOLD.capture_w_weak)
+    gh.engage(0.0, -0.25)
+    assert gh.keeps(qB, -0.5) and not gh.keeps(qB, -0.7)
+    gh.weak_coupling(False)
+    assert not gh.captures(qB, -0.25)
+
+
+def test_a_re_engaged_hold_starts_its_tilt_from_none(robot, q_d):
+    """Released on its tilt limit, the hold hands the held joints back to q_A^d; taken over
+    again, its tilt grows from zero at most its limit in tilt_slew (it had started on the
+    old tilt: the held joints stepped by it, and the supervisor read a PUMA wrist's step
+    as a failure of joint 6)."""
+    h = 0.01
+    g = GravityHold(robot, q_d, B, ACTIVE, h)
+    g.engage(0.0)
+    g.response = 1.0
+    for k in range(100):                                  # moving away: at the limit
+        g.offset(1.0 + k * h, float(q_d[B]) + 0.01, 5.0, np.zeros(len(ACTIVE)))
+    assert g.u == pytest.approx(g.u_max)
+    g.release(2.0)
+    g.engage(3.0)
+    offset = g.offset(3.0, float(q_d[B]) + 0.01, 5.0, np.zeros(len(ACTIVE)))
+    assert abs(g.u) <= g.u_max * h / GRAVITY_HOLD.tilt_slew * (1 + 1e-9)
+    assert np.max(np.abs(offset)) <= np.max(np.abs(g.d)) * abs(g.u) + 1e-15

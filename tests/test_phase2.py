@@ -7,6 +7,7 @@ import pytest
 
 from ftc_core.phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, coupling_constants,
                              cycle_map_2r, eq32_delta)
+from ftc_core.phase2.approach import HoldReach
 from ftc_core.phase2.predictor import ContinuousCyclePredictor
 from ftc_core.profiles import CYCLE_PATTERN, cyclic_profile
 from ftc_core.robot import Robot, wrap_angle
@@ -124,9 +125,15 @@ def _after(law, qB, wB):
 PAST_TARGET = [(0.20, 0.60), (0.30, 0.80), (-0.11, 0.40), (-0.05, 0.30)]
 
 
+def _reach(capture_q: float, capture_w: float) -> HoldReach:
+    """A gravity hold's reach with the capture region given (its approach: a PUMA wrist's)."""
+    return HoldReach(capture_q, capture_w, capture_w, shape=0.0, floor=0.2, a_full=0.5, speed=0.15,
+                     accel=0.5, shortest=1.5, tail=4.0)
+
+
 @pytest.mark.parametrize("ahead,speed", PAST_TARGET)
 def test_predictive_law_brakes_into_the_gravity_holds_reach(coupling, ahead, speed):
-    cap = (0.5, 0.1)
+    cap = _reach(0.5, 0.1)
     plain = PredictiveLaw(coupling, Q_D[4], Phase2Config())
     qB, wB = Q_D[4] - plain.s_a * ahead, plain.s_a * speed
     segs, e1, _ = _after(plain, qB, wB)
@@ -136,7 +143,8 @@ def test_predictive_law_brakes_into_the_gravity_holds_reach(coupling, ahead, spe
     segs, e1, w1 = _after(law, qB, wB)
     assert [s.kind for s in segs] == ["braking"]
     tn = law.tuning
-    assert abs(e1) < tn.capture_margin_q * cap[0] and abs(w1) < tn.capture_margin_w * cap[1]
+    assert abs(e1) < tn.capture_margin_q * cap.capture_q and \
+        abs(w1) < tn.capture_margin_w * cap.capture_w
 
 
 def test_where_the_law_has_a_way_in_the_hold_does_not_change_it(coupling):
@@ -144,7 +152,7 @@ def test_where_the_law_has_a_way_in_the_hold_does_not_change_it(coupling):
     short of the target: faster than the hold's ~0.03 rad/s approach, so it stays."""
     plain = PredictiveLaw(coupling, Q_D[4], Phase2Config())
     law = PredictiveLaw(coupling, Q_D[4], Phase2Config())
-    law.capture = (0.5, 0.1)
+    law.capture = _reach(0.5, 0.1)
     qB, wB = Q_D[4] - law.s_a * 0.42, law.s_a * 0.6
     assert law.decide(0.0, qB, wB) == plain.decide(0.0, qB, wB)
     assert _after(law, qB, wB)[1] * law.s_a < 0                 # short of the target
@@ -210,7 +218,8 @@ def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_para
     assert r["recovered"], r["errors"]
     ctl = out.controller
     # the law knew where the gravity hold would take over
-    assert ctl.law.capture == ctl.gravity_hold.capture_region()
+    reach = ctl.law.capture
+    assert (reach.capture_q, reach.capture_w) == ctl.gravity_hold.capture_region()
 
 
 def test_settling_does_not_gamble_on_an_unmeasured_cycle(coupling):

@@ -525,10 +525,13 @@ class FaultTolerantController:
             gh = self.gravity_hold
             if isinstance(self.law, PredictiveLaw):
                 # where the hold would take over at a decision (_engage_gravity), so the law
-                # can brake a link into it rather than send it round
+                # can brake or send a link into it rather than send it round; faster coming
+                # against the law's landing once too late for the law to send it round (a
+                # hold taking those sooner let PUMA links escape it at phase 2's start)
                 if gh is not None:
-                    gh.weak_coupling(self.law.w_app < self.cfg.phase2.approach_velocity)
-                self.law.set_capture(gh.capture_region() if gh is not None and gh.available
+                    gh.weak_coupling(self.law.w_app < self.cfg.phase2.approach_velocity,
+                                     self.law.s_a if self.law.late(t) else 0.0)
+                self.law.set_capture(gh.reach() if gh is not None and gh.available
                                      and not self.held_replans else None)
             if ahead is not None and got is not ahead.FAILED:
                 t_at = ahead.ask(self.law, t, qB, wB)
@@ -787,7 +790,7 @@ class FaultTolerantController:
             return False
         if not gh.captures(float(q[self.failed]), float(v[self.failed])):
             return False
-        gh.engage(t)
+        gh.engage(t, float(v[self.failed]))
         self.segments = []
         if self.phase is not Phase.LANDED:
             self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (gravity hold)")

@@ -12,6 +12,7 @@ on the link).  The PID adds the reference's acceleration as a feedforward.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -29,6 +30,13 @@ class ApproachReference:
             return 0.0, 0.0, 0.0
         r, rd, rdd = _evaluate(self.coeffs, max(s, 0.0))
         return float(r), float(rd), float(rdd)
+
+    def way_left(self, s: float, samples: int = 64) -> float:
+        """[rad] the path length of r from s [s] after the start to its end."""
+        if s >= self.duration:
+            return 0.0
+        r = _evaluate(self.coeffs, np.linspace(max(s, 0.0), self.duration, samples))[0]
+        return float(np.sum(np.abs(np.diff(r))))
 
 
 def _evaluate(c, s):
@@ -70,3 +78,42 @@ def plan_approach(e0: float, w0: float, v_max: float, a_max: float, shortest: fl
                             and int(np.sum(sides[1:] != sides[:-1])) <= crossings):
             return ApproachReference(c, D)
         D = min(D * 1.05, longest)
+
+
+def tilt_shape(e: float, shape: float, floor: float) -> float:
+    """The model's tilt response at q_B - q_B^d = e relative to q_B^d, cos e + shape sin e,
+    kept at least ``floor`` in magnitude: where it crosses zero the link's COM lies on the
+    tilt's axis and no tilt moves it."""
+    k = math.cos(e) + shape * math.sin(e)
+    return k if abs(k) >= floor else math.copysign(floor, k)
+
+
+@dataclasses.dataclass(frozen=True)
+class HoldReach:
+    """What the gravity hold can do from a state: the region it takes the link over in, and
+    the approach it plans from there.  Plain data, so a decision computed in a worker
+    process can judge a hand-over."""
+
+    capture_q: float          # [rad] |q_B - q_B^d| below which it takes over ...
+    capture_w: float          # [rad/s] ... at |qdot_B| below this, coming the law's landing way
+    capture_w_against: float  # [rad/s] ... or this, coming the other way
+    shape: float              # the tilt response's shape (tilt_shape)
+    floor: float              # ... kept at least this
+    a_full: float             # [rad/s^2] the tilt limit's acceleration where the response is 1
+    speed: float              # [rad/s] the approach's speed ...
+    accel: float              # ... and fraction of a_full where the response is weakest
+    shortest: float           # [s] no approach shorter (the PID's own response)
+    tail: float               # [s] the PID's settling after the reference ends
+
+    def plan(self, e: float, w: float) -> ApproachReference:
+        """The approach from (e, w) (at rest or coming in): at most ``speed`` and ``accel``
+        of the acceleration the tilt limit gives where the response is weakest between the
+        link and q_B^d (:func:`plan_approach`)."""
+        way = np.linspace(min(e, 0.0), max(e, 0.0), 33)
+        k_min = min(abs(tilt_shape(float(x), self.shape, self.floor)) for x in way)
+        return plan_approach(e, w, self.speed, self.accel * self.a_full * k_min,
+                             shortest=self.shortest)
+
+    def landing_time(self, e: float, w: float) -> float:
+        """[s] from (e, w) to landed: the approach and the PID's tail."""
+        return self.plan(e, w).duration + self.tail

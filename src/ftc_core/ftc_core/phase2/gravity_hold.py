@@ -64,7 +64,7 @@ import pinocchio as pin
 
 from ..rewind import AppendLog
 from ..robot import Robot, wrap_angle
-from .approach import ApproachReference, plan_approach
+from .approach import ApproachReference, HoldReach, tilt_shape
 from .friction_brake import FrictionBrake
 from .predictor import fit_coast
 
@@ -243,6 +243,7 @@ class GravityHold:
         self.integral = 0.0
         # the time by which the link should be in (None: no deadline): see bandwidth_late
         self.land_by: float | None = None
+        self.landing_way = 0.0          # see weak_coupling
         self._bandwidth0 = self.bandwidth
         self._late_checked = True
         # the approach the PID tracks, and when it began (None: not planned yet)
@@ -270,17 +271,23 @@ class GravityHold:
     def available(self) -> bool:
         return self.authority >= self.tuning.min_authority and not self.failed
 
-    def weak_coupling(self, weak: bool) -> None:
+    def weak_coupling(self, weak: bool, landing_way: float = 0.0) -> None:
         """The law approaches slower than its phase2.approach_velocity (a weak coupling at
-        q_B^d): take faster links over (capture_w_weak)."""
+        q_B^d): take faster links over (capture_w_weak).  So too a link coming against
+        ``landing_way`` (the sign of qdot_B the law's cycles brake near q_B^d; 0: either),
+        which the law could only send round again."""
         tn = self.tuning
+        self.landing_way = landing_way
         self.capture_w, self.release_w = ((tn.capture_w_weak, tn.release_w_weak) if weak
                                           else (tn.capture_w, tn.release_w))
+
+    def _capture_speed(self, wB: float) -> float:
+        return self.tuning.capture_w_weak if wB * self.landing_way < 0 else self.capture_w
 
     def captures(self, qB: float, wB: float) -> bool:
         """Close and slow enough to take over."""
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < self.tuning.capture_q
-                and abs(wB) < self.capture_w)
+                and abs(wB) < self._capture_speed(wB))
 
     def capture_region(self) -> tuple[float, float]:
         """(|q_B - q_B^d|, |qdot_B|) below which :meth:`captures` takes over."""
@@ -293,13 +300,13 @@ class GravityHold:
         ways): see GravityHoldTuning.stall_time."""
         if self.response is None or self.failed:
             return
-        err = abs(float(wrap_angle(qB - self.qB_d)))
         if self._measured_at is None:
-            self._measured_at = (t, err)
+            self._measured_at = (t, self._to_go(t, qB))
             return
         t0, e0 = self._measured_at
         tn = self.tuning
         if t - t0 >= tn.stall_time:
+            err = self._to_go(t, qB)
             rate = (e0 - err) / (t - t0)
             if err > tn.stall_fraction * e0 and err > tn.stall_min_error:
                 self.failed = (f"the gravity hold left the link {err:.3g} rad off "
@@ -316,7 +323,9 @@ class GravityHold:
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < tn.release_q
                 and abs(wB) < self.release_w)
 
-    def engage(self, t: float) -> None:
+    def engage(self, t: float, wB: float = 0.0) -> None:
+        if wB * self.landing_way < 0:
+            self.release_w = max(self.release_w, self.tuning.release_w_weak)
         if self.engaged_at is None:
             self.engaged_at = t
             self._doublet_t0 = None
@@ -327,6 +336,10 @@ class GravityHold:
             self.bandwidth = self._bandwidth0
             self._late_checked = self.bandwidth != self.tuning.bandwidth
             self._ref = None
+            # the held joints are back on q_A^d since the release: the tilt starts from
+            # none (the slew bound would hold the old one, a step of the held joints that
+            # the supervisor can read as another joint's failure)
+            self.u = 0.0
             self._ramp = (t, 0.0)
             self._dither_t0 = None
             self._measured_at = None
@@ -363,7 +376,7 @@ class GravityHold:
                     self._ramp = (t, self.u)
                     # its progress is judged from here (check_progress), not from where
                     # a link that was moving away was taken
-                    self._measured_at = (t, abs(float(wrap_angle(qB - self.qB_d))))
+                    self._measured_at = (t, self._to_go(t, qB))
                     if not self._late_checked:
                         self._late_checked = True
                         self.bandwidth = self._late_bandwidth(t, self._ref[1].duration)
@@ -379,21 +392,36 @@ class GravityHold:
             return self.d * self.u + self._dither(t)
         return self.d * self.u
 
+    def _to_go(self, t: float, qB: float) -> float:
+        """[rad] the link's way to q_B^d: while the approach runs, its lag behind the
+        reference and the reference's way left (a reference that passes q_B^d and comes
+        back takes |q_B - q_B^d| up on its way; a link that friction holds still keeps this
+        where it was), else |q_B - q_B^d|."""
+        e = float(wrap_angle(qB - self.qB_d))
+        if not self._approaching(t):
+            return abs(e)
+        t_ref, ref = self._ref
+        return abs(e - ref.at(t - t_ref)[0]) + ref.way_left(t - t_ref)
+
     def _approaching(self, t: float) -> bool:
         """The PID tracks its approach's reference, not yet ended."""
         return self._ref is not None and t - self._ref[0] < self._ref[1].duration
 
-    def _plan_approach(self, qB: float, wB: float) -> ApproachReference:
-        """The reference the PID tracks from (q_B, qdot_B) (at rest or coming in) to q_B^d:
-        at most approach_speed and approach_accel of the acceleration the tilt limit gives
-        where the response is weakest between the link and q_B^d."""
+    def reach(self, bandwidth: float | None = None) -> HoldReach:
+        """Where the hold takes a link over and how its approach is planned from there
+        (with the model's response while none is measured; at the bandwidth an engagement
+        starts with unless told)."""
         tn = self.tuning
-        e = float(wrap_angle(qB - self.qB_d))
-        a_full = self.u_max * abs(self.response or 1.0) / self.m_bb
-        way = np.linspace(min(e, 0.0), max(e, 0.0), 33)
-        k_min = min(abs(self._k(self.qB_d + float(x))) for x in way)
-        return plan_approach(e, wB, tn.approach_speed, tn.approach_accel * a_full * k_min,
-                             shortest=3.0 / self.bandwidth)
+        w = bandwidth or self._bandwidth0
+        return HoldReach(tn.capture_q, self.capture_w, self._capture_speed(-self.landing_way),
+                         self.shape, tn.min_response_shape,
+                         self.u_max * abs(self.response or 1.0) / self.m_bb,
+                         tn.approach_speed, tn.approach_accel, 3.0 / w, tn.tail_poles / w)
+
+    def _plan_approach(self, qB: float, wB: float) -> ApproachReference:
+        """The reference the PID tracks from (q_B, qdot_B) (at rest or coming in) to q_B^d
+        (:meth:`HoldReach.plan`)."""
+        return self.reach(self.bandwidth).plan(float(wrap_angle(qB - self.qB_d)), wB)
 
     def _late_bandwidth(self, t: float, approach: float) -> float:
         """The PID's bandwidth from its first sample on: ``bandwidth``, or, where the
@@ -463,10 +491,8 @@ class GravityHold:
         """The model's tilt response at q_B relative to q_B^d (:func:`tilt_response_shape`),
         kept at least min_response_shape in magnitude: where it crosses zero the link's COM
         lies on the tilt's axis and no tilt moves it."""
-        e = float(wrap_angle(qB - self.qB_d))
-        k = math.cos(e) + self.shape * math.sin(e)
-        floor = self.tuning.min_response_shape
-        return k if abs(k) >= floor else math.copysign(floor, k)
+        return tilt_shape(float(wrap_angle(qB - self.qB_d)), self.shape,
+                          self.tuning.min_response_shape)
 
     def _blend(self, dt: float, u_from: float, u_to: float) -> float:
         """u_from to u_to along a raised cosine over the first probe_skip [s]: a step of the

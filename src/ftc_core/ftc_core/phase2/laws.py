@@ -17,6 +17,7 @@ import numpy as np
 
 from ..profiles import Phase2Segment, SegmentKind
 from ..robot import wrap_angle
+from .approach import HoldReach
 from .coupling import Coupling, eq32_delta
 from .predictor import ContinuousCyclePredictor, CyclePredictor
 from .stepping import STEPPING, StepGain, plan_step, push_direction
@@ -171,6 +172,12 @@ class PredictiveTuning:
     # off by a fraction of the braking under model error; the next decision re-measures)
     capture_margin_q: float = 0.8
     capture_margin_w: float = 0.5
+    # where the law's own way in is a crawl or none (_send_to_capture), the link may be
+    # sent into the hold's capture region at one of these fractions of its capture speed
+    # (the fastest leaves a cycle's prediction error still capturable), or coast on into it
+    # between capture_coast_fractions of it
+    capture_send_fractions: tuple[float, ...] = (0.1, 0.2, 0.35, 0.5)
+    capture_coast_fractions: tuple[float, float] = (0.05, 0.8)
     # this many cycles in a row, each meant to slow a fast link (faster than the landing
     # window) with the coupling identified from the motion, that left it contrary_fraction
     # faster than they found it: the prediction is wrong at that speed, and no cycle meant to
@@ -212,9 +219,9 @@ class PredictiveLaw(Phase2Law):
         self._pending: tuple[float, float] | None = None   # (coast, predicted) qdot_B
         self._settle_from: float | None = None   # |qdot_B| before the last braking cycle
         self._settle_gave_up = False
-        # (|q_B - q_B^d|, |qdot_B|) within which a gravity hold takes the link over at a
-        # decision; None without one (set_capture)
-        self.capture: tuple[float, float] | None = None
+        # the gravity hold's reach: where it takes the link over at a decision and its
+        # approach from there; None without one (set_capture)
+        self.capture: HoldReach | None = None
         self.cycles_driven = 0
         self._start_speed: float | None = None    # |qdot_B| at the first decision
         self._cycle_from: tuple[float, float] | None = None   # (|qdot_B|, predicted) then
@@ -250,10 +257,11 @@ class PredictiveLaw(Phase2Law):
         self.predict.use_identified(coupling, beta, coulomb)
         self.set_coupling(coupling)
 
-    def set_capture(self, region: tuple[float, float] | None) -> None:
-        """(|q_B - q_B^d|, |qdot_B|) within which the gravity hold takes the link over at a
-        decision (None: no hold), so that a decision can brake the link into it."""
-        self.capture = region
+    def set_capture(self, reach: HoldReach | None) -> None:
+        """The gravity hold's reach: the region within which it takes the link over at a
+        decision, and its approach from there (None: no hold), so that a decision can brake
+        or send the link into it."""
+        self.capture = reach
 
     def coast(self, qB: float, wB: float, t: float) -> tuple[float, float]:
         return self.predict.coast(qB, wB, t)
@@ -602,6 +610,9 @@ class PredictiveLaw(Phase2Law):
             self._unbrakable = min(self._unbrakable or math.inf, w_min)
 
     def _decide(self, t, qB, wB):
+        segs = self._send_to_capture(t, qB, wB)
+        if segs is not None:
+            return segs
         segs = self._decide_alone(t, qB, wB)
         own_way_in = any(s.kind in (SegmentKind.LANDING, SegmentKind.STEP) for s in segs)
         if self.capture is None or self.landed or own_way_in \
@@ -634,11 +645,7 @@ class PredictiveLaw(Phase2Law):
             return self._friction_step(t, qB, wB, err)
         in_window = abs(wB) <= tn.landing_window * self.w_app + 1e-9
         settling = self.settle_at is not None and t >= self.settle_at - 1e-9
-        # an excursion (speeding the link up to come round again) that would not be back
-        # before settle_at only leaves it spinning: none is started that late (allowing them
-        # until t_f instead cut the robustness campaign's recoveries from 82 to 55 of 100)
-        late = self.settle_at is not None and self.w_app > 0 and \
-            t + 2 * math.pi / self.w_app > self.settle_at
+        late = self.late(t)
         if settling and not self.note:
             self.note = (f"not landed by t = {t:.2f} s (settle time): only braking the free "
                          f"link from now on (|q_B - q_B^d| = {abs(err):.3g} rad, "
@@ -749,6 +756,84 @@ class PredictiveLaw(Phase2Law):
             return [Phase2Segment(t, cfg.T, step.v, SegmentKind.STEP)]
         return coast
 
+    def late(self, t: float) -> bool:
+        """An excursion (speeding the link up to come round again) would not be back before
+        settle_at: it only leaves the link spinning, so none is started (allowing them until
+        t_f instead cut the robustness campaign's recoveries from 82 to 55 of 100)."""
+        return self.settle_at is not None and self.w_app > 0 and \
+            t + 2 * math.pi / self.w_app > self.settle_at
+
+    def _own_way_in(self, qB: float, wB: float) -> float:
+        """About how long the law alone takes to the target [s]: the way in the landing's
+        direction s_a, at the fastest it crosses it (a transit, or the landing window; the
+        link's own speed if faster and going that way)."""
+        tn = self.tuning
+        way = float(wrap_angle(self.qB_d - qB)) * self.s_a
+        way = way if way > 0 else way + 2 * math.pi
+        w = self.w_transit if self._transits() else tn.landing_window * self.w_app
+        if wB * self.s_a > 0:
+            w = max(w, abs(wB))
+        return way / w if w > 0 else math.inf
+
+    def _send_to_capture(self, t, qB, wB):
+        """Send the link into the gravity hold's capture region -- coasting on, or a cycle
+        to one of capture_send_fractions of the capture speed, either way round -- and let
+        the hold, which pushes either way, land it (HoldReach.landing_time from where it
+        takes over), when that lands before settle_at and speed_up_saving_cycles sooner than
+        the law's own way in.  Where the coupling at q_B^d is too weak to approach at
+        phase2.approach_velocity (w_app of a UR5 wrist: 0.01 rad/s where it is 0.05 a turn
+        away), or once no excursion is started (it would not be back by settle_at): the
+        law's own way in is then a crawl, or none.  None: the law decides alone (friction
+        stops a coast short, so not under Coulomb friction)."""
+        reach = self.capture
+        if reach is None or self.landed or self.predict.coulomb > 0.0 or \
+                self.settle_at is None or not self.predict.identified:
+            return None
+        tn, T = self.tuning, self.cfg.T
+        late = self.late(t)
+        err = float(wrap_angle(qB - self.qB_d))
+        if abs(err) <= reach.capture_q or t >= self.settle_at - 1e-9 or not (
+                late or self.w_app < self.cfg.approach_velocity):
+            return None
+        own = self._own_way_in(qB, wB) if not late or wB * self.s_a > 0 else math.inf
+        best = (min(own - tn.speed_up_saving_cycles * T, self.settle_at - t), None)
+        lo, hi = tn.capture_coast_fractions
+        w_cap = self._capture_speed(wB)
+        if lo * w_cap <= abs(wB) <= hi * w_cap:
+            best = min(best, (self._capture_eta(qB, wB), 0.0), key=lambda b: b[0])
+        for f in tn.capture_send_fractions:
+            for way in (1.0, -1.0):
+                w_cap = self._capture_speed(way)
+                v = self.solve_velocity(qB, wB, way * f * w_cap)
+                if v is None or v <= 0:
+                    continue
+                q1, w1 = self.predict(qB, wB, v)
+                if lo * w_cap <= w1 * way <= hi * w_cap:
+                    best = min(best, (T + self._capture_eta(q1, w1), v), key=lambda b: b[0])
+        if best[1] is None:
+            return None
+        if best[1] == 0.0:
+            return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
+        return [Phase2Segment(t, T, best[1], SegmentKind.CYCLE)]
+
+    def _capture_speed(self, w: float) -> float:
+        """[rad/s] the fastest the hold takes a link over that moves w's way: faster coming
+        against the landing's way s_a, which the law cannot brake near q_B^d."""
+        reach = self.capture
+        return reach.capture_w_against if w * self.s_a < 0 else reach.capture_w
+
+    def _capture_eta(self, qB: float, wB: float) -> float:
+        """[s] for a link coasting at wB from qB into the hold's region -- taken over at the
+        first decision (one a cycle) inside it -- and the hold's landing from there."""
+        reach = self.capture
+        way = float(wrap_angle(self.qB_d - qB))
+        if way * wB < 0:
+            way += math.copysign(2 * math.pi, wB)
+        step = abs(wB) * self.cfg.T
+        into = max(abs(way) - reach.capture_q, 0.0) + 0.5 * step
+        e_at = -math.copysign(max(reach.capture_q - 0.5 * step, 0.0), wB)
+        return into / abs(wB) + reach.landing_time(e_at, wB)
+
     def _brake_to_capture(self, t, qB, wB):
         """The law alone would leave the link past the target, but one braking cycle ends
         close and slow enough for the gravity hold, which pushes either way: brake into its
@@ -758,7 +843,7 @@ class PredictiveLaw(Phase2Law):
         sooner: the hold approaches at ~0.03 rad/s, so where the law has a way in of its
         own it is faster (braked 0.36 rad short, a 1e-6 rad noise draw was still 6.6e-3 rad
         off at t_f; the law slowing it and landing, 1.5e-5)."""
-        cq, cw = self.capture
+        cq, cw = self.capture.capture_q, self.capture.capture_w
         tn = self.tuning
         if abs(wB) < cw:
             return None         # slow: within reach already, or the law's own way in
