@@ -363,7 +363,8 @@ def test_a_weak_coupling_hands_faster_links_to_the_hold():
     qB = gh.qB_d + 0.3
     assert not gh.captures(qB, 0.25)
     gh.weak_coupling(True)
-    assert gh.captures(qB, 0.25) and gh.capture_region() == (
+    reach = gh.reach()
+    assert gh.captures(qB, 0.25) and (reach.capture_q, reach.capture_w) == (
         GRAVITY_HOLD.capture_q, GRAVITY_HOLD.capture_w_weak)
     assert gh.keeps(qB, 0.5) and not gh.keeps(qB, 0.7)
     gh.weak_coupling(False)

@@ -219,7 +219,8 @@ def test_a_reversal_left_slow_the_long_way_round_is_sped_up_and_lands(paper_para
     ctl = out.controller
     # the law knew where the gravity hold would take over
     reach = ctl.law.capture
-    assert (reach.capture_q, reach.capture_w) == ctl.gravity_hold.capture_region()
+    held = ctl.gravity_hold.reach()
+    assert (reach.capture_q, reach.capture_w) == (held.capture_q, held.capture_w)
 
 
 def test_settling_does_not_gamble_on_an_unmeasured_cycle(coupling):

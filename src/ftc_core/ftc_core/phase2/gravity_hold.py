@@ -289,10 +289,6 @@ class GravityHold:
         return (self.available and abs(float(wrap_angle(qB - self.qB_d))) < self.tuning.capture_q
                 and abs(wB) < self._capture_speed(wB))
 
-    def capture_region(self) -> tuple[float, float]:
-        """(|q_B - q_B^d|, |qdot_B|) below which :meth:`captures` takes over."""
-        return self.tuning.capture_q, self.capture_w
-
     def check_progress(self, t: float, qB: float, land_by: float | None = None) -> None:
         """Give up (``failed``, the reason) on a hold that has not moved the link, or that
         at the rate it brings it in would not have it in by ``land_by`` [s] (friction it
