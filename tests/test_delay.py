@@ -26,6 +26,31 @@ def test_the_paper_scenario_recovers_with_commands_one_or_two_periods_late(paper
     assert np.max(np.abs(bare.traj.v)) > 100.0
 
 
+def test_a_faster_loop_keeps_its_bandwidth_and_tolerates_a_period_of_unpredicted_delay(
+        paper_params):
+    """At 2 ms, the plant applying each command one period later than the controller
+    predicts (a realtime stack's jitter): the poles scaled to 10 ms's bandwidth
+    (control.pole_period, the default) track as at 10 ms (max |qdot| 0.531 rad/s against
+    0.530); the poles per 2 ms period (pole_period 0: 347 rad/s of bandwidth) diverge
+    (582 rad/s within 1.5 s)."""
+    p = paper_params.updated({"control.period": 0.002, "sim.command_delay_steps": 2,
+                              "control.command_delay": 1, "scenario.t_final": 1.5})
+    ref = np.max(np.abs(run_offline(paper_params.updated({"scenario.t_final": 1.5})).traj.v))
+    scaled = np.max(np.abs(run_offline(p).traj.v))
+    assert scaled <= 1.05 * ref
+    per_period = np.max(np.abs(run_offline(p.updated({"control.pole_period": 0.0})).traj.v))
+    assert per_period > 100.0
+
+
+def test_the_pole_at_another_period_has_the_same_bandwidth():
+    from ftc_core.build import pole_at_period
+    for period in (0.001, 0.002, 0.01, 0.02):
+        pole = pole_at_period(0.5, period, 0.01)
+        assert -np.log(pole) / period == pytest.approx(-np.log(0.5) / 0.01)
+    assert pole_at_period(0.5, 0.002, 0.0) == 0.5       # per control.period
+    assert pole_at_period(0.0, 0.002, 0.01) == 0.0      # deadbeat stays deadbeat
+
+
 def test_the_prediction_is_the_model_run_forward_on_the_commands_in_flight(paper_params):
     from ftc_core.hold_prediction import rk4_hold
     robot = Robot()

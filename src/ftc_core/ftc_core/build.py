@@ -70,6 +70,14 @@ def model_robot(p: Params) -> Robot:
     return Robot(robot_config(p, for_plant=False))
 
 
+def pole_at_period(pole: float, period: float, pole_period: float) -> float:
+    """The discrete pole at ``period`` with the bandwidth -ln(pole) / pole_period that
+    ``pole`` has at ``pole_period`` (0: ``pole`` as given, per ``period``)."""
+    if pole_period <= 0 or pole <= 0:
+        return pole
+    return float(pole ** (period / pole_period))
+
+
 def controller_config(p: Params) -> ControllerConfig:
     dj = p["phase2.driving_joint"]
     return ControllerConfig(
@@ -80,7 +88,10 @@ def controller_config(p: Params) -> ControllerConfig:
                             v_max=p["phase2.max_velocity"],
                             approach_velocity=p["phase2.approach_velocity"]),
         law=p["phase2.law"], driving_joint=(dj - 1) if dj > 0 else None,
-        pole=p["control.pole"], hold_pole=p["control.hold_pole"], integral_time=p["control.integral_time"],
+        pole=pole_at_period(p["control.pole"], p["control.period"], p["control.pole_period"]),
+        hold_pole=pole_at_period(p["control.hold_pole"], p["control.period"],
+                                 p["control.pole_period"]),
+        integral_time=p["control.integral_time"],
         hold_dither=p["control.hold_dither"] * p["sim.quantization"],
         estimator=estimator_config(p),
         settle_at=(p["scenario.t_final"] - p["phase2.settle_time"]

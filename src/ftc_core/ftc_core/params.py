@@ -120,8 +120,14 @@ SPECS: tuple[ParamSpec, ...] = (
               _nonneg),
     ParamSpec("control.period", "double", 0.01, "control sampling period [s]", _positive),
     ParamSpec("control.pole", "double", 0.5,
-              "discrete closed-loop pole of the joint feedback (0 = deadbeat)",
-              _fraction),
+              "discrete closed-loop pole of the joint feedback per control.pole_period "
+              "(0 = deadbeat)", _fraction),
+    ParamSpec("control.pole_period", "double", 0.01,
+              "the period control.pole and control.hold_pole are given for: at another "
+              "control.period each becomes pole^(period / pole_period), the same bandwidth "
+              "in rad/s, so a faster loop is not a stiffer one (a stiff loop at 2 ms "
+              "diverges when the command comes one period later than predicted; 0: the "
+              "poles per control.period) [s]", _nonneg),
     ParamSpec("control.command_delay", "int", 0,
               "periods between a state and the interval its answer acts over (0: the one "
               "right after it, as ftc_sim's; ros2_control: 1 or more): the controller answers "
