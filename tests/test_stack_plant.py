@@ -32,6 +32,21 @@ def test_a_broadcaster_state_reads_back_as_the_arm_state():
     assert v.tolist() == [1, 2, 3, 4, 5, 6]
 
 
+@pytest.mark.parametrize("period", [0.01, 0.002, 0.001])
+def test_the_stack_catches_up_two_periods_late_and_slips_a_longer_stall(period):
+    """The same in periods at every rate: a tick 1-2 periods late runs its cycles (a
+    controller manager's jitter), a longer stall of the stack is slipped -- at 500 Hz a
+    40 ms stall caught up put 20 periods of one command on the arm (joint_2 at its 186 N m
+    limit within 0.3 s)."""
+    from ftc_sim.plant_io import slip_steps
+    from ftc_sim.stack_node import SLIP_HOLD_PERIODS
+    hold = SLIP_HOLD_PERIODS * period
+    assert [slip_steps(due, hold, period) for due in (1, 2, 3)] == [0, 0, 0]
+    assert slip_steps(4, hold, period) == 3
+    stall = round(0.04 / period) + 1          # 40 ms late: one cycle runs, the rest slip
+    assert stall - slip_steps(stall, hold, period) == 1
+
+
 @pytest.mark.parametrize("change, name", [
     ({"sim.mode": "lockstep"}, "sim.interface"),
     ({"interface.commands": "ftc"}, "sim.interface"),

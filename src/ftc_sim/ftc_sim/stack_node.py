@@ -39,9 +39,10 @@ from ftc_ros.parameters import runtime_validator
 from .plant_io import MAX_CATCHUP, latch_description, slip_steps
 
 REPORT_EVERY = 100        # cycles between reports on /diagnostics
-# a stall longer than this is slipped, not caught up (plant_io.slip_steps) [s]: the held
-# command caught up for as long as ftc_sim's own mode holds one (sim.command_timeout)
-SLIP_HOLD_S = 0.05
+# a stall longer than this many periods is slipped, not caught up (plant_io.slip_steps):
+# a controller manager's loop runs late by its jitter, not by its simulator's stalls -- at
+# 500 Hz a 40 ms stall caught up put 20 periods of one command on the arm and it diverged
+SLIP_HOLD_PERIODS = 2
 
 
 class StackNode(FtcNode):
@@ -114,7 +115,7 @@ class StackNode(FtcNode):
             self.get_logger().info("first command: brakes released, the clock starts")
         # absolute deadlines: a late tick runs the cycles that are due, each counted late
         n_due = int(round((now - self.t_wall0) / self.h)) + 1 - self.counts["slipped_steps"]
-        behind = slip_steps(n_due - self.arm.k, SLIP_HOLD_S, self.h)
+        behind = slip_steps(n_due - self.arm.k, SLIP_HOLD_PERIODS * self.h, self.h)
         if behind:
             n_due -= behind
             self.counts["slipped_steps"] += behind
