@@ -37,6 +37,27 @@ def test_qos_problems_names_incompatible_reliability_and_type():
                         we_publish=True) == []
 
 
+def test_the_qos_check_reads_a_topics_peers_only_when_their_count_changed():
+    """A new peer with incompatible QoS is named at the next check; a check that finds the
+    same counts reads no endpoint list (all of a node's lists: 1-2.5 ms every 2 s)."""
+    from ftc_ros.diagnostics import Diagnostics
+    reads = []
+    peers = [_peer(ReliabilityPolicy.RELIABLE)]
+    sub = types.SimpleNamespace(topic_name="/joint_states", msg_type=JointState,
+                                qos_profile=qos.READER)
+    node = types.SimpleNamespace(
+        publishers=[], subscriptions=[sub], create_publisher=lambda *a: None,
+        create_timer=lambda *a, **k: None, count_publishers=lambda t: len(peers),
+        get_publishers_info_by_topic=lambda t: reads.append(t) or list(peers),
+        get_logger=lambda: types.SimpleNamespace(warning=lambda m: None))
+    diag = Diagnostics(node, "probe")
+    assert diag.check_qos() == [] and len(reads) == 1
+    assert diag.check_qos() == [] and len(reads) == 1       # same count: no list read
+    peers.append(_peer(ReliabilityPolicy.BEST_EFFORT, gid=(9,)))
+    new = diag.check_qos()
+    assert len(reads) == 2 and len(new) == 1 and "incompatible QoS" in new[0]
+
+
 def test_drop_event_handlers_removes_every_qos_event_waitable(monkeypatch):
     import rclpy
     from ftc_ros.runtime import drop_event_handlers

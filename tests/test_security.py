@@ -32,6 +32,62 @@ def test_strays_are_the_publishers_of_other_nodes():
     assert strays(pubs[:1], ("ftc_controller",)) == {} and doubled(pubs[:1], ("x",)) == ()
 
 
+class _FakeGraphNode:
+    """What PublisherGuard and Diagnostics.check_qos ask of a node, counting the list reads."""
+
+    def __init__(self):
+        self.pubs = [_info("ftc_controller", 1)]
+        self.lists = 0
+        self.handle = self
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def get_count_publishers(self, topic):
+        return len(self.pubs)
+
+    def get_publishers_info_by_topic(self, topic):
+        self.lists += 1
+        return list(self.pubs)
+
+    def create_timer(self, *args, **kwargs):
+        return None
+
+    def get_logger(self):
+        return types.SimpleNamespace(error=lambda m: None, warning=lambda m: None)
+
+    def heartbeat(self):
+        pass
+
+
+def test_the_guards_timer_reads_the_endpoint_list_only_where_the_count_changed():
+    """A silent stray is still named at the next tick (its arrival changes the count), and
+    each topic's list is read anyway every FULL_CHECK_TICKS ticks; in between a tick reads
+    only counts (the list: 0.1-1 ms, a share of a 2 ms period four times a second)."""
+    from ftc_ros.guard import FULL_CHECK_TICKS, PublisherGuard
+    node = _FakeGraphNode()
+    diag = types.SimpleNamespace(warn=lambda *a: None, set_alarm=lambda *a: None,
+                                 count=lambda *a: None)
+    guard = PublisherGuard(node, diag, {"/effort_controller/commands": ("ftc_controller",)})
+    guard.check_all()
+    assert node.lists == 1                     # the first look: the count was unknown
+    for _ in range(FULL_CHECK_TICKS - 3):
+        guard.check_all()
+    assert node.lists == 1                     # nothing changed: counts only
+    node.pubs.append(_info("stray", 2))        # a stray that publishes nothing
+    guard.check_all()
+    assert node.lists == 2 and guard.intruded()
+    node.pubs.pop()
+    guard.check_all()
+    assert node.lists == 3 and not guard.topics["/effort_controller/commands"].strays
+    for _ in range(FULL_CHECK_TICKS):
+        guard.check_all()
+    assert node.lists == 4                     # one full read on schedule
+
+
 def test_allowed_publishers_follow_the_interface_table_and_the_parameters():
     p = Params.defaults().updated({"interface.controller_node": "ctrl_b"})
     allowed = allowed_publishers(p)

@@ -54,17 +54,25 @@ class Diagnostics:
         # rclpy's per-endpoint QoS event handlers are dropped (ftc_ros.runtime); this check
         # from the graph replaces them at a fraction of the cost (one steady timer)
         from .runtime import wall_timer
+        self._qos_peers: dict[int, int] = {}     # entity -> peers when last read
         wall_timer(node, 2.0, self.check_qos)
 
     def check_qos(self) -> list[str]:
         """Log and count (``incompatible_qos``) each peer that cannot match one of the node's
-        publishers or subscriptions, once per peer; returns the new reasons."""
+        publishers or subscriptions, once per peer; returns the new reasons.  An entity's
+        peers are read only when their count changed (all of a node's: 1-2.5 ms, a period
+        of a 500 Hz loop)."""
         new = []
         node = self.node
         ents = [(p, True) for p in node.publishers] + [(s, False) for s in node.subscriptions]
         for ent, we_publish in ents:
             topic = ent.topic_name
             try:
+                n = (node.count_subscribers(topic) if we_publish
+                     else node.count_publishers(topic))
+                if self._qos_peers.get(id(ent)) == n:
+                    continue
+                self._qos_peers[id(ent)] = n
                 peers = (node.get_subscriptions_info_by_topic(topic) if we_publish
                          else node.get_publishers_info_by_topic(topic))
                 own_type = ent.msg_type.__module__.split(".")[0] + "/msg/" + ent.msg_type.__name__

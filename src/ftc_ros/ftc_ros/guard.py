@@ -13,7 +13,10 @@ the topic on /diagnostics at ERROR, and goes on dropping for ``QUARANTINE_S`` af
 (its samples may still be queued).  The graph is read on every sample -- a publisher count
 (1.3 us), the endpoint list only when the count changes -- so a stray's first sample already
 finds it listed (the middleware lists a writer when it matches it, before any of its data can
-reach a callback), and every ``GRAPH_CHECK_S`` on a timer, so a silent stray is named too.
+reach a callback), and every ``GRAPH_CHECK_S`` on a timer, so a silent stray is named too:
+the count then, the list only where it changed (a list costs 0.1-1 ms, which a 2 ms loop
+cannot spare four times a second) or every ``FULL_CHECK_TICKS`` (a stray that took a
+leaving publisher's place between two ticks).
 
 What this cannot do: tell a second live instance of an allowed node from a restarted one's
 stale predecessor (both are publishers of that node name until the dead one's DDS lease
@@ -31,6 +34,7 @@ from typing import Callable, Sequence
 
 QUARANTINE_S = 0.5
 GRAPH_CHECK_S = 0.25
+FULL_CHECK_TICKS = 20     # ... and each topic's endpoint list read anyway every 5 s
 # the graph lists a new endpoint a moment before it knows its node (rmw's placeholder
 # name): such a publisher is not trusted (its samples are dropped), but it is called a
 # stray only if it stays unnamed this long
@@ -67,6 +71,7 @@ class PublisherGuard:
         from .runtime import wall_timer
         self.node, self.diag = node, diag
         self.topics: dict[str, _Topic] = {}
+        self.ticks = 0
         for t, a in allowed.items():
             self.watch(t, a)
         wall_timer(node, GRAPH_CHECK_S, self.check_all)
@@ -85,8 +90,13 @@ class PublisherGuard:
         return any(t.strays or t.unnamed or now < t.quarantine_until for t in ts)
 
     def check_all(self) -> None:
-        for topic in self.topics:
-            self._check(topic)
+        """The timer's look: a topic's endpoint list where its publisher count changed, a
+        stray or an unnamed publisher is on it, or its full read is due (one topic a tick)."""
+        self.ticks += 1
+        for i, (topic, st) in enumerate(self.topics.items()):
+            due = (self.ticks + i) % FULL_CHECK_TICKS == 0
+            if due or st.strays or st.unnamed or self._count(topic) != st.n_seen:
+                self._check(topic)
 
     def _check(self, topic: str) -> None:
         st = self.topics[topic]
