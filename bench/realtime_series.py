@@ -3,11 +3,15 @@
 Per run: the failures the supervisor reported (a false one is any but the injected joint's
 free-swinging failure), the detection delay, parked (issue #17: over the last 3 s, on the
 plant's true state), and what the loop lost -- the controller's periods without a command,
-the plant's steps run on an older state's answer (held_steps), late decisions.  ``--busy N``
-keeps N cores busy with shell loops for the whole series.
+the plant's steps run on an older state's answer (held_steps), late decisions -- and each
+node's CPU share (its worker processes included).  ``--busy N`` keeps N cores busy with
+shell loops for the whole series; ``--latency`` also times, at this monitor, each state's
+answer (the state's arrival to its stamped command's): the delay the controller's Smith
+predictor and the supervisor's spread must cover.
 
 Usage: python bench/realtime_series.py [--runs 5] [--stack] [--set key=value ...]
        [--busy 1] [--compose] [--config config/paper_puma600.yaml] [--keep-logs DIR]
+       [--latency]
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 
 import numpy as np
 
@@ -37,8 +42,50 @@ def parse_value(text: str):
     return yaml.safe_load(text)
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU of a process and of every process below it (a node's re-plan
+    worker and its fork server) [s]; 0 for one that is gone."""
+    tick = os.sysconf("SC_CLK_TCK")
+    children: dict[int, list[int]] = {}
+    stats: dict[int, float] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as fh:
+                f = fh.read().rpartition(")")[2].split()
+        except OSError:
+            continue
+        children.setdefault(int(f[1]), []).append(int(d))    # f[1]: ppid
+        stats[int(d)] = (int(f[11]) + int(f[12])) / tick      # utime + stime
+    todo, total = [pid], 0.0
+    while todo:
+        p = todo.pop()
+        total += stats.get(p, 0.0)
+        todo.extend(children.get(p, ()))
+    return total
+
+
+def latencies(states: list, cmds: list, h: float) -> dict:
+    """Percentiles [ms] of each state's answer time: from the state's arrival here to the
+    arrival of the command stamped with it (the first of each)."""
+    first_state: dict[int, float] = {}
+    for wall, t in states:
+        first_state.setdefault(round(t / h), wall)
+    first_cmd: dict[int, float] = {}
+    for wall, t in cmds:
+        first_cmd.setdefault(round(t / h), wall)
+    lat = np.array([first_cmd[k] - w for k, w in first_state.items() if k in first_cmd])
+    if lat.size == 0:
+        return {}
+    ms = lat * 1e3
+    return {"n": int(ms.size), "p50": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+            "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+            "over_1_period": float(np.mean(ms > h * 1e3))}
+
+
 def one_run(config: str, over: dict, timeout: float, compose: bool = False,
-            keep_logs: str | None = None) -> dict:
+            keep_logs: str | None = None, latency: bool = False) -> dict:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
@@ -65,8 +112,21 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
                 JointState, "/ftc/sim/ground_truth", truth.append,
                 QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        arrivals: dict = {"state": [], "cmd": []}
+        if latency:
+            from ftc_ros import qos
+
+            def arrived(kind):
+                return lambda m: arrivals[kind].append(
+                    (time.monotonic(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9))
+            g.mon.node.create_subscription(JointState, qos.TOPIC_STATE, arrived("state"),
+                                           qos.BROADCASTER_STATE if stack else qos.STATE)
+            g.mon.node.create_subscription(JointState, qos.TOPIC_COMMAND, arrived("cmd"),
+                                           qos.COMMAND)
         ctl: dict = {}
         sim: dict = {}
+        wall0 = time.monotonic()
+        cpu0 = {name: cpu_seconds(proc.pid) for name, proc in g.procs.items()}
 
         def finished():
             # every key's newest value (a node's last report at shutdown has fewer)
@@ -77,6 +137,9 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
             done = g.mon.spin_until(finished, timeout)
             g.mon.spin_until(lambda: finished() and False, 1.0)
         finally:
+            wall = time.monotonic() - wall0
+            cpu = {name: round((cpu_seconds(proc.pid) - cpu0[name]) / wall, 2)
+                   for name, proc in g.procs.items()}
             codes = g.close()
         joint, t_fault = int(p["fault.joint"]) - 1, float(p["fault.time"])
         faults = [(names[d.joint], d.mode, d.time) for d in g.mon.faults]
@@ -97,7 +160,8 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
                "decision_lead": ctl.get("decision_lead"),
                "held_steps": sim.get("held_steps"), "late_steps": sim.get("late_steps"),
                "phase": ctl.get("phase"), "note": ctl.get("phase2_note", ""), "parked": None,
-               "qB_off": None}
+               "qB_off": None, "cpu": cpu,
+               "latency_ms": latencies(arrivals["state"], arrivals["cmd"], p["control.period"])}
         rows = {}
         for m in truth:
             t, q, v, _ = joint_state_from_msg(m, names)
@@ -117,6 +181,10 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
         return out
 
 
+def fmt(d: dict) -> str:
+    return ", ".join(f"{k} {v:.3g}" for k, v in d.items())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -130,6 +198,9 @@ def main() -> int:
                     "failure, or a controller stall, here: its whole logs and its bag")
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
+    ap.add_argument("--latency", action="store_true",
+                    help="time each state's answer at the monitor (two more 1-per-period "
+                    "streams on the machine)")
     a = ap.parse_args()
     from ftc_ros.dds_env import watcher_env
     watcher_env(os.environ)     # loopback only; a domain of its own, +1 per run (ros_graph)
@@ -142,13 +213,15 @@ def main() -> int:
     runs = []
     try:
         for i in range(a.runs):
-            r = one_run(a.config, over, a.timeout, a.compose, a.keep_logs)
+            r = one_run(a.config, over, a.timeout, a.compose, a.keep_logs, a.latency)
             runs.append(r)
             print(f"run {i + 1}: parked {r['parked']} false {r['false']} detected after "
                   f"{r['detected_after_ms']} ms, without command {r['without_command']}, "
                   f"held steps {r['held_steps']}, late decisions {r['decisions_late']} "
                   f"(lead {r['decision_lead']}), {r['phase']}; faults {r['faults']}; "
-                  f"|q_B - q_B^d| max over the last 3 s {r['qB_off']}; {r['note']}",
+                  f"|q_B - q_B^d| max over the last 3 s {r['qB_off']}; {r['note']}; "
+                  f"CPU (cores) {r['cpu']}"
+                  + (f"; answer latency [ms] {fmt(r['latency_ms'])}" if a.latency else ""),
                   flush=True)
     finally:
         for b in busy:
