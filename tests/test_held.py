@@ -140,3 +140,72 @@ def test_the_replan_around_a_held_link_is_computed_beside_the_loop(paper_params,
     assert np.max(np.abs(out.traj.q[k0:k1][:, act] - out.traj.q[k0][act])) < 1e-4
     assert np.max(np.abs(out.traj.q[k0:k1, B] - out.traj.q[k0, B])) < 1e-9   # the link held
     assert abs(r["errors"]["qB"]) <= 2e-3 and r["errors"]["p_mm"] <= 0.5
+
+
+# the configuration a robustness draw's wrist was held in (seed 12, Coulomb 13: 0.0178 N m),
+# where no configuration with the link held there reaches p^d inside the limits
+HELD_Q = np.array([0.234, 1.22, 0.351, 1.571, 1.917, 0.664])
+
+
+def test_a_cycles_demand_on_a_held_link_is_eq_1_along_it(robot):
+    """With the driver alone on Fig. 3's profile, the demand at each sample is row B of
+    M qdd + C qdot + g there; at rest it is the gravity torque."""
+    from ftc_core.phase2.held import cycle_demand
+    from ftc_core.profiles import cyclic_profile
+    d = cycle_demand(robot, HELD_Q, B, 1, 1.5, 1.0, samples=64)
+    by_hand = 0.0
+    for s in (np.arange(64) + 0.5) / 64:
+        x, vel, acc = cyclic_profile(s, 1.5, 1.0)
+        q, v, a = HELD_Q.copy(), np.zeros(6), np.zeros(6)
+        q[1] += x
+        v[1], a[1] = vel, acc
+        by_hand = max(by_hand, abs(robot.mass_matrix(q)[B] @ a + robot.nle(q, v)[B]))
+    assert d == pytest.approx(by_hand, rel=1e-12)
+    assert cycle_demand(robot, HELD_Q, B, 1, 0.0, 1.0) == pytest.approx(
+        abs(robot.gravity(HELD_Q)[B]), abs=1e-12)
+
+
+def test_a_nudge_takes_the_gentlest_cycle_that_out_pulls_the_friction(robot):
+    """Phase 2's driver (joint_1) at full speed and T demands 0.0136 N m of a link that
+    withstood 0.0137: the nudge takes a joint and period that demand 1.5 x that, within the
+    drivers' effort limits, and nothing gentler (a longer period) would."""
+    from ftc_core.phase2.held import cycle_demand, nudge_cycle
+    active = [0, 1, 2, 3, 5]
+    withstood = 0.0137
+    assert cycle_demand(robot, HELD_Q, B, 0, 1.5, 1.0) < HELD.nudge_margin * withstood
+    n = nudge_cycle(robot, HELD_Q, B, active, 1.5, 1.0, withstood)
+    d, T = n.driver, n.period
+    assert n.enough and n.demand == pytest.approx(cycle_demand(robot, HELD_Q, B, d, 1.5, T))
+    assert cycle_demand(robot, HELD_Q, B, d, 1.5, T) >= HELD.nudge_margin * withstood
+    M = robot.mass_matrix(HELD_Q)
+    assert M[d, d] * 8 * 1.5 / T <= HELD.nudge_torque_fraction * robot.effort_limit[d]
+    longer = [f for f in HELD.nudge_periods if f > T]
+    assert all(cycle_demand(robot, HELD_Q, B, j, 1.5, f) < HELD.nudge_margin * withstood
+               for f in longer for j in active
+               if M[j, j] * 8 * 1.5 / f <= HELD.nudge_torque_fraction * robot.effort_limit[j])
+
+
+def test_a_link_held_where_no_replan_keeps_it_is_broken_free_and_lands(paper_params):
+    """The robustness draw above: held at 1.917 rad from phase 2's start, no re-plan around
+    it; a full-speed cycle of joint_1 (0.0150 N m on it) never moved it, 20 times. The
+    nudge's cycle (0.018 N m) frees it, it slips to 1.66 rad, is held again where a re-plan
+    keeps it, and lands (it ended 1.31 rad off)."""
+    from campaign_draws import campaign_draw
+    out = run_offline(paper_params.updated(campaign_draw("coulomb friction q5", 13, seed=12)))
+    r = out.result
+    assert r["recovered"], (r["parked"], r["phase2"]["note"])
+    assert out.controller.held_replans >= 1
+    assert "held by friction at 1.6" in r["phase2"]["note"]
+
+
+def test_a_link_the_strongest_nudge_leaves_held_is_nudged_no_more(paper_params):
+    """A draw held at 2.70 rad (seed 13, Coulomb 13: 0.0196 N m): no driver within its
+    effort limits demands more than 0.0171 N m of it there. After the strongest nudge
+    left it held the arm rests (it was nudged every 0.45 s to t_f), and the note says so."""
+    from campaign_draws import campaign_draw
+    out = run_offline(paper_params.updated(campaign_draw("coulomb friction q5", 11, seed=13)))
+    r = out.result
+    assert not r["recovered"]
+    note = r["phase2"]["note"]
+    assert "the strongest nudge (joint_2 at full speed" in note and "did not free it" in note
+    assert r["phase2"]["cycles"] <= 5

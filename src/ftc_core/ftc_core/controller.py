@@ -24,7 +24,7 @@ from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, Predi
                      SampledCyclePredictor, fit_coast)
 from .phase2.ahead import FIRST_LEAD_S, MIN_PERIODS, Answer, DecisionsAhead, Submit
 from .phase2.gravity_hold import GravityHold
-from .phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
+from .phase2.held import HELD, HoldWatch, nudge_cycle, torque_demand, transfer_duration
 from .params import default
 from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
                        SegmentKind, cyclic_profile)
@@ -206,6 +206,7 @@ class FaultTolerantController:
         self.hold_settle_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
+        self._strongest_nudge: tuple | None = None    # (q_B, Nudge) sent where it was held
         # realtime: that re-plan computed beside the loop (plan_held_beside)
         self._held_submit: Callable[[tuple], Future] | None = None
         self._held_pending: _HeldAsk | None = None
@@ -447,11 +448,15 @@ class FaultTolerantController:
         self.phase1_reanchored_at = t
 
     def _driving_ref(self, t: float) -> tuple[float, float]:
+        return self._driving(t)[1:]
+
+    def _driving(self, t: float) -> tuple[int, float, float]:
+        """(the joint driven at t, its displacement and velocity on the cycle)."""
         for s in self.segments:
             if s.t0 <= t < s.t1 and s.v_max > 0:
                 x, vel, _ = cyclic_profile(t - s.t0, s.v_max, s.T)
-                return x, vel
-        return 0.0, 0.0
+                return (self.nz if s.driver is None else s.driver), x, vel
+        return self.nz, 0.0, 0.0
 
     def _phase2_step(self, t, q, v):
         B = self.failed
@@ -467,7 +472,8 @@ class FaultTolerantController:
         at_rest = self._driving_ref(t) == (0.0, 0.0)
         qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
         self._history.append((t, qB, wB, at_rest))
-        if self.identifier is not None:
+        driver = self._driving(t)[0]
+        if self.identifier is not None and driver == self.nz:
             # the free joint's raw readings (the filter's estimates lean on the wrong
             # model); the driver's filtered velocity (raw where the readings are
             # differenced: CouplingIdentifier.differenced) and its reference
@@ -480,8 +486,8 @@ class FaultTolerantController:
                                 float(vm[B]), rigid)
         if self.watch is not None and not at_rest:
             a = np.zeros(self.n)
-            a[self.nz] = (self._driving_ref(t + self.cfg.period)[1]
-                          - self._driving_ref(t)[1]) / self.cfg.period
+            a[driver] = (self._driving_ref(t + self.cfg.period)[1]
+                         - self._driving_ref(t)[1]) / self.cfg.period
             self.watch.driven_sample(float(v[B]), lambda: torque_demand(self.robot, q, v, a, B))
         if len(self._history) > 200:
             del self._history[:100]
@@ -552,8 +558,16 @@ class FaultTolerantController:
             # at rest far from the target and the law would leave it there: a link that
             # friction holds shows itself in one cycle (seen: a campaign draw that sat
             # at rest 1.39 rad short from phase 2's start to t_f without a cycle)
-            self.segments = drive = [Phase2Segment(t, self.cfg.phase2.T, probe,
-                                                   SegmentKind.PROBE)]
+            T, driver = self.cfg.phase2.T, None
+            if self._no_held_plan_at is not None:
+                # a nudge: the driver and period whose coupling exceeds the friction seen
+                nudge = nudge_cycle(self.robot, q, self.failed, self.active, probe, T,
+                                    self._withstood())
+                T, driver = nudge.period, nudge.driver
+                if not nudge.enough:      # the strongest there is: if it holds, no more
+                    self._strongest_nudge = (qB, nudge)
+            self.segments = drive = [Phase2Segment(t, T, probe, SegmentKind.PROBE,
+                                                   driver)]
         if drive and self.watch is not None:
             self.watch.cycle_started(self.law.predict(
                 qB, wB, drive[0].v_max, max(drive[0].t0 - t, 0.0))[1])
@@ -723,7 +737,17 @@ class FaultTolerantController:
             # held where no configuration around it is inside the limits: a cycle at full
             # speed may make it slip to where one is (3 campaign draws held at 1.73-1.88
             # rad, past joint 5's 1.745 rad limit; under a full-speed first cycle one of them
-            # had slipped to 1.51 rad and was re-planned there)
+            # had slipped to 1.51 rad and was re-planned there) -- unless the strongest
+            # nudge there is has already left it where it is
+            done = self._strongest_nudge
+            if done is not None and abs(float(wrap_angle(qB - done[0]))) < HELD.nudge_freed:
+                n = done[1]
+                tried = (f"the strongest nudge ({self.robot.joint_names[n.driver]} at full "
+                         f"speed, T = {n.period:.2f} s, {n.demand:.3g} N m on it) did not "
+                         "free it")
+                if tried not in self.held_note:
+                    self.held_note = f"{self.held_note}; {tried}"
+                return None
             return self.cfg.phase2.v_max
         k = law.c.authority(qB, T)
         if k == 0:
@@ -839,12 +863,14 @@ class FaultTolerantController:
             self._release_gravity(t)
         return self._hold_driving(t, q, v, off)
 
-    def _driver_index(self) -> int:
-        """The driving joint's place among the active ones (cached: asked every sample)."""
+    def _driver_index(self, driver: int | None = None) -> int:
+        """A driving joint's (phase 2's by default) place among the active ones (cached:
+        asked every sample)."""
+        driver = self.nz if driver is None else driver
         c = self._driver_at
-        if c is None or c[0] is not self.active or c[1] != self.nz:
-            c = self._driver_at = (self.active, self.nz,
-                                   int(np.where(self.active == self.nz)[0][0]))
+        if c is None or c[0] is not self.active or c[1] != driver:
+            c = self._driver_at = (self.active, driver,
+                                   int(np.where(self.active == driver)[0][0]))
         return c[2]
 
     def _hold_driving(self, t, q, v, offset: np.ndarray | None = None):
@@ -854,9 +880,9 @@ class FaultTolerantController:
         if offset is not None:
             q_r += offset
         v_r = np.zeros(len(self.active))
-        x0, v0 = self._driving_ref(t)
+        driver, x0, v0 = self._driving(t)
         x1, v1 = self._driving_ref(t + h)
-        k = self._driver_index()
+        k = self._driver_index(driver)
         q_r[k] += x0
         v_r[k] = v0
         a_m = np.zeros(len(self.active))

@@ -145,12 +145,14 @@ DRIVEN = frozenset({SegmentKind.CYCLE, SegmentKind.LANDING, SegmentKind.BRAKING,
 
 @dataclasses.dataclass
 class Phase2Segment:
-    """One planned piece of phase 2: a cycle of peak v (v = 0: coast) from t0 for T seconds."""
+    """One planned piece of phase 2: a cycle of peak v (v = 0: coast) from t0 for T seconds,
+    of ``driver`` (None: phase 2's driving joint; a nudge may drive another)."""
 
     t0: float
     T: float
     v_max: float
     kind: SegmentKind = SegmentKind.CYCLE
+    driver: int | None = None
 
     @property
     def t1(self) -> float:

@@ -65,6 +65,20 @@ class HeldTuning:
     # a held link that has moved less than this [rad] since a re-plan around it failed is
     # not re-planned again (the same answer)
     same_place: float = 1e-6
+    # a nudge (held where no re-plan is inside the limits) is sized to demand this many times
+    # the torque the link withstood: at 1x a full-speed cycle demanded 0.01376 N m of a
+    # 0.0137 N m Coulomb link, 20 times, and never moved it
+    nudge_margin: float = 1.5
+    # ... by the cycle of one actuated joint (the coupling's lever differs: on a PUMA wrist
+    # held at 1.92 rad, M_52 is twice M_51), shortened to these fractions of T (its
+    # accelerations 8 v_max / T' grow as 1 / T') while the driver's inertial torque
+    # M_DD 8 v_max / T' stays within this fraction of its effort limit (the rest for
+    # gravity and the feedback)
+    nudge_periods: tuple[float, ...] = (1.0, 0.7, 0.5, 0.35, 0.25)
+    nudge_torque_fraction: float = 0.5
+    # the strongest nudge left it held if it moved less than this [rad] (a held link creeps
+    # ~1e-6 rad under one; freed, it slipped 0.07-0.3 rad): no more nudges there
+    nudge_freed: float = 1e-3
     # samples of the straight-line transfer checked for its torque demand
     samples: int = 41
 
@@ -86,6 +100,53 @@ def torque_demand(robot: Robot, q: np.ndarray, v: np.ndarray, a: np.ndarray, joi
     M qdd + C qdot + g, eq. 1): what friction must supply to hold a link with a = v = 0."""
     M = robot.mass_matrix(q)
     return float(M[joint] @ a + robot.nle(q, v)[joint])
+
+
+def cycle_demand(robot: Robot, q: np.ndarray, joint: int, driver: int, v_max: float,
+                 T: float, samples: int = 32) -> float:
+    """The largest torque demand on ``joint`` (held, at rest) over a Fig. 3 cycle of peak
+    ``v_max`` and period ``T`` of ``driver`` alone from ``q``: row ``joint`` of
+    M qdd + C qdot + g along it (eq. 1)."""
+    from ..profiles import cyclic_profile
+    worst = 0.0
+    for s in (np.arange(samples) + 0.5) * (T / samples):
+        x, vel, acc = cyclic_profile(float(s), v_max, T)
+        qs, vs, a = q.copy(), np.zeros_like(q), np.zeros_like(q)
+        qs[driver] += x
+        vs[driver], a[driver] = vel, acc
+        worst = max(worst, abs(torque_demand(robot, qs, vs, a, joint)))
+    return worst
+
+
+@dataclasses.dataclass(frozen=True)
+class Nudge:
+    driver: int
+    period: float
+    demand: float        # its largest torque demand on the held link [N m]
+    enough: bool         # over nudge_margin x what the link withstood
+
+
+def nudge_cycle(robot: Robot, q: np.ndarray, joint: int, drivers, v_max: float, T: float,
+                withstood: float, tuning: HeldTuning = HELD) -> Nudge:
+    """The full-speed cycle that nudges a link held where no re-plan keeps it: of the
+    actuated ``drivers`` and periods from T down to what each one's effort limit allows
+    (``nudge_torque_fraction`` of it for M_DD 8 v_max / T'), the gentlest (longest) whose
+    demand on ``joint`` exceeds ``nudge_margin`` x ``withstood``; none does: the one that
+    demands most."""
+    M = robot.mass_matrix(q)
+    need = tuning.nudge_margin * withstood
+    best = Nudge(int(drivers[0]), float(T), 0.0, False)
+    for T_try in T * np.array(tuning.nudge_periods):
+        for d in drivers:
+            if M[d, d] * 8.0 * v_max / T_try > \
+                    tuning.nudge_torque_fraction * float(robot.effort_limit[d]):
+                continue
+            demand = cycle_demand(robot, q, joint, int(d), v_max, float(T_try))
+            if demand >= need:
+                return Nudge(int(d), float(T_try), demand, True)
+            if demand > best.demand:
+                best = Nudge(int(d), float(T_try), demand, False)
+    return best
 
 
 @dataclasses.dataclass(frozen=True)
