@@ -24,7 +24,8 @@ from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, Predi
                      SampledCyclePredictor, fit_coast)
 from .phase2.ahead import FIRST_LEAD_S, MIN_PERIODS, Answer, DecisionsAhead, Submit
 from .phase2.gravity_hold import GravityHold
-from .phase2.held import HELD, HoldWatch, nudge_cycle, torque_demand, transfer_duration
+from .phase2.held import (HELD, HoldWatch, Nudge, nudge_cycle, torque_demand,
+                          transfer_duration)
 from .params import default
 from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
                        SegmentKind, cyclic_profile)
@@ -206,7 +207,8 @@ class FaultTolerantController:
         self.hold_settle_note = ""
         self._transfer: QuinticProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
-        self._strongest_nudge: tuple | None = None    # (q_B, Nudge) sent where it was held
+        # (q_B, the strongest nudge there is) sent where the link was held
+        self._strongest_nudge: tuple[float, Nudge] | None = None
         # realtime: that re-plan computed beside the loop (plan_held_beside)
         self._held_submit: Callable[[tuple], Future] | None = None
         self._held_pending: _HeldAsk | None = None
