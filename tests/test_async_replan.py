@@ -39,11 +39,14 @@ UR5 = str(Path(CONFIG).parent / "ur5.yaml")
 def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, int, list]:
     """The controller's periods without a command, and the plant's steps held on an older
     state's answer from its first report after 1 s (its reports come every 100 steps and at
-    a wall-clock heartbeat) to 2 s after the failure: the run's first second, where the
+    a wall-clock heartbeat) to 1.3 s after the failure: the run's first second, where the
     re-plan worker's interpreter starts beside the loop, is not counted (a stall there is
     not the re-plan's)."""
     tmp_path.mkdir()
-    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 4.5, "fault.time": 2.5,
+    # the failure at 3.2 s: the monitor's first report of the sim can come as late as its
+    # third (step 300: the ones before it written before its reader matched); the window
+    # ends before phase 2 (at 5 s), whose decisions are another test's subject
+    g = Graph(tmp_path, {"sim.mode": "realtime", "scenario.t_final": 4.5, "fault.time": 3.2,
                          "control.async_replan": async_replan}, config=UR5)
 
     def sim_step() -> int:
@@ -51,7 +54,7 @@ def _uncommanded(tmp_path, async_replan: bool) -> tuple[int, int, list]:
     try:
         # the sim reports at every 100th step
         assert g.mon.spin_until(lambda: sim_step() >= 100, 30.0), g.logs()
-        assert sim_step() < 250, g.mon.diag     # the window opens before the failure
+        assert sim_step() < 320, g.mon.diag     # the window opens before the failure
         held_from = int(g.mon.diag["ftc_sim"]["held_steps"])
         assert g.mon.spin_until(lambda: bool(g.mon.faults), 10.0), g.logs()
         assert g.mon.spin_until(
@@ -76,10 +79,10 @@ def test_in_realtime_every_period_is_commanded_through_the_re_plan(tmp_path):
     n_block, held_block, _ = _uncommanded(tmp_path / "blocking", False)
     assert [(d.joint, d.mode) for d in faults] == [(4, "free_swinging")]
     # the plant's count (on-time steps run on the answer to an older state) is the truth:
-    # blocking, the re-plan leaves its duration's steps on the last torque (58-69 measured,
+    # blocking, the re-plan leaves its duration's steps on the last torque (35-69 measured,
     # the re-plan's 24 periods and the catch-up behind them); in its worker process only
     # the messages the two shared cores delay past the next tick while the worker computes
-    # (0-4 in 13 runs): at most a tenth of the blocked count
+    # (0-4 in 17 runs): at most a tenth of the blocked count
     got = (n_async, held_async, n_block, held_block)
     assert held_block >= 20 and held_async <= 0.1 * held_block, got
     # and the controller's own count says so without the plant's help
