@@ -471,10 +471,10 @@ class FaultTolerantController:
                 return self._gravity_step(t, q, v)
             # knocked out of its reach: the law decides again (from the next decision)
             self._release_gravity(t)
-        at_rest = self._driving_ref(t) == (0.0, 0.0)
+        driver, x_drv, v_ref = self._driving(t)
+        at_rest = (x_drv, v_ref) == (0.0, 0.0)
         qB, wB = self._momentum_state(q, v) if at_rest else (float(q[B]), float(v[B]))
         self._history.append((t, qB, wB, at_rest))
-        driver = self._driving(t)[0]
         if self.identifier is not None and driver == self.nz:
             # the free joint's raw readings (the filter's estimates lean on the wrong
             # model); the driver's filtered velocity (raw where the readings are
@@ -484,12 +484,10 @@ class FaultTolerantController:
             rigid = held.size == 0 or float(np.max(np.abs(v[held]))) < \
                 self.identifier.tuning.rigid_velocity
             v_drv = vm[self.nz] if self.identifier.differenced else v[self.nz]
-            self.identifier.add(float(v_drv), self._driving_ref(t)[1], float(qm[B]),
-                                float(vm[B]), rigid)
+            self.identifier.add(float(v_drv), v_ref, float(qm[B]), float(vm[B]), rigid)
         if self.watch is not None and not at_rest:
             a = np.zeros(self.n)
-            a[driver] = (self._driving_ref(t + self.cfg.period)[1]
-                         - self._driving_ref(t)[1]) / self.cfg.period
+            a[driver] = (self._driving_ref(t + self.cfg.period)[1] - v_ref) / self.cfg.period
             self.watch.driven_sample(float(v[B]), lambda: torque_demand(self.robot, q, v, a, B))
         if len(self._history) > 200:
             del self._history[:100]

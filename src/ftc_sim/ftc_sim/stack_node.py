@@ -40,8 +40,8 @@ from .plant_io import MAX_CATCHUP, latch_description, slip_steps
 
 REPORT_EVERY = 100        # cycles between reports on /diagnostics
 # a stall longer than this many periods is slipped, not caught up (plant_io.slip_steps):
-# a controller manager's loop runs late by its jitter, not by its simulator's stalls -- at
-# 500 Hz a 40 ms stall caught up put 20 periods of one command on the arm and it diverged
+# a controller manager's loop runs late by its jitter, not by its simulator's stalls (a
+# 40 ms stall caught up at 500 Hz is 20 periods of one command, no feedback between)
 SLIP_HOLD_PERIODS = 2
 
 

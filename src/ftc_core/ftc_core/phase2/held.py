@@ -66,8 +66,8 @@ class HeldTuning:
     # not re-planned again (the same answer)
     same_place: float = 1e-6
     # a nudge (held where no re-plan is inside the limits) is sized to demand this many times
-    # the torque the link withstood, a lower bound of its friction: a cycle demanding
-    # 0.01376 N m of a 0.0137 N m Coulomb link (1.004 x) left it held 20 times
+    # the torque the link withstood, a lower bound of its friction (held samples carry up
+    # to 0.76 of it): a demand just over what it withstood can stay under breakaway
     nudge_margin: float = 1.5
     # ... by the cycle of one actuated joint (the coupling's lever differs: on a PUMA wrist
     # held at 1.92 rad, M_52 is twice M_51), shortened to these fractions of T (its
@@ -77,7 +77,7 @@ class HeldTuning:
     nudge_periods: tuple[float, ...] = (1.0, 0.7, 0.5, 0.35, 0.25)
     nudge_torque_fraction: float = 0.5
     # the strongest nudge left it held if it moved less than this [rad] (a held link creeps
-    # ~1e-6 rad under one; freed, the traced ones slipped 0.12-0.25 rad): no more nudges there
+    # ~1e-6 rad under one; a freed one slips by tenths of a rad): no more nudges there
     nudge_freed: float = 1e-3
     # samples of the straight-line transfer checked for its torque demand
     samples: int = 41
