@@ -487,6 +487,36 @@ def test_lockstep_with_sensor_noise_equals_offline_with_the_same_seed(tmp_path, 
         (d.joint, d.time) for d in [off.detection]]
 
 
+def test_a_controller_on_a_clock_past_the_scenario_commands_nothing_and_says_why():
+    """A hardware arm's joint_state_broadcaster stamps with the system clock (~1.8e9 s), a
+    simulator started long before has its /clock far on: a first state past
+    scenario.t_final cannot be this run's time.  Taken as one (a controller that joined
+    mid-run), the scenario would start at its end; it is refused, every status an error
+    naming the stamp, until a state comes on a clock that starts with the run."""
+    import rclpy
+    from ftc_controller import controller_node
+    from ftc_ros.mapping import joint_state_to_msg
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_controller", "--ros-args", "--params-file", CONFIG],
+               domain_id=fresh_domain_id())
+    try:
+        node = controller_node.ControllerNode()
+        q = np.array(load(CONFIG)["scenario.q0"])
+        z = np.zeros(6)
+        for t in (1798180000.0, 1798180000.01, 35.02):
+            node._on_state(joint_state_to_msg(t, q, z, z))
+        assert node.first_k is None and not node.states
+        assert node.diag.counts["clock_beyond_scenario"] == 3
+        alarm = node.diag.alarms["clock"]
+        assert "stamped 1798180000.000 s, past scenario.t_final (35 s)" in alarm
+        node._on_state(joint_state_to_msg(0.0, q, z, z))        # the run's clock
+        assert node.first_k == 0 and 0 in node.states
+        assert "clock" not in node.diag.alarms
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
 def test_a_replan_call_that_overtakes_the_failure_is_told_to_retry():
     """The supervisor calls /ftc_controller/replan right after publishing /ftc/fault; the
     call can reach the controller first (CI: the re-plan reported failed, "no actuator

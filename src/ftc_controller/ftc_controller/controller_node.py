@@ -272,6 +272,8 @@ class ControllerNode(FtcNode):
         if got is None:
             return
         k, (t, q, v, _) = got
+        if self.first_k is None and not self._on_run_clock(t):
+            return
         if k in self.answers or k in self.states:
             # the sim offers this state again (a sample was lost): send the answer again, and
             # the one before it, which the supervisor needs to judge this state
@@ -298,6 +300,27 @@ class ControllerNode(FtcNode):
         self.last_state_wall = time.monotonic()
         self.states[k] = (t, q, v)
         self._try_answer(k)
+
+    def _on_run_clock(self, t: float) -> bool:
+        """Whether a first state's stamp can be this run's time.  Past scenario.t_final it
+        cannot (a hardware arm's system-clock stamps, a simulator started long before ftc):
+        the scenario would start at its end, so nothing is commanded and every status is an
+        error saying why, until a state comes on a clock that starts with the run."""
+        t_final = self.p["scenario.t_final"]
+        if t <= t_final + 0.5 * self.h:
+            if "clock" in self.diag.alarms:
+                self.diag.set_alarm("clock", "")
+                self.get_logger().info(f"/joint_states at {t:.3f} s: on the run's clock")
+            return True
+        self.diag.count("clock_beyond_scenario")
+        if "clock" not in self.diag.alarms:
+            text = (f"/joint_states stamped {t:.3f} s, past scenario.t_final ({t_final:g} s): "
+                    "the scenario runs on a clock that starts with the run (a simulator's "
+                    "/clock under use_sim_time); not commanding")
+            self.diag.set_alarm("clock", text)
+            self.get_logger().error(text)
+            self._publish_status(force=True)
+        return False
 
     def _on_verdict(self, msg: Header) -> None:
         got = self.stamped(partial(verdict_from_msg, names=self.names), msg, "verdict")
