@@ -16,7 +16,8 @@ failure state (the verdict lists every known failure; realtime: at most
 control.resync_timeout), then re-plans from where the arm is now.  A second failure stops
 safely: the actuated joints are held and the sim's brakes are requested (/ftc_sim/brakes).
 Without /joint_states it commands nothing (a torque from a stale state is worse than none;
-the sim brakes after sim.command_timeout) and says so on /diagnostics.
+the sim brakes after sim.command_timeout) and says so on /diagnostics; nor on a clock that
+does not start with the run (a first state stamped past scenario.t_final).
 """
 
 from __future__ import annotations
