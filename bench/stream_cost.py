@@ -21,9 +21,6 @@ import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "tests"))
-
 WRITER = r"""
 import sys, rclpy
 from sensor_msgs.msg import JointState
