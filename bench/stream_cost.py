@@ -20,6 +20,10 @@ import sys
 import time
 
 import numpy as np
+from ftc_ros import qos
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from realtime_series import cpu_seconds  # noqa: E402  (the bench's own CPU reading)
 
 WRITER = r"""
 import sys, rclpy
@@ -44,7 +48,7 @@ def tick():
         pub.publish(broadcaster_state_to_msg(k[0] * period, z, z, names))
 
 
-n.create_timer(period if period > 0 else 1.0, tick)
+n.create_timer(period, tick)
 drop_event_handlers(n)
 ex = make_executor(); ex.add_node(n)
 spin(ex, stop)
@@ -69,20 +73,13 @@ spin(ex, stop)
 
 # the per-period streams of the 500 Hz stack run: (writer, readers) of each
 STACK_STREAMS = {
-    "/joint_states": ("ftc_sim", ("controller", "supervisor")),
-    "/clock": ("ftc_sim", ("controller", "supervisor")),     # their use_sim_time
-    "/ftc/sim/ground_truth": ("ftc_sim", ("the bench's monitor",)),
-    "/effort_controller/commands": ("controller", ("ftc_sim",)),
-    "/ftc/effort_command": ("controller", ("supervisor",)),
-    "/ftc/verdict": ("supervisor", ("controller",)),
+    qos.TOPIC_STATE: ("ftc_sim", ("controller", "supervisor")),
+    qos.TOPIC_CLOCK: ("ftc_sim", ("controller", "supervisor")),     # their use_sim_time
+    qos.TOPIC_TRUTH: ("ftc_sim", ("the bench's monitor",)),
+    qos.TOPIC_ROS2_CONTROL_COMMAND: ("controller", ("ftc_sim",)),
+    qos.TOPIC_COMMAND: ("controller", ("supervisor",)),
+    qos.TOPIC_VERDICT: ("supervisor", ("controller",)),
 }
-
-
-def cpu_seconds(pid: int) -> float:
-    tick = os.sysconf("SC_CLK_TCK")
-    with open(f"/proc/{pid}/stat") as fh:
-        f = fh.read().rpartition(")")[2].split()
-    return (int(f[11]) + int(f[12])) / tick
 
 
 def measure(env: dict, period: float, readers: int, seconds: float,
