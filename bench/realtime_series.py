@@ -163,9 +163,9 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
                "qB_off": None, "cpu": cpu,
                "latency_ms": latencies(arrivals["state"], arrivals["cmd"], p["control.period"])}
         rows = {}
-        for m in truth:
+        for m in truth:         # (a stack's clock re-based on the run's: sim.stamp_offset)
             t, q, v, _ = joint_state_from_msg(m, names)
-            rows[round(t, 6)] = (q, v)
+            rows[round(t - p["sim.stamp_offset"], 6)] = (q, v)
         if not rows:      # noiseless sensors: the states are the truth
             rows = {t: (s[1], s[2]) for t, s in g.mon.states.items()}
         if ctl.get("q_desired") and rows:

@@ -40,12 +40,14 @@
             <topic>/diagnostics</topic>
             <topic>/effort_controller/commands</topic>
             <topic>/ftc/effort_command</topic>
+            <topic>/ftc/run_origin</topic>
             <topic>/parameter_events</topic>
             <topic>/rosout</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>/clock</topic>
             <topic>/ftc/fault</topic>
+            <topic>/ftc/run_origin</topic>
             <topic>/ftc/supervisor/step</topic>
             <topic>/joint_states</topic>
             <topic>/parameter_events</topic>
@@ -72,6 +74,7 @@
           <topics publish="ALLOW">
             <topic>/diagnostics</topic>
             <topic>/ftc/fault</topic>
+            <topic>/ftc/run_origin</topic>
             <topic>/ftc/supervisor/step</topic>
             <topic>/parameter_events</topic>
             <topic>/rosout</topic>
@@ -81,6 +84,7 @@
             <topic>/effort_controller/commands</topic>
             <topic>/ftc/effort_command</topic>
             <topic>/ftc/fault</topic>
+            <topic>/ftc/run_origin</topic>
             <topic>/joint_states</topic>
             <topic>/parameter_events</topic>
           </topics>

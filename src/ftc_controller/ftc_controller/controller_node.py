@@ -17,7 +17,9 @@ control.resync_timeout), then re-plans from where the arm is now.  A second fail
 safely: the actuated joints are held and the sim's brakes are requested (/ftc_sim/brakes).
 Without /joint_states it commands nothing (a torque from a stale state is worse than none;
 the sim brakes after sim.command_timeout) and says so on /diagnostics; nor on a clock that
-does not start with the run (a first state stamped past scenario.t_final).
+does not start with the run (a first state stamped past scenario.t_final), unless
+``interface.time_origin`` first_state starts the run at the first state it answers
+(ftc_ros.run_origin).
 """
 
 from __future__ import annotations
@@ -56,6 +58,9 @@ STOP_RETRY_S = 0.05
 STOP_RETRIES = 40
 STALE_STATE_MIN_S = 0.5
 PLAN_RETRIES = 2          # new workers tried for one re-plan whose worker died
+# interface.time_origin first_state: how long after every publisher of /ftc/run_origin has
+# matched a latched origin (a run under way: this controller restarted) is waited for
+ORIGIN_GRACE_S = 0.2
 WATCHDOG_S = 0.25
 STATUS_EVERY = 50       # steps between status reports on /diagnostics (and on every change)
 # two-hop lockstep: steps between the controller's checkpoints (ftc_core.rewind).  A copy
@@ -105,6 +110,8 @@ class ControllerNode(FtcNode):
         self.subscribe(JointState, qos.TOPIC_STATE, self._timed(self._on_state), qos.READER)
         self.subscribe(Header, qos.TOPIC_VERDICT, self._timed(self._on_verdict), qos.READER)
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._timed(self._on_fault), qos.FAULT)
+        self.run_origin_topic()
+        self.origin_matched: float | None = None
         self.create_service(Trigger, qos.SERVICE_REPLAN,
                             self.watched(self._timed(self._on_replan)))
         stop = p["interface.safe_stop"]
@@ -269,7 +276,8 @@ class ControllerNode(FtcNode):
 
     # ---------------------------------------------------------------- states
     def _on_state(self, msg: JointState) -> None:
-        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg, "/joint_states sample")
+        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg,
+                           "/joint_states sample", stack_clock=True)
         if got is None:
             return
         k, (t, q, v, _) = got
@@ -302,22 +310,40 @@ class ControllerNode(FtcNode):
         self.states[k] = (t, q, v)
         self._try_answer(k)
 
+    def origin_missing(self, stamp: float) -> bool:
+        """interface.time_origin first_state: the run starts at this state -- once a run
+        under way could have handed its latched origin over (every publisher of
+        /ftc/run_origin matched, ORIGIN_GRACE_S since): a restarted controller joins its
+        supervisor's run instead of starting one."""
+        now = time.monotonic()
+        if self.sub_origin.get_publisher_count() < self.count_publishers(qos.TOPIC_RUN_ORIGIN):
+            self.origin_matched = None
+        elif self.origin_matched is None:
+            self.origin_matched = now
+        if self.origin_matched is None or now - self.origin_matched < ORIGIN_GRACE_S:
+            return super().origin_missing(stamp)
+        self.fix_run_origin(stamp)
+        return True
+
     def _on_run_clock(self, t: float) -> bool:
-        """Whether a first state's stamp can be this run's time.  Past scenario.t_final it
-        cannot (a hardware arm's system-clock stamps, a simulator started long before ftc):
+        """Whether a first state's time can be this run's.  Past scenario.t_final it
+        cannot (with interface.time_origin zero: a hardware arm's system-clock stamps, a
+        simulator started long before ftc; first_state: a latched origin whose run is over):
         the scenario would start at its end, so nothing is commanded and every status is an
         error saying why, until a state comes on a clock that starts with the run."""
         t_final = self.p["scenario.t_final"]
-        if t <= t_final + 0.5 * self.h:
+        if -0.5 * self.h <= t <= t_final + 0.5 * self.h:
             if "clock" in self.diag.alarms:
                 self.diag.set_alarm("clock", "")
                 self.get_logger().info(f"/joint_states at {t:.3f} s: on the run's clock")
             return True
         self.diag.count("clock_beyond_scenario")
         if "clock" not in self.diag.alarms:
-            text = (f"/joint_states stamped {t:.3f} s, past scenario.t_final ({t_final:g} s): "
+            where = "before the run's start" if t < 0 else f"past scenario.t_final ({t_final:g} s)"
+            text = (f"/joint_states stamped {t:.3f} s, {where}: "
                     "the scenario runs on a clock that starts with the run (a simulator's "
-                    "/clock under use_sim_time); not commanding")
+                    "/clock under use_sim_time, or interface.time_origin first_state); not "
+                    "commanding")
             self.diag.set_alarm("clock", text)
             self.get_logger().error(text)
             self._publish_status(force=True)

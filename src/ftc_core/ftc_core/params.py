@@ -211,6 +211,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("sim.early_step", "bool", False,
               "realtime: integrate a step when its command arrives and only publish it at the "
               "tick (false: integrate at the tick; docs/tuning.md)"),
+    ParamSpec("sim.stamp_offset", "double", 0.0,
+              "sim.interface ros2_control: added to every stamp it publishes, /clock too (a "
+              "stack whose clock did not start with the run: test interface.time_origin "
+              "first_state with it) [s]", _nonneg),
     ParamSpec("sim.command_delay_steps", "int", 0,
               "offline runs and sim.interface ros2_control: each command acts this many "
               "periods later, and the plant does not say which one acts", _int_range(0, 10)),
@@ -369,6 +373,14 @@ SPECS: tuple[ParamSpec, ...] = (
               "arm once"),
     ParamSpec("interface.supervisor_node", "string", "ftc_supervisor",
               "the node allowed to publish /ftc/supervisor/step and /ftc/fault", _nonempty),
+    ParamSpec("interface.time_origin", "string", "zero",
+              "where the run's t = 0 is on the clock /joint_states is stamped with: 'zero' "
+              "(the stamps are the run's time: ftc_sim, a simulator's /clock started with the "
+              "run) or 'first_state' (any clock: a hardware arm's system time, a simulator "
+              "started earlier; the run starts at the first state the controller answers, "
+              "whose stamp it latches on /ftc/run_origin for the supervisor; ftc's own topics "
+              "stay on the run's time; docs/ros2_control.md)",
+              _one_of(("zero", "first_state"))),
 )
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 
@@ -522,6 +534,9 @@ def check_consistency(p: dict[str, Any]) -> None:
 def _check_stack(p: dict[str, Any]) -> None:
     """sim.interface ros2_control: what a controller manager's stack is."""
     if p["sim.interface"] != "ros2_control":
+        if p["sim.stamp_offset"]:
+            raise ParameterError("sim.stamp_offset", "ftc_sim's own interface keeps the run's "
+                                 "time on its stamps: set sim.interface ros2_control")
         return
     if p["sim.mode"] != "realtime":
         raise ParameterError("sim.interface", "a ros2_control stack does not wait for its "

@@ -20,7 +20,8 @@ from ftc_core.results import Trajectory, build_result
 
 from . import qos
 from .mapping import (MessageError, effort_command_from_msg, fault_from_msg,
-                      joint_state_from_msg, summary_from_values, time_from_msg)
+                      joint_state_from_msg, run_origin_from_msg, summary_from_values,
+                      time_from_msg)
 
 
 class Collector:
@@ -40,6 +41,9 @@ class Collector:
         self.timeline: list[tuple[float, str, str]] = []
         self.messages: dict[str, list[str]] = {}      # each node's /diagnostics messages
         self.dropped = 0
+        # the stack's time of the run's t = 0 (/ftc/run_origin): the plant's stamps less it
+        # are on the run's time, as ftc's own topics are
+        self.origin = 0.0
 
     def _parse(self, from_msg, msg):
         try:
@@ -49,15 +53,34 @@ class Collector:
             return None
 
     def on_state(self, msg) -> None:
-        s = self._parse(joint_state_from_msg, msg)
+        s = self._on_run_time(self._parse(joint_state_from_msg, msg))
         if s is not None:
             self.states[round(s[0], 6)] = s
 
     def on_truth(self, msg) -> None:
         """The sim's ground truth (published when its sensors are noisy)."""
-        s = self._parse(joint_state_from_msg, msg)
+        s = self._on_run_time(self._parse(joint_state_from_msg, msg))
         if s is not None:
             self.truth[round(s[0], 6)] = s
+
+    def _on_run_time(self, s):
+        return s if s is None or not self.origin else (s[0] - self.origin,) + tuple(s[1:])
+
+    def on_origin(self, msg) -> None:
+        """/ftc/run_origin (interface.time_origin first_state): the states held so far,
+        and all later, re-based on it."""
+        try:
+            t0 = run_origin_from_msg(msg)
+        except MessageError:
+            self.dropped += 1
+            return
+        if self.origin:
+            return                      # the run's, taken once
+        self.origin = t0
+        for held in (self.states, self.truth):
+            rebased = [self._on_run_time(s) for s in held.values()]
+            held.clear()
+            held.update((round(s[0], 6), s) for s in rebased)
 
     def on_cmd(self, msg) -> None:
         c = self._parse(effort_command_from_msg, msg)
@@ -108,6 +131,7 @@ class Monitor(Collector):
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
+        from std_msgs.msg import Header
 
         self.node = rclpy.create_node(node_name, context=context)
         self.executor = SingleThreadedExecutor(context=context)
@@ -121,6 +145,8 @@ class Monitor(Collector):
         if "state" in streams:
             self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
             self.node.create_subscription(JointState, qos.TOPIC_TRUTH, self.on_truth, deep)
+            self.node.create_subscription(Header, qos.TOPIC_RUN_ORIGIN, self.on_origin,
+                                          qos.RUN_ORIGIN)
         if "cmd" in streams:
             self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
         if "fault" in streams:

@@ -312,6 +312,21 @@ def verdict_from_msg(msg: Header, names: Sequence[str] = JOINT_NAMES
     return t, out
 
 
+# /ftc/run_origin: Header(stamp = the stack's time of the run's t = 0, frame_id = RUN_ORIGIN)
+RUN_ORIGIN = "run_origin"
+
+
+def run_origin_to_msg(origin: float) -> Header:
+    return Header(stamp=time_to_msg(origin), frame_id=RUN_ORIGIN)
+
+
+def run_origin_from_msg(msg: Header) -> float:
+    if msg.frame_id != RUN_ORIGIN:
+        raise MessageError("bad_run_origin", f"frame_id {msg.frame_id!r} is not "
+                           f"{RUN_ORIGIN!r}")
+    return time_from_msg(msg.stamp)
+
+
 # ------------------------------------------------- the controller's status on /diagnostics
 def summary_to_values(s: ControllerSummary, names: Sequence[str] = JOINT_NAMES) -> dict:
     """The controller's ControllerSummary as /diagnostics key/values (see summary_from_values)."""

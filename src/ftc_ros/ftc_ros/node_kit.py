@@ -7,6 +7,7 @@ import math
 from typing import Callable, Generic, TypeVar
 
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 from ftc_core.description import load_arm
 from ftc_core.params import ParameterError
@@ -14,8 +15,9 @@ from ftc_core.params import ParameterError
 from . import qos
 from .diagnostics import Diagnostics
 from .guard import PublisherGuard
-from .mapping import command_order, step_of
+from .mapping import command_order, run_origin_from_msg, run_origin_to_msg, step_of
 from .parameters import declare_all
+from .run_origin import RunOrigin
 from .runtime import StallWatch, wall_timer
 
 # samples a node keeps per stream: as deep as its readers' QoS history, so anything the
@@ -93,6 +95,8 @@ class FtcNode(Node):
         self.guard = PublisherGuard(self, self.diag, {t: self.allowed[t] for t in reads})
         self.stall = None if self.lockstep else StallWatch(STALL_DUMP_PERIODS * self.h,
                                                            self.get_name())
+        self.origin = RunOrigin(self.p["interface.time_origin"])
+        self.pub_origin = self.sub_origin = None
         wall_timer(self, HEARTBEAT_S, self.heartbeat)
 
     def watched(self, callback):
@@ -120,14 +124,60 @@ class FtcNode(Node):
     def heartbeat(self) -> None:
         """Publish the node's status on /diagnostics (each node says what its status is)."""
 
-    def stamped(self, from_msg, msg, what: str):
+    def stamped(self, from_msg, msg, what: str, stack_clock: bool = False):
         """Parse msg; (k, fields) with the stamp replaced by the exact sample time k * h (what
-        the offline runner uses), or None after counting and logging why it was dropped."""
+        the offline runner uses), or None after counting and logging why it was dropped.
+        ``stack_clock``: stamped by the plant (/joint_states), re-based on the run's origin;
+        dropped while that is not known (:meth:`origin_missing`)."""
         parsed = self.diag.parse(from_msg, msg, what)
         if parsed is None:
             return None
-        k = step_of(parsed[0], self.h)
+        t = parsed[0]
+        if stack_clock:
+            if not self.origin.known and not self.origin_missing(t):
+                return None
+            t = self.origin.run_time(t)
+        k = step_of(t, self.h)
         return k, (k * self.h,) + parsed[1:]
+
+    def origin_missing(self, stamp: float) -> bool:
+        """A state stamped ``stamp`` came before the run's origin is known: True if the
+        origin is known now (this node fixed it), else the state is dropped."""
+        self.diag.count("waiting_for_run_origin")
+        return False
+
+    def run_origin_topic(self) -> None:
+        """/ftc/run_origin, read and latched (interface.time_origin first_state): an origin
+        heard while none is known is taken and latched again, so a restarted peer takes it
+        back; another one is another run's, named and ignored."""
+        self.pub_origin = self.create_publisher(Header, qos.TOPIC_RUN_ORIGIN, qos.RUN_ORIGIN)
+        self.sub_origin = self.subscribe(Header, qos.TOPIC_RUN_ORIGIN, self._on_run_origin,
+                                         qos.RUN_ORIGIN)
+
+    def _on_run_origin(self, msg: Header) -> None:
+        if self.origin.mode == "zero":
+            return
+        t0 = self.diag.parse(run_origin_from_msg, msg, qos.TOPIC_RUN_ORIGIN)
+        if t0 is None:
+            return
+        got = self.origin.take(t0)
+        if got == "taken":
+            self.pub_origin.publish(run_origin_to_msg(t0))
+            self.get_logger().info(f"the run's t = 0 is {t0:.6f} s on the stack's clock "
+                                   f"({qos.TOPIC_RUN_ORIGIN})")
+        elif got == "other":
+            self.diag.warn("run_origin_conflict", f"{qos.TOPIC_RUN_ORIGIN} says the run "
+                           f"started at {t0:.6f} s, this node's run at "
+                           f"{self.origin.stamp:.6f} s: another run's, ignored (start the "
+                           "controller and the supervisor of one run together)")
+
+    def fix_run_origin(self, stamp: float) -> None:
+        """This node starts the run at ``stamp`` and latches it."""
+        self.origin.take(stamp)
+        self.pub_origin.publish(run_origin_to_msg(stamp))
+        self.get_logger().info(f"the run starts at {stamp:.6f} s on the stack's clock "
+                               f"(interface.time_origin first_state), latched on "
+                               f"{qos.TOPIC_RUN_ORIGIN}")
 
     def stamp_ok(self, k: int, expected: int, ahead: float, what: str) -> bool:
         """The stamp rule, the same in every node: see :func:`stamp_problem`.  A bad stamp is

@@ -9,6 +9,9 @@
   discovered by the sim.
 * FAULT: reliable + transient_local, depth 4 -- a late joiner (a restarted controller)
   still learns of every failure (a second one during the recovery, too).
+* RUN_ORIGIN: reliable + transient_local, depth 1 -- the stack's time of the run's t = 0
+  (interface.time_origin first_state), latched by the controller and the supervisor alike,
+  so either one restarted takes the other's.
 * CLOCK: reliable, depth 1 (compatible with rclpy's best-effort /clock subscription).
 * ROBOT_DESCRIPTION: reliable + transient_local, depth 1 -- the URDF, latched, as
   robot_state_publisher offers it (RViz, Foxglove and the recorder read it late).
@@ -26,6 +29,9 @@ READER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 FAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RUN_ORIGIN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -51,6 +57,7 @@ TOPIC_ROS2_CONTROL_COMMAND = "/effort_controller/commands"
 TOPIC_FAULT = "/ftc/fault"
 TOPIC_VERDICT = "/ftc/supervisor/step"
 TOPIC_DIAGNOSTICS = "/diagnostics"
+TOPIC_RUN_ORIGIN = "/ftc/run_origin"
 TOPIC_CLOCK = "/clock"
 TOPIC_ROBOT_DESCRIPTION = "/robot_description"
 SERVICE_REPLAN = "/ftc_controller/replan"
@@ -64,11 +71,14 @@ INTERFACES: dict[str, dict[str, tuple[str, ...]]] = {
                             TOPIC_ROBOT_DESCRIPTION),
                 "subscribe": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_VERDICT),
                 "reply": (SERVICE_BRAKES,), "request": ()},
-    "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_DIAGNOSTICS),
-                       "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK),
+    "ftc_controller": {"publish": (TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND, TOPIC_DIAGNOSTICS,
+                                   TOPIC_RUN_ORIGIN),
+                       "subscribe": (TOPIC_STATE, TOPIC_VERDICT, TOPIC_FAULT, TOPIC_CLOCK,
+                                     TOPIC_RUN_ORIGIN),
                        "reply": (SERVICE_REPLAN,), "request": (SERVICE_BRAKES,)},
-    "ftc_supervisor": {"publish": (TOPIC_VERDICT, TOPIC_FAULT, TOPIC_DIAGNOSTICS),
+    "ftc_supervisor": {"publish": (TOPIC_VERDICT, TOPIC_FAULT, TOPIC_DIAGNOSTICS,
+                                   TOPIC_RUN_ORIGIN),
                        "subscribe": (TOPIC_STATE, TOPIC_COMMAND, TOPIC_ROS2_CONTROL_COMMAND,
-                                     TOPIC_FAULT, TOPIC_CLOCK),
+                                     TOPIC_FAULT, TOPIC_CLOCK, TOPIC_RUN_ORIGIN),
                        "reply": (), "request": (SERVICE_REPLAN,)},
 }

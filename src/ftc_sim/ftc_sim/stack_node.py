@@ -15,7 +15,8 @@ the arm is integrated over [t_k, t_{k+1}] under the command held at that moment 
 answer to state k-1 at best -- applied ``sim.command_delay_steps`` cycles later still.  The
 arm sits on its brakes, the clock at 0 and state 0 offered every period, until the first
 command comes (a robot enabled when its controller activates).  The true state goes out on
-/ftc/sim/ground_truth for the record.
+/ftc/sim/ground_truth for the record.  Every stamp adds ``sim.stamp_offset``: a stack whose
+clock did not start with the run.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ class StackNode(FtcNode):
         self.state_every = 1 if rate == 0 else int(round(1.0 / (rate * self.h)))
         self.gravity_added = p["interface.gravity_compensated"]
         self.drop = p["sim.drop_states"]
+        self.offset = p["sim.stamp_offset"]
         self.rng = np.random.default_rng([p["sim.noise_seed"], 1])
         zeros = np.zeros(self.arm.robot.nv)
         self.held = zeros                     # the effort controller's last command
@@ -150,13 +152,14 @@ class StackNode(FtcNode):
 
     def _publish(self, state: bool = True) -> None:
         m = self.arm.measure()
-        self.pub_truth.publish(joint_state_to_msg(m.t, self.arm.q, self.arm.v, m.effort,
+        t = m.t + self.offset
+        self.pub_truth.publish(joint_state_to_msg(t, self.arm.q, self.arm.v, m.effort,
                                                   names=self.names))
         if state and self.drop > 0 and self.rng.random() < self.drop:
             self.counts["dropped_states"] += 1
         elif state:
-            self.pub_state.publish(broadcaster_state_to_msg(m.t, m.q, m.v, self.names))
-        self.pub_clock.publish(Clock(clock=time_to_msg(m.t)))
+            self.pub_state.publish(broadcaster_state_to_msg(t, m.q, m.v, self.names))
+        self.pub_clock.publish(Clock(clock=time_to_msg(t)))
 
     def heartbeat(self) -> None:
         message, level = self.last_report
@@ -166,4 +169,4 @@ class StackNode(FtcNode):
                            "finished": self.finished, "brakes": self.arm.brakes_engaged,
                            "achieved_hz": self.arm.k / wall if wall > 0 else 0.0,
                            **self.counts},
-                          stamp=time_to_msg(self.arm.t))
+                          stamp=time_to_msg(self.arm.t + self.offset))

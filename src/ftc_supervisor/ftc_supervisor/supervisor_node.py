@@ -9,6 +9,9 @@ verdict of sample k on /ftc/supervisor/step (every known failure), and calls
 /ftc_controller/replan, reporting the answer on /diagnostics.  A second failure during the
 recovery is isolated too.
 
+With ``interface.time_origin`` first_state the states are re-based on the controller's
+/ftc/run_origin, and dropped until it has come (ftc_ros.run_origin).
+
 The failure state is kept in ``supervisor.state_file``: a restarted supervisor restores it
 (same run only, see ftc_ros.persist), re-offers it on the latched /ftc/fault marked
 ``restored`` and never reports it as new.
@@ -78,6 +81,7 @@ class SupervisorNode(FtcNode):
         self._subscribe_commands()
         # a failure latched by another live publisher of /ftc/fault is known, not new
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._on_latched_fault, qos.FAULT)
+        self.run_origin_topic()         # first_state: the controller's origin, latched again
         self.replan_client = self.create_client(Trigger, qos.SERVICE_REPLAN)
         self.verdicts: StepBuffer[Header] = StepBuffer()
         self.get_logger().info("ftc_supervisor: momentum residual, thresholds "
@@ -180,7 +184,8 @@ class SupervisorNode(FtcNode):
         self._process()
 
     def _on_state(self, msg: JointState) -> None:
-        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg, "/joint_states sample")
+        got = self.stamped(partial(joint_state_from_msg, names=self.names), msg,
+                           "/joint_states sample", stack_clock=True)
         if got is None:
             return
         k, (t, q, v, _) = got

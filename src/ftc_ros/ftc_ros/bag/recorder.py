@@ -40,6 +40,7 @@ def known_topics() -> dict[str, tuple[str, object]]:
     return {qos.TOPIC_STATE: (js, qos.STATE), qos.TOPIC_TRUTH: (js, qos.STATE),
             qos.TOPIC_COMMAND: (js, qos.COMMAND), qos.TOPIC_VERDICT: (hdr, qos.VERDICT),
             qos.TOPIC_FAULT: ("diagnostic_msgs/msg/DiagnosticStatus", qos.FAULT),
+            qos.TOPIC_RUN_ORIGIN: (hdr, qos.RUN_ORIGIN),
             qos.TOPIC_DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", qos.DIAGNOSTICS),
             qos.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", qos.CLOCK),
             qos.TOPIC_ROBOT_DESCRIPTION: ("std_msgs/msg/String", qos.ROBOT_DESCRIPTION)}

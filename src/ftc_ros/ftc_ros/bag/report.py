@@ -21,7 +21,7 @@ def collect(bag: Bag, names=None):
     c = Collector(names)
     handlers = {qos.TOPIC_STATE: c.on_state, qos.TOPIC_TRUTH: c.on_truth,
                 qos.TOPIC_COMMAND: c.on_cmd, qos.TOPIC_FAULT: c.on_fault,
-                qos.TOPIC_DIAGNOSTICS: c.on_diag}
+                qos.TOPIC_DIAGNOSTICS: c.on_diag, qos.TOPIC_RUN_ORIGIN: c.on_origin}
     classes = {}
     bad = 0
     for m in bag.messages:
