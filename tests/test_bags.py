@@ -496,3 +496,43 @@ def test_message_order_sent_puts_every_step_after_the_command_it_is_judged_with(
         ["s0", "c0", "s1", "s1 again", "c1"]
     with pytest.raises(ValueError, match="one of received, sent"):
         message_time("stamp")
+
+
+def test_ftc_record_takes_a_broadcasters_volatile_states(tmp_path):
+    """joint_state_broadcaster offers /joint_states volatile: the recorder, which asked it
+    latched before any publisher was there, asks again with what the writer offers, and the
+    states are in the bag."""
+    import rclpy
+    from ftc_core.build import joint_names
+    from ftc_ros import qos
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.recorder import RecorderNode
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from ftc_ros.mapping import broadcaster_state_to_msg
+    names = joint_names(load(CONFIG))
+    z = np.zeros(len(names))
+    rclpy.init(domain_id=fresh_domain_id())
+    ex = SingleThreadedExecutor()
+    path = str(tmp_path / "stack.mcap")
+    try:
+        rec = RecorderNode(path, ["/joint_states"])
+        broadcaster = rclpy.create_node("joint_state_broadcaster")
+        pub = broadcaster.create_publisher(JointState, qos.TOPIC_STATE, qos.BROADCASTER_STATE)
+        for n in (rec, broadcaster):
+            ex.add_node(n)
+        k = iter(range(10**6))
+        broadcaster.create_timer(0.01, lambda: pub.publish(
+            broadcaster_state_to_msg(0.01 * next(k), z, z, names)))
+        end = time.monotonic() + 15.0
+        while rec.count < 20 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        assert rec.count >= 20, rec.count
+        rec.close()
+        for n in (rec, broadcaster):
+            ex.remove_node(n)
+            n.destroy_node()
+    finally:
+        ex.shutdown()
+        rclpy.shutdown()
+    assert read_bag(path).counts()["/joint_states"] >= 20

@@ -193,3 +193,4 @@ def test_a_bag_of_such_a_run_is_reported_on_the_runs_time(tmp_path):
     assert bad == 0
     assert sorted(c.states) == [0.0, 0.01, 0.02, 0.03]
     assert sorted(c.states) == [0.0] + sorted(c.cmds)
+

@@ -29,7 +29,7 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -281,10 +281,11 @@ class VizNode(Node):
         # state of a run (or of a burst the executor delivers at once) is never left out
         self._skipped = None
         self.create_timer(max(min_interval, 0.02), self._flush)
-        # best effort: a reliable writer never waits for this reader; raw: the states
-        # it skips (all but --max-rate per second) are never deserialized
+        # best effort: a reliable writer never waits for this reader; volatile: it matches
+        # ftc_sim's latched writer and joint_state_broadcaster's alike; raw: the states it
+        # skips (all but --max-rate per second) are never deserialized
         be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=qos.STATE.durability)
+                        durability=DurabilityPolicy.VOLATILE)
         self.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, be, raw=True)
         self.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault, qos.FAULT)
         self.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,

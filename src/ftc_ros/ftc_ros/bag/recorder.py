@@ -91,6 +91,8 @@ class RecorderNode(Node):
         if params is not None:
             self.writer.add_metadata("ftc_params", {"params": json.dumps(params)})
         self.subs: dict[str, object] = {}
+        self._types: dict[str, str] = {}
+        self._publisher_counts: dict[str, int] = {}     # topic -> publishers when last adapted
         self.count = 0
         self._taps: dict[str, tuple] = {}        # topic -> (channel, has_stamp)
         self._pending: list[tuple] = []          # tapped samples not written yet
@@ -110,6 +112,7 @@ class RecorderNode(Node):
                                + (", ".join(topics) if topics else "/ftc/*, /joint_states, /clock, /diagnostics"))
 
     def _discover(self) -> None:
+        self._adapt()
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subs or not wanted(topic, self.explicit) or not types:
                 continue
@@ -121,6 +124,22 @@ class RecorderNode(Node):
             except SchemaError as exc:
                 self.get_logger().error(f"not recording {topic}: {exc}")
                 self.subs[topic] = None
+
+    def _adapt(self) -> None:
+        """A topic subscribed before its publishers came, which they offer less than was
+        asked (joint_state_broadcaster's volatile /joint_states, a best-effort writer): no
+        sample would come, so it is subscribed again with what they all offer."""
+        for topic, sub in list(self.subs.items()):
+            if not hasattr(sub, "qos_profile"):
+                continue                      # tapped, or not recordable
+            n = self.count_publishers(topic)
+            if n == self._publisher_counts.get(topic):
+                continue
+            self._publisher_counts[topic] = n
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+            if offered and not all(_satisfies(o, sub.qos_profile) for o in offered):
+                self.destroy_subscription(sub)
+                self._subscribe(topic, self._types[topic], offered)
 
     def _channel(self, topic: str, type_name: str, offered: list):
         return self.writer.channel(topic, type_name, ros2msg_schema(type_name),
@@ -160,7 +179,9 @@ class RecorderNode(Node):
         sub = self.create_subscription(cls, topic, cb, qos, raw=True)
         drop_event_handlers(self, [sub])     # its QoS is adapted to the publishers above
         self.subs[topic] = sub
-        self.get_logger().info(f"recording {topic} [{type_name}]")
+        self._types[topic] = type_name
+        self.get_logger().info(f"recording {topic} [{type_name}"
+                               + ("" if latched else ", volatile") + "]")
 
     def close(self) -> None:
         self.flush()
@@ -176,6 +197,16 @@ class RecorderNode(Node):
             self.get_logger().info(f"added {n} /tf messages and /tf_static to {self.path}")
         except (BagError, ValueError, RuntimeError) as exc:
             self.get_logger().warning(f"no /tf in {self.path}: {exc}")
+
+
+def _satisfies(offered, requested) -> bool:
+    """A writer offering ``offered`` matches a reader requesting ``requested`` (the two
+    policies the recorder adapts)."""
+    if (requested.reliability == ReliabilityPolicy.RELIABLE
+            and offered.reliability != ReliabilityPolicy.RELIABLE):
+        return False
+    return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and offered.durability != DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def main(argv: list[str] | None = None) -> int:
