@@ -85,7 +85,7 @@ def latencies(states: list, cmds: list, h: float) -> dict:
 
 
 def one_run(config: str, over: dict, timeout: float, compose: bool = False,
-            keep_logs: str | None = None, latency: bool = False) -> dict:
+            keep_logs: str | None = None, latency: bool = False, sim_time: bool = True) -> dict:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
@@ -104,7 +104,7 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
         stack = p["sim.interface"] == "ros2_control"
         which = ((("ftc_compose", "ftc_sim", "sim", "supervisor"),
                   ("ftc_controller_node", "ftc_controller")) if compose else None)
-        g = Graph(tmp, over, config=config, which=which,
+        g = Graph(tmp, over, config=config, which=which, sim_time=sim_time,
                   streams=("fault", "diag") if stack else ("fault", "diag", "state"))
         truth: list = []      # raw: parsed after the run
         if stack:         # (ftc_sim's own mode publishes it with noisy sensors only)
@@ -198,6 +198,8 @@ def main() -> int:
                     "failure, or a controller stall, here: its whole logs and its bag")
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
+    ap.add_argument("--wall-clock", action="store_true",
+                    help="ftc's controller and supervisor without use_sim_time (no /clock read)")
     ap.add_argument("--latency", action="store_true",
                     help="time each state's answer at the monitor (two more 1-per-period "
                     "streams on the machine)")
@@ -213,7 +215,8 @@ def main() -> int:
     runs = []
     try:
         for i in range(a.runs):
-            r = one_run(a.config, over, a.timeout, a.compose, a.keep_logs, a.latency)
+            r = one_run(a.config, over, a.timeout, a.compose, a.keep_logs, a.latency,
+                        not a.wall_clock)
             runs.append(r)
             print(f"run {i + 1}: parked {r['parked']} false {r['false']} detected after "
                   f"{r['detected_after_ms']} ms, without command {r['without_command']}, "

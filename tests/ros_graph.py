@@ -38,7 +38,7 @@ class Graph:
     """Start nodes on their own domain with an in-process monitor; always clean up."""
 
     def __init__(self, tmp_path, overrides=None, which=None, domain_id=None, streams=None,
-                 config=CONFIG, before_start=None):
+                 config=CONFIG, before_start=None, sim_time=True):
         """``before_start(monitor)``: runs before any node starts (a service the nodes must
         find, offered from the monitor, is then discovered with the whole start-up to do it)."""
         import rclpy
@@ -59,7 +59,8 @@ class Graph:
         kwargs = {} if which is None else {"which": which}
         if before_start is not None:
             before_start(self.mon)
-        self.procs = start_nodes(config, self.env, self.overrides, log_dir=str(tmp_path), **kwargs)
+        self.procs = start_nodes(config, self.env, self.overrides, log_dir=str(tmp_path),
+                                 sim_time=sim_time, **kwargs)
 
     def start(self, exe: str, short: str, log_name: str) -> None:
         """(Re)start one node process, logging to log_name in the test's directory."""

@@ -541,3 +541,32 @@ def test_a_replan_call_that_overtakes_the_failure_is_told_to_retry():
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_a_realtime_controller_stops_reading_verdicts_once_in_sync_and_still_learns_failures():
+    """Realtime: a verdict a period is read only to re-sync a controller that joined
+    mid-run; started with the run it lets them go at its first watchdog (a delivery a
+    period saved), and a failure still comes on the latched /ftc/fault."""
+    import rclpy
+    from ftc_controller import controller_node
+    from ftc_core.detector import Detection
+    from ftc_ros.mapping import fault_to_msg, joint_state_to_msg
+    from ros_graph import fresh_domain_id
+    rclpy.init(args=["ftc_controller", "--ros-args", "--params-file", CONFIG,
+                     "-p", "sim.mode:=realtime", "-p", "control.async_replan:=false"],
+               domain_id=fresh_domain_id())
+    try:
+        node = controller_node.ControllerNode()
+        q = np.array(load(CONFIG)["scenario.q0"])
+        z = np.zeros(6)
+        node._watchdog()
+        assert node.sub_verdict is not None          # no state yet: nothing to sync to
+        node._on_state(joint_state_to_msg(0.0, q, z, z))
+        node._watchdog()
+        assert node.sub_verdict is None
+        assert "/ftc/supervisor/step" not in {s.topic_name for s in node.subscriptions}
+        node._on_fault(fault_to_msg(Detection(4, 0.0, mode="free_swinging")))
+        assert [d.joint for d in node.faults] == [4]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

@@ -132,13 +132,16 @@ def test_a_stack_on_the_system_clock_is_driven_and_its_failure_isolated(tmp_path
     from sensor_msgs.msg import JointState
     from ftc_core.build import joint_names
     from ftc_ros import qos
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.report import collect
     from ftc_ros.mapping import time_from_msg
     names = joint_names(load(CONFIG))
     g = Graph(tmp_path, {"sim.mode": "realtime", "sim.interface": "ros2_control",
                          "interface.commands": "ros2_control",
                          "interface.command_joints": sorted(names),
                          "control.command_delay": 1, "scenario.t_final": 3.5,
-                         "fault.time": 2.5, "sim.stamp_offset": SYSTEM_T0, **FIRST_STATE})
+                         "fault.time": 2.5, "sim.stamp_offset": SYSTEM_T0,
+                         "sim.record": str(tmp_path / "run.mcap"), **FIRST_STATE})
     stamps: list[float] = []
     g.mon.node.create_subscription(JointState, "/joint_states",
                                    lambda m: stamps.append(time_from_msg(m.header.stamp)),
@@ -159,6 +162,15 @@ def test_a_stack_on_the_system_clock_is_driven_and_its_failure_isolated(tmp_path
     assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
     assert 2.5 < g.mon.faults[0].time <= 2.6, g.mon.faults       # on the run's time
     assert phase.startswith("phase1"), phase
+    # the run's bag (recorded in the stack's process): the states on the stack's clock,
+    # re-based by the report on the latched origin to meet their answers
+    bag = read_bag(str(tmp_path / "run.mcap"))
+    assert bag.counts()["/joint_states"] >= 300 and bag.counts()["/ftc/run_origin"] >= 1
+    c, bad = collect(bag, names)
+    assert bad == 0 and min(c.states) == 0.0 and max(c.states) == pytest.approx(3.5)
+    answered = set(c.cmds) & set(c.states)
+    assert len(answered) >= 0.95 * len(c.cmds) and len(c.cmds) >= 300
+    assert [(d.joint, d.mode) for d in c.faults] == [(4, "free_swinging")]
 
 
 def test_a_bag_of_such_a_run_is_reported_on_the_runs_time(tmp_path):

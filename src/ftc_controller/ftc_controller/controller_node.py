@@ -108,7 +108,8 @@ class ControllerNode(FtcNode):
         self.pub_cmd = self.create_publisher(JointState, qos.TOPIC_COMMAND, qos.COMMAND)
         self.pub_array, self.array_order = self._ros2_control_commands()
         self.subscribe(JointState, qos.TOPIC_STATE, self._timed(self._on_state), qos.READER)
-        self.subscribe(Header, qos.TOPIC_VERDICT, self._timed(self._on_verdict), qos.READER)
+        self.sub_verdict = self.subscribe(Header, qos.TOPIC_VERDICT,
+                                          self._timed(self._on_verdict), qos.READER)
         self.subscribe(DiagnosticStatus, qos.TOPIC_FAULT, self._timed(self._on_fault), qos.FAULT)
         self.run_origin_topic()
         self.origin_matched: float | None = None
@@ -392,6 +393,7 @@ class ControllerNode(FtcNode):
     def _watchdog(self) -> None:
         if self.last_state_wall is None:
             return
+        self._drop_verdicts()
         age = time.monotonic() - self.last_state_wall
         limit = self.stale_after
         if age > limit and not self.stale_reported:
@@ -405,6 +407,16 @@ class ControllerNode(FtcNode):
             self.get_logger().info("/joint_states resumed")
         if self.states:                 # a re-sync that timed out answers the newest state
             self._try_answer(max(self.states))
+
+    def _drop_verdicts(self) -> None:
+        """Realtime: once re-synced (or started with the run) the verdicts are not read:
+        a failure comes on the latched /ftc/fault and the re-plan call as soon, and a
+        verdict a period was a delivery a period (0.15 ms of CPU at 500 Hz)."""
+        if self.lockstep or self.sub_verdict is None or self.first_k is None:
+            return
+        if self._resynced():
+            self.destroy_subscription(self.sub_verdict)
+            self.sub_verdict = None
 
     def _try_answer(self, k: int) -> None:
         if k in self.answers or k not in self.states or k in self.pending:

@@ -56,13 +56,16 @@ def ros_args(params_file: str, overrides: dict | None = None, sim_time: bool = F
 
 
 def start_nodes(params_file: str, env: dict, overrides: dict | None = None,
-                log_dir: str | None = None, which=NODES) -> dict[str, subprocess.Popen]:
+                log_dir: str | None = None, which=NODES,
+                sim_time: bool = True) -> dict[str, subprocess.Popen]:
     """``which``: (executable, short name[, its own arguments...]) per process; the one whose
-    short name is ftc_sim runs on the wall clock, the others on /clock."""
+    short name is ftc_sim runs on the wall clock, the others on /clock (``sim_time``; else on
+    the wall clock too: they read no /clock)."""
     procs = {}
     for exe, short, *own in which:
         out = open(os.path.join(log_dir, f"{short}.log"), "w") if log_dir else subprocess.DEVNULL
-        cmd = [executable(exe), *own] + ros_args(params_file, overrides, sim_time=short != "ftc_sim")
+        cmd = [executable(exe), *own] + ros_args(params_file, overrides,
+                                                 sim_time=sim_time and short != "ftc_sim")
         procs[short] = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
     return procs
 

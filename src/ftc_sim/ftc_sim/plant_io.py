@@ -27,3 +27,16 @@ def latch_description(node, urdf_path: str):
     with open(urdf_path, encoding="utf-8") as fh:
         pub.publish(String(data=fh.read()))
     return pub
+
+
+def composed_recorder(p, tapped=(qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLOCK,
+                                 qos.TOPIC_COMMAND, qos.TOPIC_VERDICT), offered=None):
+    """ftc_record's node for ``sim.record``, to run in the sim's process: the same bag, with
+    the run's parameters in it; a path that cannot be written is a configuration error.
+    ``tapped``: the topics the sim hands over itself (ftc_ros.bag.recorder.RecorderNode)."""
+    from ftc_ros.bag.recorder import RecorderNode, output_problem
+    path = p["sim.record"]
+    problem = output_problem(path)
+    if problem:
+        raise ValueError(f"sim.record: {problem}")
+    return RecorderNode(path, [], dict(p), tapped=tapped, offered=offered)

@@ -43,19 +43,7 @@ from ftc_ros.parameters import runtime_validator, value_from_ros_args
 from ftc_ros.runtime import run
 
 from .clocks import LockstepClock, RealtimeClock
-from .plant_io import latch_description
-
-def composed_recorder(p):
-    """ftc_record's node for ``sim.record``, to run in the sim's process: the same bag, with
-    the run's parameters in it; a path that cannot be written is a configuration error."""
-    from ftc_ros.bag.recorder import RecorderNode, output_problem
-    path = p["sim.record"]
-    problem = output_problem(path)
-    if problem:
-        raise ValueError(f"sim.record: {problem}")
-    return RecorderNode(path, [], dict(p), tapped=(
-        qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLOCK, qos.TOPIC_COMMAND, qos.TOPIC_VERDICT))
-
+from .plant_io import composed_recorder, latch_description
 
 class SimNode(FtcNode):
     """The arm, its topics and its reports; when a step runs is the clock's

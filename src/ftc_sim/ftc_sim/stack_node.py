@@ -25,6 +25,7 @@ from collections import deque
 import time
 
 import numpy as np
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -37,7 +38,7 @@ from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg,
 from ftc_ros.node_kit import FtcNode, effort_controller_order
 from ftc_ros.parameters import runtime_validator
 
-from .plant_io import MAX_CATCHUP, latch_description, slip_steps
+from .plant_io import MAX_CATCHUP, composed_recorder, latch_description, slip_steps
 
 REPORT_EVERY = 100        # cycles between reports on /diagnostics
 # a stall longer than this many periods is slipped, not caught up (plant_io.slip_steps):
@@ -74,6 +75,11 @@ class StackNode(FtcNode):
                        "late_steps": 0, "clamped_commands": 0,
                        "slipped_steps": 0}
         self.last_report: tuple = ("waiting for the first command (brakes on)", None)
+        # sim.record: the recorder composed into this process, handed what the stack sends
+        self.companions = [] if not p["sim.record"] else [composed_recorder(
+            p, (qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLOCK),
+            {qos.TOPIC_STATE: qos.BROADCASTER_STATE})]
+        self.rec = self.companions[0] if self.companions else None
         self.pub_state = self.create_publisher(JointState, qos.TOPIC_STATE,
                                                qos.BROADCASTER_STATE)
         self.pub_truth = self.create_publisher(JointState, qos.TOPIC_TRUTH, qos.STATE)
@@ -153,13 +159,25 @@ class StackNode(FtcNode):
     def _publish(self, state: bool = True) -> None:
         m = self.arm.measure()
         t = m.t + self.offset
-        self.pub_truth.publish(joint_state_to_msg(t, self.arm.q, self.arm.v, m.effort,
-                                                  names=self.names))
+        self._send(self.pub_truth, joint_state_to_msg(t, self.arm.q, self.arm.v, m.effort,
+                                                      names=self.names))
         if state and self.drop > 0 and self.rng.random() < self.drop:
             self.counts["dropped_states"] += 1
         elif state:
-            self.pub_state.publish(broadcaster_state_to_msg(t, m.q, m.v, self.names))
-        self.pub_clock.publish(Clock(clock=time_to_msg(t)))
+            self._send(self.pub_state, broadcaster_state_to_msg(t, m.q, m.v, self.names))
+        self._send(self.pub_clock, Clock(clock=time_to_msg(t)))
+        if self.rec is not None:
+            self.rec.flush()
+
+    def _send(self, pub, msg) -> None:
+        """Publish; with sim.record the same bytes to the bag (a state dropped in transport
+        is not in it: the bag holds what went out)."""
+        if self.rec is None:
+            pub.publish(msg)
+            return
+        data = serialize_message(msg)
+        pub.publish(data)
+        self.rec.tap(pub.topic_name, data)
 
     def heartbeat(self) -> None:
         message, level = self.last_report

@@ -73,7 +73,10 @@ class RecorderNode(Node):
     publishes or takes anyway, cost a write and no delivery."""
 
     def __init__(self, path: str, topics: list[str], params: dict | None = None,
-                 chunk_size: int = 256 * 1024, tapped: tuple[str, ...] = ()) -> None:
+                 chunk_size: int = 256 * 1024, tapped: tuple[str, ...] = (),
+                 offered: dict | None = None) -> None:
+        """``offered``: topic -> the QoS its host offers, where it is not the interface
+        table's (ftc_sim as a stack offers /joint_states as joint_state_broadcaster does)."""
         super().__init__("ftc_record")
         self.path = path
         self.explicit = topics
@@ -96,13 +99,14 @@ class RecorderNode(Node):
         self.count = 0
         self._taps: dict[str, tuple] = {}        # topic -> (channel, has_stamp)
         self._pending: list[tuple] = []          # tapped samples not written yet
-        for topic, (type_name, offered) in known.items():
+        for topic, (type_name, qos_offered) in known.items():
+            qos_offered = (offered or {}).get(topic, qos_offered)
             if topic in tapped:
-                self._taps[topic] = (self._channel(topic, type_name, [offered]),
+                self._taps[topic] = (self._channel(topic, type_name, [qos_offered]),
                                      stamp_field(type_name))
                 self.subs[topic] = "tapped"      # (discovery leaves it alone)
             else:
-                self._subscribe(topic, type_name, [offered])
+                self._subscribe(topic, type_name, [qos_offered])
         if self._taps:
             self.get_logger().info(f"recording {', '.join(self._taps)} (handed over by the "
                                    "node this recorder is composed into)")
