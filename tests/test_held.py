@@ -3,11 +3,15 @@ transfer's timing, the watch that finds it held, and a Coulomb run that lands.""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from ftc_core import build
-from ftc_core.phase2.held import HELD, HoldWatch, quintic_shape, torque_demand, transfer_duration
+from ftc_core.params import load
+from ftc_core.phase2.held import HELD, HoldWatch, torque_demand, transfer_duration
+from ftc_core.profiles import quintic_shape
 from ftc_core.replan import UnreachableTarget, plan_final_configuration, plan_held_configuration
 from ftc_core.robot import Robot
 from ftc_core.scenario import run_offline
@@ -209,3 +213,74 @@ def test_a_link_the_strongest_nudge_leaves_held_is_nudged_no_more(paper_params):
     note = r["phase2"]["note"]
     assert "the strongest nudge (joint_2 at full speed" in note and "did not free it" in note
     assert r["phase2"]["cycles"] <= 5
+
+
+# a Panda campaign draw (panda.yaml, Coulomb friction, seed 11, draw 1): panda_joint6 held at
+# -1.8277 rad after phase 1 (its axis vertical: g_B ~ 0), and its re-plan (g_B = 0); the
+# straight line between tilts the link, up to 0.108 N m, where it withstood 0.0245
+PANDA_HELD_FROM = [0.662743, -0.503411, 0.783569, -1.942776, -1.223359, -1.827651, 0.723134]
+PANDA_HELD_TO = [0.297609, 0.013666, 0.404593, -1.510381, -1.695443, -1.827651, 0.724895]
+PANDA_B = 5
+PANDA_CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "panda.yaml")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return build.model_robot(load(PANDA_CONFIG))
+
+
+def test_a_path_profile_runs_through_its_waypoints_at_rest_at_both_ends():
+    from ftc_core.profiles import PathProfile, QuinticProfile
+    W = np.array([[0.0, 0.0], [0.3, 1.0], [0.9, 0.4], [1.0, -0.2]])
+    P = PathProfile(W, 2.0, 5.0)
+    for i, y in enumerate(W):                         # the spline meets each knot
+        assert np.allclose(P.at(i / 3)[0], y, atol=1e-12)
+    for t in (2.0, 5.0, 6.0):
+        q, v, a = P.sample(t)
+        assert np.allclose(v, 0) and np.allclose(a, 0, atol=1e-9)
+    e = 1e-6
+    for t in (2.4, 3.1, 4.77):                        # v and a are the derivatives of q
+        q0, v0, a0 = P.sample(t)
+        q1, v1, a1 = P.sample(t + e)
+        assert np.allclose((q1 - q0) / e, v0, atol=1e-5)
+        assert np.allclose((v1 - v0) / e, a0, atol=1e-4)
+    # two waypoints: the straight quintic
+    Q = QuinticProfile(np.zeros(2), np.zeros(2), np.zeros(2), np.array([1.0, -2.0]), 0.0, 2.0)
+    S = PathProfile(np.array([[0.0, 0.0], [1.0, -2.0]]), 0.0, 2.0)
+    for t in np.linspace(0, 2, 9):
+        assert np.allclose(np.array(S.sample(t)), np.array(Q.sample(t)), atol=1e-12)
+
+
+def test_a_held_link_whose_straight_transfer_tilts_it_goes_along_a_balanced_path(panda):
+    from ftc_core.phase2.held import gravity_balanced_path
+    q0, q1 = np.array(PANDA_HELD_FROM), np.array(PANDA_HELD_TO)
+    allowed = 0.3 * 0.0245
+    assert transfer_duration(panda, q0, q1, PANDA_B, allowed) is None     # straight: tilted
+    via = gravity_balanced_path(panda, q0, q1, PANDA_B)
+    assert via is not None and np.allclose(via[0], q0) and np.allclose(via[-1], q1)
+    g0, g1 = panda.gravity(q0)[PANDA_B], panda.gravity(q1)[PANDA_B]
+    for s, q in zip(np.linspace(0, 1, len(via)), via):
+        assert q[PANDA_B] == q0[PANDA_B]                                   # the link held
+        assert abs(panda.gravity(q)[PANDA_B] - ((1 - s) * g0 + s * g1)) <= HELD.path_tol
+    tr = transfer_duration(panda, q0, q1, PANDA_B, allowed, via=via)
+    assert tr is not None and tr.via is not None and tr.peak_gravity < 0.01 * allowed
+    # between the waypoints too, over the timed transfer (a 5x denser grid)
+    from ftc_core.profiles import PathProfile
+    path = PathProfile(via, 0.0, tr.duration)
+    peak = 0.0
+    for t in np.linspace(0.0, tr.duration, 5 * HELD.samples):
+        q, v, a = path.sample(float(t))
+        peak = max(peak, abs(torque_demand(panda, q, v, a, PANDA_B)))
+    assert peak <= allowed * 1.01, peak
+
+
+def test_a_panda_link_held_where_the_straight_transfer_tilts_it_lands(panda):
+    """That draw, offline: re-planned around the held link, moved there along the balanced
+    path, it lands (it was held at t_f, 2.45 rad off)."""
+    p = load(PANDA_CONFIG).updated({
+        "fault.time": 1.3477813096693025, "robot.coulomb": [0, 0, 0, 0, 0, 0.03502942825357129, 0],
+        "detector.thresholds": [0.5, 0.5, 0.5, 0.5, 0.05, 0.075, 0.01],
+        "scenario.p_desired": [0.169637, 0.492941, 0.715561]})
+    r = run_offline(p).result
+    assert r["parked"]["ok"], (r["parked"], r["phase2"]["note"])
+    assert "balanced transfer" in r["phase2"]["note"], r["phase2"]["note"]

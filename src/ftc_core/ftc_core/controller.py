@@ -24,11 +24,11 @@ from .phase2 import (Coupling, CouplingIdentifier, PaperLaw, Phase2Config, Predi
                      SampledCyclePredictor, fit_coast)
 from .phase2.ahead import FIRST_LEAD_S, MIN_PERIODS, Answer, DecisionsAhead, Submit
 from .phase2.gravity_hold import GravityHold
-from .phase2.held import (HELD, HoldWatch, Nudge, nudge_cycle, torque_demand,
-                          transfer_duration)
+from .phase2.held import (HELD, HoldWatch, Nudge, gravity_balanced_path, nudge_cycle,
+                          torque_demand, transfer_duration)
 from .params import default
-from .profiles import (DRIVEN, Fig2Profile, Phase2Segment, Profile, QuinticProfile,
-                       SegmentKind, cyclic_profile)
+from .profiles import (DRIVEN, Fig2Profile, PathProfile, Phase2Segment, Profile,
+                       QuinticProfile, SegmentKind, cyclic_profile)
 from .recovery import RecoveryPlan, plan_or_error
 from .replan import Plan, PlanningError, plan_held_configuration
 from .rewind import AppendLog
@@ -205,7 +205,7 @@ class FaultTolerantController:
         self.held_replans = 0
         self.held_note = ""
         self.hold_settle_note = ""
-        self._transfer: QuinticProfile | None = None
+        self._transfer: QuinticProfile | PathProfile | None = None
         self._no_held_plan_at: float | None = None   # q_B where the last held re-plan failed
         # (q_B, the strongest nudge there is) sent where the link was held
         self._strongest_nudge: tuple[float, Nudge] | None = None
@@ -652,7 +652,12 @@ class FaultTolerantController:
         allowed = tn.demand_fraction * withstood
         tr = transfer_duration(self.robot, q_now, plan.q_desired, self.failed, allowed)
         if tr is None:
-            self.held_note = (f"{where}: the straight transfer to its re-plan puts "
+            # the straight line tilts the link on the way (~2 ms for the path)
+            via = gravity_balanced_path(self.robot, q_now, plan.q_desired, self.failed)
+            tr = None if via is None else transfer_duration(
+                self.robot, q_now, plan.q_desired, self.failed, allowed, via=via)
+        if tr is None:
+            self.held_note = (f"{where}: a transfer to its re-plan, straight or balanced, puts "
                               f"more gravity torque on it than {allowed:.3g} N m")
             return False
         if self.cfg.deadline is not None and t + tr.duration + tn.end_margin > self.cfg.deadline:
@@ -662,13 +667,15 @@ class FaultTolerantController:
         act = self.active
         self.q_desired = plan.q_desired.copy()
         self.law.retarget(qB)
-        self._transfer = QuinticProfile(q_now[act].copy(), np.zeros(len(act)), np.zeros(len(act)),
-                                        plan.q_desired[act].copy(), t, t + tr.duration)
+        self._transfer = (
+            QuinticProfile(q_now[act].copy(), np.zeros(len(act)), np.zeros(len(act)),
+                           plan.q_desired[act].copy(), t, t + tr.duration)
+            if tr.via is None else PathProfile(tr.via[:, act], t, t + tr.duration))
         self.segments = [Phase2Segment(t, tr.duration, 0.0, SegmentKind.TRANSFER)]
         self.held_replans += 1
         self.held_note = (f"{where}: q^d re-planned around it (g_B = 0 in place of h = 0), "
-                          f"{tr.duration:.1f} s transfer at <= {allowed:.2g} N m on it "
-                          f"(re-plan {self.held_replans})")
+                          f"{tr.duration:.1f} s {'straight' if tr.via is None else 'balanced'} "
+                          f"transfer at <= {allowed:.2g} N m on it (re-plan {self.held_replans})")
         self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (transfer)")
         return True
 

@@ -1,4 +1,5 @@
-"""Reference profiles: Fig. 2 (phase-1 / nominal), quintic re-plan, Fig. 3 cyclic profile.
+"""Reference profiles: Fig. 2 (phase-1 / nominal), quintic re-plan, a quintic along a path of
+waypoints, Fig. 3 cyclic profile.
 
 Every profile gives position, velocity and acceleration at t and the exact mean acceleration
 over a sampling interval (what a zero-order-hold controller must realise).
@@ -88,6 +89,59 @@ class QuinticProfile(Profile):
         v = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
         a = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
         return q, v, a
+
+
+def quintic_shape(tau: float) -> tuple[float, float, float]:
+    """s, ds/dtau, d2s/dtau2 of the rest-to-rest quintic on tau in [0, 1]."""
+    t2, t3 = tau * tau, tau * tau * tau
+    return (10 * t3 - 15 * t3 * tau + 6 * t3 * t2,
+            30 * t2 - 60 * t3 + 30 * t2 * t2,
+            60 * tau - 180 * t2 + 120 * t3)
+
+
+class PathProfile(Profile):
+    """Rest to rest along waypoints: a natural cubic spline through ``waypoints`` (rows,
+    evenly spaced in the path parameter s in [0, 1]) timed by the quintic s(t) over
+    [t0, t1] -- continuous acceleration, zero velocity and acceleration at both ends."""
+
+    def __init__(self, waypoints: np.ndarray, t0: float, t1: float) -> None:
+        if t1 <= t0:
+            raise ValueError("path profile needs t1 > t0")
+        self.y = np.asarray(waypoints, dtype=float)
+        if self.y.ndim != 2 or len(self.y) < 2:
+            raise ValueError("a path needs at least two waypoints")
+        self.t0, self.t1 = float(t0), float(t1)
+        self.q1 = self.y[-1].copy()
+        m = len(self.y)
+        self.hs = 1.0 / (m - 1)
+        # second derivatives at the knots (natural: zero at the ends)
+        self.m2 = np.zeros_like(self.y)
+        if m > 2:
+            A = (np.diag(np.full(m - 2, 4.0)) + np.diag(np.ones(m - 3), 1)
+                 + np.diag(np.ones(m - 3), -1))
+            rhs = 6.0 / self.hs ** 2 * (self.y[:-2] - 2 * self.y[1:-1] + self.y[2:])
+            self.m2[1:-1] = np.linalg.solve(A, rhs)
+
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The path and its first and second derivatives in s."""
+        h = self.hs
+        i = min(int(s / h), len(self.y) - 2)
+        a, b = s - i * h, (i + 1) * h - s
+        y0, y1, m0, m1 = self.y[i], self.y[i + 1], self.m2[i], self.m2[i + 1]
+        p = (m0 * b ** 3 + m1 * a ** 3) / (6 * h) + (y0 / h - m0 * h / 6) * b \
+            + (y1 / h - m1 * h / 6) * a
+        dp = (-m0 * b ** 2 + m1 * a ** 2) / (2 * h) + (y1 - y0) / h - (m1 - m0) * h / 6
+        ddp = (m0 * b + m1 * a) / h
+        return p, dp, ddp
+
+    def sample(self, t: float):
+        if t >= self.t1:
+            return self.q1.copy(), 0 * self.q1, 0 * self.q1
+        D = self.t1 - self.t0
+        s, ds, dds = quintic_shape(max(t - self.t0, 0.0) / D)
+        p, dp, ddp = self.at(s)
+        sd, sdd = ds / D, dds / D ** 2
+        return p, dp * sd, ddp * sd * sd + dp * sdd
 
 
 def cyclic_profile(s: float, v_max: float, T: float) -> tuple[float, float, float]:

@@ -14,7 +14,10 @@ while the torque the arm's motion demands of it stays under what it has withstoo
 2. :func:`~ftc_core.replan.plan_held_configuration` re-plans q^d with q_B where it is,
    p^d = f(q^d) and no gravity torque on the free joint (g_B = 0 in place of h = 0).
 3. :func:`transfer_duration` times a quintic transfer so that its torque demand on the free
-   joint stays under a fraction of what the link withstood.
+   joint stays under a fraction of what the link withstood -- straight in joint space, or,
+   where the gravity torque along the straight line is over it, along
+   :func:`gravity_balanced_path`: the line's points moved onto the g_B of its ends (both
+   ends balanced: g_B = 0 all the way).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..profiles import PathProfile
 from ..robot import Robot
 
 
@@ -79,19 +83,19 @@ class HeldTuning:
     # the strongest nudge left it held if it moved less than this [rad] (a held link creeps
     # ~1e-6 rad under one; a freed one slips by tenths of a rad): no more nudges there
     nudge_freed: float = 1e-3
-    # samples of the straight-line transfer checked for its torque demand
+    # samples of the straight-line transfer checked for its torque demand, and waypoints of
+    # a balanced path
     samples: int = 41
+    # a waypoint is on the balanced path when its g_B is within this of the target [N m]
+    # (Newton steps from the straight line, at most path_iterations)
+    path_tol: float = 1e-7
+    path_iterations: int = 20
+    # ... and no farther than this from the straight line's point [rad] (farther is another
+    # branch of g_B = 0: the spline through it would swing between samples)
+    path_max_correction: float = 0.5
 
 
 HELD = HeldTuning()
-
-
-def quintic_shape(tau: float) -> tuple[float, float, float]:
-    """s, ds/dtau, d2s/dtau2 of the rest-to-rest quintic on tau in [0, 1]."""
-    t2, t3 = tau * tau, tau * tau * tau
-    return (10 * t3 - 15 * t3 * tau + 6 * t3 * t2,
-            30 * t2 - 60 * t3 + 30 * t2 * t2,
-            60 * tau - 180 * t2 + 120 * t3)
 
 
 def torque_demand(robot: Robot, q: np.ndarray, v: np.ndarray, a: np.ndarray, joint: int,
@@ -154,29 +158,79 @@ class Transfer:
     duration: float        # [s]
     peak_gravity: float    # largest |g_B| along the path [N m]
     peak_inertial: float   # largest inertial demand on B of the path at a 1 s duration [N m]
+    via: np.ndarray | None = None   # the path's waypoints (balanced), None: straight
+
+
+def gravity_balanced_path(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint: int,
+                          tuning: HeldTuning = HELD) -> np.ndarray | None:
+    """Waypoints q_from -> q_to (rows; the free joint fixed) on which the gravity torque on
+    ``joint`` goes from its value at q_from to its value at q_to linearly in the path
+    parameter: each point of the straight line moved onto that value by the least joint
+    motion (Newton steps along the gradient of g_B, eq. 1's g).  A held link sits at
+    g_B(q_from) ~ 0 when phase 1 ended with its axis vertical, and its re-plan has
+    g_B(q_to) = 0, while the straight line between can tilt it (0.11 N m on a Panda wrist
+    that withstood 0.025).  None if a point does not converge, lands far from the line or
+    leaves the joint limits."""
+    import pinocchio as pin
+    B = joint
+    q_from = np.asarray(q_from, float)
+    dq = np.asarray(q_to, float) - q_from
+    dq[B] = 0.0
+    g0, g1 = float(robot.gravity(q_from)[B]), float(robot.gravity(q_from + dq)[B])
+    act = np.arange(robot.nv) != B
+    out = []
+    for s in np.linspace(0.0, 1.0, tuning.samples):
+        q = q_from + s * dq
+        target = (1.0 - s) * g0 + s * g1
+        for _ in range(tuning.path_iterations):
+            err = float(robot.gravity(q)[B]) - target
+            if abs(err) <= tuning.path_tol:
+                break
+            grad = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q)[B]
+            grad = np.where(act, grad, 0.0)
+            n2 = float(grad @ grad)
+            if n2 < 1e-18:
+                return None
+            q = q - err * grad / n2
+        else:
+            return None
+        if np.max(np.abs(q - (q_from + s * dq))) > tuning.path_max_correction:
+            return None
+        if np.any(q[act] < robot.lower[act] - 1e-9) or np.any(q[act] > robot.upper[act] + 1e-9):
+            return None
+        out.append(q)
+    out[0], out[-1] = q_from.copy(), q_from + dq      # exactly the ends
+    return np.array(out)
 
 
 def transfer_duration(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint: int,
-                      allowed: float, tuning: HeldTuning = HELD) -> Transfer | None:
-    """The shortest quintic q_from -> q_to (rest to rest, the free joint fixed) whose torque
-    demand on ``joint`` stays within ``allowed`` [N m]: the gravity part along the path does
-    not depend on the duration D, the inertial part (M qdd and C qdot, both ~ 1 / D^2) does.
-    None when the gravity alone along the straight path exceeds ``allowed``."""
-    dq = np.asarray(q_to, float) - np.asarray(q_from, float)
-    dq[joint] = 0.0
+                      allowed: float, tuning: HeldTuning = HELD,
+                      via: np.ndarray | None = None) -> Transfer | None:
+    """The shortest rest-to-rest quintic q_from -> q_to (the free joint fixed), straight or
+    along the waypoints ``via``, whose torque demand on ``joint`` stays within ``allowed``
+    [N m]: the gravity part along the path does not depend on the duration D, the inertial
+    part (M qdd and C qdot, both ~ 1 / D^2) does.  None when the gravity alone along the
+    path exceeds ``allowed``."""
+    if via is None:
+        dq = np.asarray(q_to, float) - np.asarray(q_from, float)
+        dq[joint] = 0.0
+        via = np.array([q_from, np.asarray(q_from, float) + dq])
+        straight = True
+    else:
+        straight = False
+    path = PathProfile(via, 0.0, 1.0)         # D = 1 s: qdot = p' s', qdd = p'' s'^2 + p' s''
     g_peak = i_peak = 0.0
     for tau in np.linspace(0.0, 1.0, tuning.samples):
-        s, ds, dds = quintic_shape(float(tau))
-        q = q_from + s * dq
-        q[joint] = q_from[joint]
+        q, v, a = path.sample(float(tau))
+        q[joint], v[joint], a[joint] = via[0][joint], 0.0, 0.0
         g = robot.gravity(q)[joint]
         g_peak = max(g_peak, abs(float(g)))
-        # at D = 1 s: qdot = ds dq, qdd = dds dq (qdd_B = 0, qdot_B = 0: the link held)
-        i_peak = max(i_peak, abs(torque_demand(robot, q, ds * dq, dds * dq, joint) - g))
+        i_peak = max(i_peak, abs(torque_demand(robot, q, v, a, joint) - g))
     room = allowed - g_peak
     if room <= 0:
         return None
-    return Transfer(max(math.sqrt(i_peak / room), tuning.min_duration), g_peak, i_peak)
+    return Transfer(max(math.sqrt(i_peak / room), tuning.min_duration), g_peak, i_peak,
+                    None if straight else np.array(via))
 
 
 class HoldWatch:
