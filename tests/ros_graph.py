@@ -92,3 +92,28 @@ class Graph:
         self.mon.close()
         rclpy.shutdown(context=self.context)
         return codes
+
+
+def stack_overrides(names) -> dict:
+    """ftc_sim as a ros2_control stack, the nodes on its interface (the effort controller's
+    joints sorted, as a controllers.yaml lists them; the answer to the state before applied:
+    one period late)."""
+    return {"sim.mode": "realtime", "sim.interface": "ros2_control",
+            "interface.commands": "ros2_control", "interface.command_joints": sorted(names),
+            "control.command_delay": 1}
+
+
+def finish_stack_run(g, timeout: float = 60.0) -> tuple[dict, str]:
+    """Spin until the stack has finished and the controller reports its phase; close the
+    graph (every node exits 0, no traceback); the stack's last report and that phase."""
+    try:
+        assert g.mon.spin_until(lambda: g.mon.diag.get("ftc_sim", {}).get(
+            "finished") == "True", timeout), g.logs()
+        g.mon.spin_until(lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get(
+            "phase", ""), 5)
+        sim = dict(g.mon.diag["ftc_sim"])
+        phase = g.mon.diag["ftc_controller"]["phase"]
+    finally:
+        codes = g.close()
+    assert set(codes.values()) == {0} and "Traceback" not in g.logs(), g.logs()
+    return sim, phase

@@ -15,7 +15,7 @@ from ftc_core.params import ParameterError, check_consistency, load
 from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg, run_origin_from_msg,
                              run_origin_to_msg)
 from ftc_ros.run_origin import RunOrigin
-from ros_graph import CONFIG, Graph
+from ros_graph import CONFIG, Graph, finish_stack_run, stack_overrides
 
 # a controller manager's system time, its cycles half a period off the 10 ms grid: rounding
 # the stamps themselves to the grid would split steps at random
@@ -136,26 +136,14 @@ def test_a_stack_on_the_system_clock_is_driven_and_its_failure_isolated(tmp_path
     from ftc_ros.bag.report import collect
     from ftc_ros.mapping import time_from_msg
     names = joint_names(load(CONFIG))
-    g = Graph(tmp_path, {"sim.mode": "realtime", "sim.interface": "ros2_control",
-                         "interface.commands": "ros2_control",
-                         "interface.command_joints": sorted(names),
-                         "control.command_delay": 1, "scenario.t_final": 3.5,
+    g = Graph(tmp_path, {**stack_overrides(names), "scenario.t_final": 3.5,
                          "fault.time": 2.5, "sim.stamp_offset": SYSTEM_T0,
                          "sim.record": str(tmp_path / "run.mcap"), **FIRST_STATE})
     stamps: list[float] = []
     g.mon.node.create_subscription(JointState, "/joint_states",
                                    lambda m: stamps.append(time_from_msg(m.header.stamp)),
                                    qos.BROADCASTER_STATE)
-    try:
-        assert g.mon.spin_until(lambda: g.mon.diag.get("ftc_sim", {}).get(
-            "finished") == "True", 60), g.logs()
-        g.mon.spin_until(lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get(
-            "phase", ""), 5)
-        sim = dict(g.mon.diag["ftc_sim"])
-        phase = g.mon.diag["ftc_controller"]["phase"]
-    finally:
-        codes = g.close()
-    assert set(codes.values()) == {0} and "Traceback" not in g.logs(), g.logs()
+    sim, phase = finish_stack_run(g)
     assert stamps and min(stamps) > SYSTEM_T0 - 1e-3          # the stack's clock
     assert "the run starts at 1798180000.005000 s" in g.logs(), g.logs()
     assert int(sim["commands"]) >= 300, sim

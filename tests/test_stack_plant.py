@@ -13,13 +13,10 @@ from sensor_msgs.msg import JointState
 from ftc_core.build import joint_names
 from ftc_core.params import ParameterError, check_consistency, load
 from ftc_ros.mapping import broadcaster_state_to_msg, joint_state_from_msg
-from ros_graph import CONFIG, Graph
+from ros_graph import CONFIG, Graph, finish_stack_run, stack_overrides
 
 NAMES = joint_names(load(CONFIG))
-STACK = {"sim.mode": "realtime", "sim.interface": "ros2_control",
-         "interface.commands": "ros2_control", "interface.command_joints": sorted(NAMES),
-         # the stack applies the answer to the state before: one period late
-         "control.command_delay": 1}
+STACK = stack_overrides(NAMES)
 
 
 def test_a_broadcaster_state_reads_back_as_the_arm_state():
@@ -68,16 +65,7 @@ def test_the_nodes_drive_ftc_sim_as_a_ros2_control_stack(tmp_path):
     seen: list[JointState] = []
     g.mon.node.create_subscription(JointState, "/joint_states", seen.append,
                               QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-    try:
-        assert g.mon.spin_until(lambda: bool(g.mon.diag.get("ftc_sim", {}).get(
-            "finished") == "True"), 60), g.logs()
-        g.mon.spin_until(lambda: "phase1" in g.mon.diag.get("ftc_controller", {}).get(
-            "phase", ""), 5)
-        sim = dict(g.mon.diag["ftc_sim"])
-        phase = g.mon.diag["ftc_controller"]["phase"]
-    finally:
-        codes = g.close()
-    assert set(codes.values()) == {0} and "Traceback" not in g.logs(), g.logs()
+    sim, phase = finish_stack_run(g)
     # what went out is the broadcaster's, and nothing else
     assert seen and all(m.name == sorted(NAMES) and m.header.frame_id == "base_link"
                         for m in seen)
