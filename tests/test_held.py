@@ -284,3 +284,41 @@ def test_a_panda_link_held_where_the_straight_transfer_tilts_it_lands(panda):
     r = run_offline(p).result
     assert r["parked"]["ok"], (r["parked"], r["phase2"]["note"])
     assert "balanced transfer" in r["phase2"]["note"], r["phase2"]["note"]
+
+
+def test_a_held_plan_keeps_the_gravity_torque_the_link_is_held_under(robot, stuck):
+    """g_B(q^d) is the one asked for (the controller asks for the model's g_B where the
+    link is held now, which the plant's friction is holding), and a transfer is judged by
+    what it adds to it."""
+    g_now = robot.gravity(stuck)[B]
+    plan = plan_held_configuration(robot, P_D, B, stuck, g_target=0.5 * g_now)
+    q = plan.q_desired
+    assert abs(robot.gravity(q)[B] - 0.5 * g_now) <= 1e-9 * max(abs(g_now), 0.03)
+    assert np.linalg.norm(robot.fk(q) - P_D) <= 1e-10 and q[B] == stuck[B]
+    tr = transfer_duration(robot, stuck, q, B, 1.0)
+    assert tr.peak_gravity >= 0.5 * abs(g_now) - 1e-12     # the change, not g_B itself
+
+
+def test_a_link_held_where_the_model_is_off_is_re_planned_under_the_torque_it_holds(
+        paper_params):
+    """A lab-arm draw (robustness.yaml, seed 12, index 16: COMs 2 mm off, masses within
+    5 %, Coulomb 0.0026 N m on joint 5).  Its first re-plan ended at g_B = 0 in the model,
+    which put 0.0042 N m on the link in the plant: it slipped and came to rest where the
+    model's g_B is -0.0024 N m, over any transfer's allowance, and ended there 1.9 rad off.
+    Re-planned with the g_B it is held under kept, it lands."""
+    p = paper_params.updated({
+        "fault.time": 4.288692924433888, "sim.noise_position": 1e-06,
+        "sim.noise_velocity": 1e-05, "sim.noise_seed": 776060,
+        "model.mass_scale": [1.02378053676034, 0.9883175702869404, 1.027260624470765,
+                             1.0141665370239028, 1.0123395216905258, 0.9877653147393028],
+        "model.com_error": 0.002, "model.com_error_seed": 408349,
+        "robot.viscous": [2.5070513035480837e-05, 4.39574952069216e-05,
+                          2.7987961011334558e-05, 4.8481345930841066e-05,
+                          2.7516234207989668e-05, 4.168096221807387e-05],
+        "robot.coulomb": [0, 0, 0, 0, 0.0026001192692826445, 0],
+        "robot.tool_mass": 0.14044811906896643,
+        "detector.thresholds": [0.05, 0.05, 0.05, 0.01, 0.006, 0.001],
+        "scenario.p_desired": [0.670684, 0.083492, -0.389583]})
+    r = run_offline(p).result
+    assert r["parked"]["ok"], (r["parked"], r["phase2"]["note"])
+    assert "held by friction" in r["phase2"]["note"], r["phase2"]["note"]

@@ -607,18 +607,27 @@ class FaultTolerantController:
         last = self._no_held_plan_at
         if last is not None and abs(float(wrap_angle(qB - last))) < HELD.same_place:
             return False
+        g_target = self._held_gravity_target(q_now)
         if self._held_submit is not None:
-            inputs = (self.robot.with_own_data(), self.cfg.p_desired, B, q_now)
+            inputs = (self.robot.with_own_data(), self.cfg.p_desired, B, q_now, g_target)
             self._held_pending = _HeldAsk(self._held_submit(inputs), qB, where, withstood)
             self._await_segment(t)
             if self.phase is Phase.PHASE2:
                 self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (held: re-planning)")
             return True
         try:
-            plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now)
+            plan = plan_held_configuration(self.robot, self.cfg.p_desired, B, q_now, g_target)
         except PlanningError as exc:
             plan = exc
         return self._held_transfer(t, q_now, plan, qB, where, withstood)
+
+    def _held_gravity_target(self, q_now: np.ndarray) -> float:
+        """The g_B a re-plan around a held link ends at: the model's g_B where it is held
+        now, which the plant's friction is holding (0 where phase 1 left its axis vertical).
+        The model's error moves with the configuration less than it is: g_B = 0 put
+        0.004-0.012 N m on the PUMA's wrist in the plant (masses and COMs off) against
+        0.003-0.009 N m of friction, and the link slipped (docs/results.md)."""
+        return float(self.robot.gravity(q_now)[self.failed])
 
     def _await_segment(self, t: float) -> None:
         self.segments = [Phase2Segment(t, self.cfg.period, 0.0, SegmentKind.DECIDE)]
@@ -673,7 +682,9 @@ class FaultTolerantController:
             if tr.via is None else PathProfile(tr.via[:, act], t, t + tr.duration))
         self.segments = [Phase2Segment(t, tr.duration, 0.0, SegmentKind.TRANSFER)]
         self.held_replans += 1
-        self.held_note = (f"{where}: q^d re-planned around it (g_B = 0 in place of h = 0), "
+        self.held_note = (f"{where}: q^d re-planned around it (g_B kept at "
+                          f"{self.robot.gravity(plan.q_desired)[self.failed]:.2g} N m in place "
+                          "of h = 0), "
                           f"{tr.duration:.1f} s {'straight' if tr.via is None else 'balanced'} "
                           f"transfer at <= {allowed:.2g} N m on it (re-plan {self.held_replans})")
         self._enter(t, Phase.PHASE2, f"cycle {self.cycles} (transfer)")

@@ -252,8 +252,8 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("phase2.hold_replan", "bool", True,
               "predictive law: a free link that friction holds (at rest after a cycle predicted "
               "to leave it moving) is not walked: q^d is re-planned with q_B where it is and "
-              "no gravity torque on it, and the arm moves there slowly enough for the link to "
-              "stay held"),
+              "the gravity torque on it kept at what friction holds there, and the arm moves "
+              "there slowly enough for the link to stay held"),
     ParamSpec("phase2.gravity_hold", "bool", True,
               "predictive law: once landed (or, past the settle time, at rest near q_B^d) the "
               "free link is held by gravity: its axis is tilted by micro-radians in the task's "

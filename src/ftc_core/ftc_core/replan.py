@@ -121,10 +121,11 @@ def _vertical(robot: Robot, joints: tuple[int, ...]):
     return cons
 
 
-def _balanced(robot: Robot, joint: int, scale: float):
-    """g_joint(q) = 0: no gravity torque on the joint (divided by ``scale``, its size)."""
+def _balanced(robot: Robot, joint: int, scale: float, target: float = 0.0):
+    """g_joint(q) = target (0: no gravity torque on the joint; divided by ``scale``, its
+    size)."""
     def cons(q: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g = robot.gravity(q)[joint]
+        g = robot.gravity(q)[joint] - target
         dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q)[joint]
         return np.array([g / scale]), dg[None, :] / scale
     return cons
@@ -323,9 +324,11 @@ def plan_final_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: 
 
 
 def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: int,
-                            q_current: np.ndarray, n_seeds: int = 24, seed: int = 7) -> Plan:
+                            q_current: np.ndarray, g_target: float = 0.0, n_seeds: int = 24,
+                            seed: int = 7) -> Plan:
     """q^d for a free link that friction holds where it is: q_B^d = q_B now, p^d = f(q^d)
-    (eq. 5), and no gravity torque on the free joint, g_B(q^d) = 0, in place of h(q) = 0.
+    (eq. 5), and the gravity torque on the free joint g_B(q^d) = ``g_target`` in place of
+    h(q) = 0 (the controller keeps the g_B it holds now; 0: none).
 
     The vertical axis of eq. 11 is there so that the free link, once it is placed, feels no
     gravity whatever its angle; a held link has its angle already, and with q_B fixed the
@@ -338,7 +341,7 @@ def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: i
     B = failed_joint
     dg = pin.computeGeneralizedGravityDerivatives(robot.model, robot.data, q_now)[B]
     scale = max(float(np.linalg.norm(dg)), 1e-9)     # the free link's gravity torque [N m]
-    cons = _balanced(robot, B, scale)
+    cons = _balanced(robot, B, scale, g_target)
     rng = np.random.default_rng(seed)
     span = np.minimum(robot.upper - robot.lower, 2 * np.pi)
     seeds = [q_now.copy()]
@@ -360,12 +363,13 @@ def plan_held_configuration(robot: Robot, p_desired: np.ndarray, failed_joint: i
             sols.append(q)
     name = robot.joint_names[B]
     if not sols:
-        found = ("it is reached with no gravity torque on the link only outside the other "
-                 "joints' limits" if best_miss <= HELD_RESIDUAL_TOL else
-                 f"the nearest of {len(seeds)} starts with no gravity torque on it misses "
-                 f"by {best_miss * 1e3:.3g} mm" if np.isfinite(best_miss) else
-                 f"none of {len(seeds)} starts found a configuration with no gravity torque on "
-                 "it inside the other joints' limits")
+        torque = f"a gravity torque of {g_target:.2g} N m on it"
+        found = (f"it is reached with {torque} only outside the other joints' limits"
+                 if best_miss <= HELD_RESIDUAL_TOL else
+                 f"the nearest of {len(seeds)} starts with {torque} misses by "
+                 f"{best_miss * 1e3:.3g} mm" if np.isfinite(best_miss) else
+                 f"none of {len(seeds)} starts found a configuration with {torque} inside "
+                 "the other joints' limits")
         raise UnreachableTarget(
             f"p^d = {p_d.tolist()} was not reached with {name} held at {q_now[B]:.4f} rad: "
             f"{found}", best_miss * 1e3 if np.isfinite(best_miss) else 0.0)

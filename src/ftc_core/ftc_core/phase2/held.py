@@ -12,12 +12,13 @@ while the torque the arm's motion demands of it stays under what it has withstoo
    without slipping; a driven cycle predicted to leave it moving that leaves it at rest says
    the link is held (:meth:`HoldWatch.held_after`).
 2. :func:`~ftc_core.replan.plan_held_configuration` re-plans q^d with q_B where it is,
-   p^d = f(q^d) and no gravity torque on the free joint (g_B = 0 in place of h = 0).
+   p^d = f(q^d) and the model's gravity torque on the free joint kept at what it is where
+   friction holds it (g_B = g_B(q now) in place of h = 0).
 3. :func:`transfer_duration` times a quintic transfer so that its torque demand on the free
    joint stays under a fraction of what the link withstood -- straight in joint space, or,
    where the gravity torque along the straight line is over it, along
-   :func:`gravity_balanced_path`: the line's points moved onto the g_B of its ends (both
-   ends balanced: g_B = 0 all the way).
+   :func:`gravity_balanced_path`: the line's points moved onto the g_B of its ends (the
+   same at both: g_B constant all the way).
 """
 
 from __future__ import annotations
@@ -156,7 +157,7 @@ def nudge_cycle(robot: Robot, q: np.ndarray, joint: int, drivers, v_max: float, 
 @dataclasses.dataclass(frozen=True)
 class Transfer:
     duration: float        # [s]
-    peak_gravity: float    # largest |g_B| along the path [N m]
+    peak_gravity: float    # largest |g_B - g_B(q_from)| along the path [N m]
     peak_inertial: float   # largest inertial demand on B of the path at a 1 s duration [N m]
     via: np.ndarray | None = None   # the path's waypoints (balanced), None: straight
 
@@ -166,10 +167,9 @@ def gravity_balanced_path(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, jo
     """Waypoints q_from -> q_to (rows; the free joint fixed) on which the gravity torque on
     ``joint`` goes from its value at q_from to its value at q_to linearly in the path
     parameter: each point of the straight line moved onto that value by the least joint
-    motion (Newton steps along the gradient of g_B, eq. 1's g).  A held link sits at
-    g_B(q_from) ~ 0 when phase 1 ended with its axis vertical, and its re-plan has
-    g_B(q_to) = 0, while the straight line between can tilt it (0.11 N m on a Panda wrist
-    that withstood 0.025).  None if a point does not converge, lands far from the line or
+    motion (Newton steps along the gradient of g_B, eq. 1's g).  A held link's re-plan keeps
+    the g_B it has (g_B(q_to) = g_B(q_from): 0 where phase 1 left its axis vertical), while
+    the straight line between can tilt it (0.11 N m on a Panda wrist that withstood 0.025).  None if a point does not converge, lands far from the line or
     leaves the joint limits."""
     import pinocchio as pin
     B = joint
@@ -207,10 +207,11 @@ def transfer_duration(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint:
                       allowed: float, tuning: HeldTuning = HELD,
                       via: np.ndarray | None = None) -> Transfer | None:
     """The shortest rest-to-rest quintic q_from -> q_to (the free joint fixed), straight or
-    along the waypoints ``via``, whose torque demand on ``joint`` stays within ``allowed``
-    [N m]: the gravity part along the path does not depend on the duration D, the inertial
-    part (M qdd and C qdot, both ~ 1 / D^2) does.  None when the gravity alone along the
-    path exceeds ``allowed``."""
+    along the waypoints ``via``, whose torque demand on ``joint`` beyond what it carries at
+    q_from (where friction holds it) stays within ``allowed`` [N m]: the gravity part along
+    the path does not depend on the duration D, the inertial part (M qdd and C qdot, both
+    ~ 1 / D^2) does.  None when the gravity's change alone along the path exceeds
+    ``allowed``."""
     if via is None:
         dq = np.asarray(q_to, float) - np.asarray(q_from, float)
         dq[joint] = 0.0
@@ -219,12 +220,13 @@ def transfer_duration(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint:
     else:
         straight = False
     path = PathProfile(via, 0.0, 1.0)         # D = 1 s: qdot = p' s', qdd = p'' s'^2 + p' s''
+    g_ref = float(robot.gravity(np.asarray(via[0], float))[joint])     # held there now
     g_peak = i_peak = 0.0
     for tau in np.linspace(0.0, 1.0, tuning.samples):
         q, v, a = path.sample(float(tau))
         q[joint], v[joint], a[joint] = via[0][joint], 0.0, 0.0
         g = robot.gravity(q)[joint]
-        g_peak = max(g_peak, abs(float(g)))
+        g_peak = max(g_peak, abs(float(g) - g_ref))
         i_peak = max(i_peak, abs(torque_demand(robot, q, v, a, joint) - g))
     room = allowed - g_peak
     if room <= 0:
