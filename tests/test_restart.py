@@ -35,10 +35,11 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
     over = {"sim.expected_subscribers": 3, "scenario.t_final": 45.0}
     g = Graph(tmp_path, over)
     try:
-        # phase 2 (from 5 s; landed at 13.42 s): early in it, as the monitor may lag the
-        # lockstep sim by several seconds of its time
-        _spin_to(g, 7.0)
-        assert g.mon.diag["ftc_controller"]["phase"].startswith("phase2"), g.mon.diag
+        # phase 2 (from 5 s; landed at 13.42 s), as soon as the controller says it is in it:
+        # the monitor's states can lag the lockstep sim by 10 s of its time (it had landed
+        # when the monitor's state reached 7 s), the controller's phase change comes at once
+        assert g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get(
+            "phase", "").startswith("phase2"), 240.0), f"{g.mon.diag}\n{g.logs()}"
         g.kill("ftc_controller")
         # the lockstep sim waits, and says why; its own step count (not the monitor's view,
         # which lags) stands still while the controller is gone

@@ -623,10 +623,10 @@ class FaultTolerantController:
 
     def _held_gravity_target(self, q_now: np.ndarray) -> float:
         """The g_B a re-plan around a held link ends at: the model's g_B where it is held
-        now, which the plant's friction is holding (0 where phase 1 left its axis vertical).
-        The model's error moves with the configuration less than it is: g_B = 0 put
-        0.004-0.012 N m on the PUMA's wrist in the plant (masses and COMs off) against
-        0.003-0.009 N m of friction, and the link slipped (docs/results.md)."""
+        now, which the plant's friction is holding (0 where phase 1 left its axis vertical):
+        the model's gravity error changes less from there to the re-plan than it is large.
+        g_B = 0 put 0.004-0.012 N m on the PUMA's wrist in the plant (masses and COMs off)
+        against 0.003-0.009 N m of friction, and the link slipped (docs/results.md)."""
         return float(self.robot.gravity(q_now)[self.failed])
 
     def _await_segment(self, t: float) -> None:

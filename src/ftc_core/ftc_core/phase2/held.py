@@ -28,6 +28,7 @@ import math
 from typing import Callable
 
 import numpy as np
+import pinocchio as pin
 
 from ..profiles import PathProfile
 from ..robot import Robot
@@ -169,9 +170,9 @@ def gravity_balanced_path(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, jo
     parameter: each point of the straight line moved onto that value by the least joint
     motion (Newton steps along the gradient of g_B, eq. 1's g).  A held link's re-plan keeps
     the g_B it has (g_B(q_to) = g_B(q_from): 0 where phase 1 left its axis vertical), while
-    the straight line between can tilt it (0.11 N m on a Panda wrist that withstood 0.025).  None if a point does not converge, lands far from the line or
-    leaves the joint limits."""
-    import pinocchio as pin
+    the straight line between can tilt it (0.11 N m on a Panda wrist that withstood 0.025).
+    None if a point does not converge, lands far from the line or leaves the joint
+    limits."""
     B = joint
     q_from = np.asarray(q_from, float)
     dq = np.asarray(q_to, float) - q_from
