@@ -31,18 +31,25 @@ def _messages(g, node):
 
 
 def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
-    # a restart runs phase 1 again: the task is given until 45 s (test_system_faults)
-    over = {"sim.expected_subscribers": 3, "scenario.t_final": 45.0}
-    g = Graph(tmp_path, over)
+    # a restart runs phase 1 again: the task is given until 45 s (test_system_faults).  The
+    # run is judged from its bag (recorded in the sim): a monitor of every state lags the
+    # lockstep sim by up to 10 s of its time, and phase 2 lasts 1.6 s of wall time, so the
+    # monitor here reads only /diagnostics and the faults, matched before the sim starts
+    bag = tmp_path / "run.mcap"
+    over = {"scenario.t_final": 45.0, "sim.record": str(bag)}
+    g = Graph(tmp_path, over, which=(("ftc_supervisor_node", "ftc_supervisor"),
+                                     ("ftc_controller_node", "ftc_controller")),
+              streams=("fault", "diag"))
     try:
-        # phase 2 (from 5 s; landed at 13.42 s), as soon as the controller says it is in it:
-        # the monitor's states can lag the lockstep sim by 10 s of its time (it had landed
-        # when the monitor's state reached 7 s), the controller's phase change comes at once
+        assert g.mon.spin_until(lambda: {"ftc_supervisor", "ftc_controller"} <= set(g.mon.diag),
+                                30.0), g.logs()
+        g.start("ftc_sim_node", "ftc_sim", "ftc_sim.log")
+        # phase 2 (from 5 s; landed at 13.42 s), as soon as the controller says it is in it
         assert g.mon.spin_until(lambda: g.mon.diag.get("ftc_controller", {}).get(
             "phase", "").startswith("phase2"), 240.0), f"{g.mon.diag}\n{g.logs()}"
         g.kill("ftc_controller")
-        # the lockstep sim waits, and says why; its own step count (not the monitor's view,
-        # which lags) stands still while the controller is gone
+        # the lockstep sim waits, and says why; its own step count stands still while the
+        # controller is gone
         assert g.mon.spin_until(lambda: "controller missing" in _messages(g, "ftc_sim"), 30), \
             g.logs()
         g.mon.spin_until(lambda: False, 1.2)       # a heartbeat with the sim's step now
@@ -50,18 +57,23 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
         g.mon.spin_until(lambda: False, 2.5)       # two heartbeats later: the same step
         assert g.mon.diag["ftc_sim"]["step"] == step_held, (step_held, g.mon.diag["ftc_sim"])
         g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log")
-        _spin_to(g, 45.0)
+        assert g.mon.spin_until(lambda: g.mon.diag["ftc_sim"].get("finished") == "True",
+                                240.0), g.logs()
         assert g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 10.0), \
             g.mon.diag["ftc_controller"]
-        p = load(CONFIG).updated({k: v for k, v in over.items()})
-        res, _ = report(p, g.mon)
     finally:
         codes = g.close()
     assert codes["ftc_controller"] == 0 and "Traceback" not in g.logs()
     log = open(tmp_path / "ftc_controller.restarted.log").read()
     assert "joined mid-run" in log and "re-planning from the arm's state" in log
+    from ftc_core.build import joint_names
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.report import collect
+    p = load(CONFIG).updated(over)
+    run, bad = collect(read_bag(str(bag)), joint_names(p))
+    res, _ = report(p, run)
     # the whole run is there, no step missed across the restart
-    assert len(g.mon.states) == 4501
+    assert bad == 0 and len(run.states) == 4501
     assert res["recovered"], res.get("errors")
     assert res["errors"]["qB"] <= 2e-3 and res["errors"]["qB_dot"] <= 5e-5
     assert res["errors"]["p_mm"] <= 0.5
