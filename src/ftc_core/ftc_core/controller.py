@@ -625,8 +625,8 @@ class FaultTolerantController:
         """The g_B a re-plan around a held link ends at: the model's g_B where it is held
         now, which the plant's friction is holding (0 where phase 1 left its axis vertical):
         the model's gravity error changes less from there to the re-plan than it is large.
-        g_B = 0 put 0.004-0.012 N m on the PUMA's wrist in the plant (masses and COMs off)
-        against 0.003-0.009 N m of friction, and the link slipped (docs/results.md)."""
+        With masses and COMs off, g_B = 0 in the model can put 0.004-0.012 N m on the PUMA's
+        wrist in the plant, over its 0.003-0.009 N m of friction (docs/results.md)."""
         return float(self.robot.gravity(q_now)[self.failed])
 
     def _await_segment(self, t: float) -> None:

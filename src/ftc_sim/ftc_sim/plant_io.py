@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from ftc_ros import qos
@@ -40,3 +41,15 @@ def composed_recorder(p, tapped=(qos.TOPIC_STATE, qos.TOPIC_TRUTH, qos.TOPIC_CLO
     if problem:
         raise ValueError(f"sim.record: {problem}")
     return RecorderNode(path, [], dict(p), tapped=tapped, offered=offered)
+
+
+def send(pub, msg, rec) -> None:
+    """Publish a message or its bytes; with a composed recorder ``rec`` (sim.record)
+    serialized once, the same bytes to DDS and the bag (a message published as such costs
+    ~3 us less)."""
+    if rec is None:
+        pub.publish(msg)
+        return
+    data = msg if isinstance(msg, bytes) else serialize_message(msg)
+    pub.publish(data)
+    rec.tap(pub.topic_name, data)

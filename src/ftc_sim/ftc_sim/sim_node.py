@@ -43,7 +43,7 @@ from ftc_ros.parameters import runtime_validator, value_from_ros_args
 from ftc_ros.runtime import run
 
 from .clocks import LockstepClock, RealtimeClock
-from .plant_io import composed_recorder, latch_description
+from .plant_io import composed_recorder, latch_description, send
 
 class SimNode(FtcNode):
     """The arm, its topics and its reports; when a step runs is the clock's
@@ -189,14 +189,7 @@ class SimNode(FtcNode):
             self.rec.flush()        # while the controller and the supervisor answer
 
     def _send(self, pub, msg) -> None:
-        """Publish a message or its bytes; with sim.record serialized once, the same bytes
-        to DDS and the bag (a message published as such costs ~3 us less)."""
-        if self.rec is None:
-            pub.publish(msg)
-            return
-        data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        pub.publish(data)
-        self.rec.tap(pub.topic_name, data)
+        send(pub, msg, self.rec)
 
     def heartbeat(self) -> None:
         self.report(*self.last_report)

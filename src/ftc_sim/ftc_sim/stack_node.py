@@ -25,7 +25,6 @@ from collections import deque
 import time
 
 import numpy as np
-from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -38,7 +37,7 @@ from ftc_ros.mapping import (MessageError, broadcaster_state_to_msg,
 from ftc_ros.node_kit import FtcNode, effort_controller_order
 from ftc_ros.parameters import runtime_validator
 
-from .plant_io import MAX_CATCHUP, composed_recorder, latch_description, slip_steps
+from .plant_io import MAX_CATCHUP, composed_recorder, latch_description, send, slip_steps
 
 REPORT_EVERY = 100        # cycles between reports on /diagnostics
 # a stall longer than this many periods is slipped, not caught up (plant_io.slip_steps):
@@ -170,14 +169,7 @@ class StackNode(FtcNode):
             self.rec.flush()
 
     def _send(self, pub, msg) -> None:
-        """Publish; with sim.record the same bytes to the bag (a state dropped in transport
-        is not in it: the bag holds what went out)."""
-        if self.rec is None:
-            pub.publish(msg)
-            return
-        data = serialize_message(msg)
-        pub.publish(data)
-        self.rec.tap(pub.topic_name, data)
+        send(pub, msg, self.rec)     # (a state dropped in transport is not in the bag)
 
     def heartbeat(self) -> None:
         message, level = self.last_report

@@ -213,13 +213,11 @@ def transfer_duration(robot: Robot, q_from: np.ndarray, q_to: np.ndarray, joint:
     the path does not depend on the duration D, the inertial part (M qdd and C qdot, both
     ~ 1 / D^2) does.  None when the gravity's change alone along the path exceeds
     ``allowed``."""
-    if via is None:
+    straight = via is None
+    if straight:
         dq = np.asarray(q_to, float) - np.asarray(q_from, float)
         dq[joint] = 0.0
         via = np.array([q_from, np.asarray(q_from, float) + dq])
-        straight = True
-    else:
-        straight = False
     path = PathProfile(via, 0.0, 1.0)         # D = 1 s: qdot = p' s', qdd = p'' s'^2 + p' s''
     g_ref = float(robot.gravity(np.asarray(via[0], float))[joint])     # held there now
     g_peak = i_peak = 0.0
