@@ -147,10 +147,6 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
         stalled = int(ctl.get("periods_without_command") or 0) >= STALLED_PERIODS
         if not done or false:
             print(g.logs()[-4000:])       # (what the nodes said: the run's tmp dir goes)
-        if keep_logs and (not done or false or stalled):
-            import shutil
-            shutil.copytree(tmp, os.path.join(keep_logs, os.path.basename(tmp)))
-            print(f"logs kept in {keep_logs}/{os.path.basename(tmp)}")
         hit = [f[2] for f in faults if f not in false]
         out = {"finished": done, "exit": sorted(set(codes.values())), "faults": faults,
                "false": len(false), "detected_after_ms":
@@ -178,6 +174,10 @@ def one_run(config: str, over: dict, timeout: float, compose: bool = False,
                         np.array(p["scenario.p_desired"]))
             out["parked"] = bool(pk["ok"])
             out["qB_off"] = pk["qB_max"]
+        if keep_logs and (not done or false or stalled or not out["parked"]):
+            import shutil
+            shutil.copytree(tmp, os.path.join(keep_logs, os.path.basename(tmp)))
+            print(f"logs kept in {keep_logs}/{os.path.basename(tmp)}")
         return out
 
 
@@ -195,7 +195,7 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=150.0)
     ap.add_argument("--keep-logs", metavar="DIR",
                     help="record each run (sim.record) and copy a run with a false "
-                    "failure, or a controller stall, here: its whole logs and its bag")
+                    "failure, a controller stall or not parked here: its whole logs and its bag")
     ap.add_argument("--compose", action="store_true",
                     help="the sim and the supervisor in one process (ftc_compose)")
     ap.add_argument("--wall-clock", action="store_true",

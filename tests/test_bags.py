@@ -498,41 +498,72 @@ def test_message_order_sent_puts_every_step_after_the_command_it_is_judged_with(
         message_time("stamp")
 
 
-def test_ftc_record_takes_a_broadcasters_volatile_states(tmp_path):
-    """joint_state_broadcaster offers /joint_states volatile: the recorder, which asked it
-    latched before any publisher was there, asks again with what the writer offers, and the
-    states are in the bag."""
+def _broadcast_to(make_observer, count) -> None:
+    """States published as joint_state_broadcaster does (volatile), 10 ms apart, to an
+    observer made before the broadcaster's node, until count(observer) reaches 20.
+    make_observer() gives (observer, spin_once, close)."""
     import rclpy
     from ftc_core.build import joint_names
     from ftc_ros import qos
-    from ftc_ros.bag.reader import read_bag
-    from ftc_ros.bag.recorder import RecorderNode
+    from ftc_ros.mapping import broadcaster_state_to_msg
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
-    from ftc_ros.mapping import broadcaster_state_to_msg
     names = joint_names(load(CONFIG))
     z = np.zeros(len(names))
     rclpy.init(domain_id=fresh_domain_id())
     ex = SingleThreadedExecutor()
-    path = str(tmp_path / "stack.mcap")
     try:
-        rec = RecorderNode(path, ["/joint_states"])
+        observer, spin_observer, close = make_observer()
         broadcaster = rclpy.create_node("joint_state_broadcaster")
         pub = broadcaster.create_publisher(JointState, qos.TOPIC_STATE, qos.BROADCASTER_STATE)
-        for n in (rec, broadcaster):
-            ex.add_node(n)
+        ex.add_node(broadcaster)
         k = iter(range(10**6))
         broadcaster.create_timer(0.01, lambda: pub.publish(
             broadcaster_state_to_msg(0.01 * next(k), z, z, names)))
         end = time.monotonic() + 15.0
-        while rec.count < 20 and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
-        assert rec.count >= 20, rec.count
-        rec.close()
-        for n in (rec, broadcaster):
-            ex.remove_node(n)
-            n.destroy_node()
+        while count(observer) < 20 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.005)
+            spin_observer()
+        assert count(observer) >= 20, count(observer)
+        close()
+        ex.remove_node(broadcaster)
+        broadcaster.destroy_node()
     finally:
         ex.shutdown()
         rclpy.shutdown()
+
+
+def test_ftc_record_takes_a_broadcasters_volatile_states(tmp_path):
+    """joint_state_broadcaster offers /joint_states volatile: the recorder, which asked it
+    latched before any publisher was there, asks again with what the writer offers, and the
+    states are in the bag."""
+    from ftc_ros.bag.reader import read_bag
+    from ftc_ros.bag.recorder import RecorderNode
+    from rclpy.executors import SingleThreadedExecutor
+    path = str(tmp_path / "stack.mcap")
+
+    def recorder():
+        rec = RecorderNode(path, ["/joint_states"])
+        own = SingleThreadedExecutor()
+        own.add_node(rec)
+
+        def close():
+            rec.close()
+            own.remove_node(rec)
+            own.shutdown()
+            rec.destroy_node()
+        return rec, lambda: own.spin_once(timeout_sec=0.005), close
+    _broadcast_to(recorder, lambda rec: rec.count)
     assert read_bag(path).counts()["/joint_states"] >= 20
+
+
+def test_monitor_takes_a_broadcasters_volatile_states():
+    """ftc_demo's live monitor asks /joint_states latched (ftc_sim's): a stack's volatile
+    states reach it too, read with what the broadcaster offers."""
+    from ftc_core.build import joint_names
+    from ftc_ros.collect import Monitor
+
+    def monitor():
+        mon = Monitor(streams=("state",), names=joint_names(load(CONFIG)))
+        return mon, lambda: mon.executor.spin_once(timeout_sec=0.005), mon.close
+    _broadcast_to(monitor, lambda mon: len(mon.states))

@@ -142,19 +142,40 @@ class Monitor(Collector):
                           durability=qos.STATE.durability)   # + the history it matched late
         deep_diag = QoSProfile(depth=10000, reliability=qos.DIAGNOSTICS.reliability,
                                durability=qos.DIAGNOSTICS.durability)
+        self._observed: dict[str, tuple] = {}     # topic -> (type, callback, subscription)
+        self._publisher_counts: dict[str, int] = {}
         if "state" in streams:
-            self.node.create_subscription(JointState, qos.TOPIC_STATE, self.on_state, deep)
-            self.node.create_subscription(JointState, qos.TOPIC_TRUTH, self.on_truth, deep)
+            self._observe(JointState, qos.TOPIC_STATE, self.on_state, deep)
+            self._observe(JointState, qos.TOPIC_TRUTH, self.on_truth, deep)
             self.node.create_subscription(Header, qos.TOPIC_RUN_ORIGIN, self.on_origin,
                                           qos.RUN_ORIGIN)
         if "cmd" in streams:
-            self.node.create_subscription(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
+            self._observe(JointState, qos.TOPIC_COMMAND, self.on_cmd, deep)
         if "fault" in streams:
             self.node.create_subscription(DiagnosticStatus, qos.TOPIC_FAULT, self.on_fault,
                                           qos.FAULT)
         if "diag" in streams:
             self.node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, self.on_diag,
                                           deep_diag)
+
+        self.node.create_timer(0.2, self._adapt)
+
+    def _observe(self, msg_type, topic: str, callback, profile) -> None:
+        from .runtime import drop_event_handlers
+        sub = self.node.create_subscription(msg_type, topic, callback, profile)
+        drop_event_handlers(self.node, [sub])     # a mismatch is met by _adapt, not logged
+        self._observed[topic] = (msg_type, callback, sub)
+
+    def _adapt(self) -> None:
+        """A stream whose publishers offer less than the deep transient_local history asked
+        (a ros2_control stack's joint_state_broadcaster: volatile) is read with what they
+        offer (:func:`ftc_ros.qos.mismatched`)."""
+        for topic, (msg_type, callback, sub) in list(self._observed.items()):
+            offered = qos.mismatched(self.node, topic, sub.qos_profile, self._publisher_counts)
+            if offered:
+                self.node.destroy_subscription(sub)
+                self._observe(msg_type, topic, callback,
+                              qos.observer(offered, sub.qos_profile.depth))
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

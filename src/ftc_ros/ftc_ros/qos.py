@@ -49,6 +49,45 @@ ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+def satisfies(offered: QoSProfile, requested: QoSProfile) -> bool:
+    """A writer offering ``offered`` matches a reader requesting ``requested`` (in the two
+    policies an observer adapts: reliability and durability)."""
+    if (requested.reliability == ReliabilityPolicy.RELIABLE
+            and offered.reliability != ReliabilityPolicy.RELIABLE):
+        return False
+    return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and offered.durability != DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def observer(offered: list[QoSProfile], depth: int) -> QoSProfile:
+    """What an observer (a recorder, a monitor) asks of a topic so that every one of its
+    writers matches: reliable and transient_local where they all offer it (as rosbag2
+    adapts its QoS), with its own history depth."""
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+def mismatched(node, topic: str, requested: QoSProfile, seen: dict) -> list | None:
+    """The QoS every publisher of ``topic`` offers, where one of them (joint_state_
+    broadcaster's volatile /joint_states, a best-effort writer) offers less than an observer
+    subscribed before they came had ``requested``: no sample of theirs would reach it, so it
+    subscribes again with :func:`observer` of these.  None while nothing changed (the
+    publisher count, kept in ``seen``, is what is watched)."""
+    n = node.count_publishers(topic)
+    if n == seen.get(topic):
+        return None
+    seen[topic] = n
+    offered = [i.qos_profile for i in node.get_publishers_info_by_topic(topic)]
+    if offered and not all(satisfies(o, requested) for o in offered):
+        return offered
+    return None
+
+
 TOPIC_STATE = "/joint_states"
 TOPIC_TRUTH = "/ftc/sim/ground_truth"   # the true state, published when the sensors are noisy
 TOPIC_COMMAND = "/ftc/effort_command"

@@ -20,7 +20,7 @@ import sys
 import time
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy
 
 from .. import qos as ftc_qos
 from ..runtime import drop_event_handlers
@@ -136,12 +136,8 @@ class RecorderNode(Node):
         for topic, sub in list(self.subs.items()):
             if not hasattr(sub, "qos_profile"):
                 continue                      # tapped, or not recordable
-            n = self.count_publishers(topic)
-            if n == self._publisher_counts.get(topic):
-                continue
-            self._publisher_counts[topic] = n
-            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
-            if offered and not all(_satisfies(o, sub.qos_profile) for o in offered):
+            offered = ftc_qos.mismatched(self, topic, sub.qos_profile, self._publisher_counts)
+            if offered:
                 self.destroy_subscription(sub)
                 self._subscribe(topic, self._types[topic], offered)
 
@@ -168,13 +164,9 @@ class RecorderNode(Node):
     def _subscribe(self, topic: str, type_name: str, offered: list) -> None:
         cls = message_class(type_name)
         has_stamp = stamp_field(type_name)
-        # request what every publisher can satisfy (as rosbag2 adapts its QoS)
-        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
         # at least the control streams' history: a late match is handed all of it at once
-        qos = QoSProfile(depth=max(1000, ftc_qos.STATE.depth),
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        qos = ftc_qos.observer(offered, max(1000, ftc_qos.STATE.depth))
+        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         ch = self._channel(topic, type_name, offered)
 
         def cb(data, ch=ch, has_stamp=has_stamp):
@@ -201,16 +193,6 @@ class RecorderNode(Node):
             self.get_logger().info(f"added {n} /tf messages and /tf_static to {self.path}")
         except (BagError, ValueError, RuntimeError) as exc:
             self.get_logger().warning(f"no /tf in {self.path}: {exc}")
-
-
-def _satisfies(offered, requested) -> bool:
-    """A writer offering ``offered`` matches a reader requesting ``requested`` (the two
-    policies the recorder adapts)."""
-    if (requested.reliability == ReliabilityPolicy.RELIABLE
-            and offered.reliability != ReliabilityPolicy.RELIABLE):
-        return False
-    return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                and offered.durability != DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def main(argv: list[str] | None = None) -> int:
