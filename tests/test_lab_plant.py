@@ -1,11 +1,10 @@
 """ftc's controller and supervisor driving a plant written apart from ftc (tests/lab_plant.py):
-ros2_control's state conventions, no step marks, no handshake, commands applied late.
+ros2_control's state conventions, no step marks, no handshake, commands applied late, and
+the whole paper run to a recovery.
 
-Marked ``lab``, run by ``make test-lab``, not by ``make test``: it once failed now and then
-(an answer held up longer than supervisor.command_delay read as a failure); since the
-supervisor widens its candidate commands for answers that came late
-(ftc_core.detector.oldest_in_effect) it passed 21 of 21 on an idle machine, too few yet to
-call it reliable."""
+Marked ``lab``, run by ``make test-lab``, not by ``make test``: realtime runs on the wall
+clock, whose pass rate over many runs of a loaded machine is not measured enough yet to
+gate a merge (the runs measured: docs/ros2_control.md)."""
 
 from __future__ import annotations
 
@@ -53,8 +52,7 @@ def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
                              + (["--effort-controller"] if commands == "ros2_control" else []),
                              env=g.env, stdout=log, stderr=subprocess.STDOUT)
     try:
-        # (the monitor reads /joint_states transient_local, which the plant's volatile writer,
-        # as joint_state_broadcaster's, does not offer: it goes by the plant's end)
+        # (by the plant's end: its states stop at --t-final)
         assert g.mon.spin_until(lambda: plant.poll() is not None, 90), g.logs()
         g.mon.spin_until(lambda: bool(g.mon.faults), 5)
     finally:
@@ -67,3 +65,47 @@ def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
     first = g.mon.faults[0]
     assert (first.joint, first.mode) == (4, "free_swinging"), g.mon.faults
     assert 2.5 < first.time <= 2.55, first.time
+
+
+@pytest.mark.lab
+def test_a_foreign_plant_is_driven_to_a_recovery(tmp_path):
+    """The whole paper scenario on the lab plant, in realtime, the controller commanding it
+    as a JointGroupEffortController and holding the arm itself on a safe stop (the plant
+    has no brakes): joint_5 isolated free-swinging, and the arm parked over the last 3 s,
+    judged on the plant's states (exact sensors: its true state)."""
+    import numpy as np
+    from ftc_core.build import plant_robot
+    from ftc_core.results import Trajectory, parked
+    names = joint_names(load(CONFIG))
+    which = tuple(n for n in NODES if n[1] != "ftc_sim")
+    over = {"sim.mode": "realtime", "interface.sim_node": "lab_arm",
+            "control.command_delay": 1, "interface.commands": "ros2_control",
+            "interface.command_joints": sorted(names), "interface.safe_stop": "hold"}
+    p = load(CONFIG).updated(over)
+    g = Graph(tmp_path, over, which=which)
+    log = open(tmp_path / "lab_plant.log", "w")
+    plant = subprocess.Popen([sys.executable, PLANT, "--fault-time", "2.5", "--t-final",
+                              str(p["scenario.t_final"]), "--subscribers", "2",
+                              "--effort-controller"],
+                             env=g.env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        assert g.mon.spin_until(lambda: plant.poll() is not None, 150), g.logs()
+        g.mon.spin_until(lambda: False, 1.5)       # the nodes' last reports
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+        codes = g.close()
+    assert plant.returncode == 0 and set(codes.values()) == {0}, g.logs()
+    assert "Traceback" not in g.logs()
+    assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
+    assert 2.5 < g.mon.faults[0].time <= 2.55, g.mon.faults
+    keys = sorted(g.mon.states)
+    assert keys[-1] == pytest.approx(p["scenario.t_final"]), keys[-1]
+    ts = np.array(keys)
+    q = np.array([g.mon.states[k][1] for k in keys])
+    v = np.array([g.mon.states[k][2] for k in keys])
+    qd = np.array([float(x) for x in
+                   g.mon.diag["ftc_controller"]["q_desired"].strip("[]").split(",")])
+    pk = parked(plant_robot(p), Trajectory(ts, q, v, q, q, q, []), qd, 4,
+                np.array([0, 1, 2, 3, 5]), np.array(p["scenario.p_desired"]))
+    assert pk["ok"], pk
