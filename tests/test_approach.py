@@ -72,7 +72,7 @@ def test_the_hold_tracking_its_approach_lands_sooner_than_its_capped_approach():
         g = GravityHold(robot, q_d, B, ACTIVE, h)
         g.response = 1.0
         e, v = 0.4, 0.0
-        ref = g._plan_approach(float(q_d[B]) + e, v)
+        ref = g._plan_approach(0.0, float(q_d[B]) + e, v)
         lowest, landed = e, None
         for k in range(int(30 / h)):
             t = k * h
@@ -155,7 +155,7 @@ def test_a_hold_tracking_a_reference_that_passes_q_B_d_is_not_judged_stalled():
         g.engage(0.0)
         g.response = 0.2                         # a weak tilt: a long way past and back
         e0, w0 = -0.05, 0.2
-        g._ref = (0.0, g._plan_approach(g.qB_d + e0, w0))
+        g._ref = (0.0, g._plan_approach(0.0, g.qB_d + e0, w0))
         assert g._ref[1].duration > 8.0
         g._measured_at = (0.0, g._to_go(0.0, g.qB_d + e0))
         for t in np.arange(0.0, 8.0, 0.01):

@@ -425,7 +425,7 @@ def test_a_late_hold_runs_as_fast_as_its_tilt_limit_allows(robot, q_d):
     g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
     g.response, g.land_by = 1.0, 32.0
     w, cap = tn.bandwidth, tn.approach_error
-    approach = g._plan_approach(float(q_d[B]) + 0.13, 0.0).duration
+    approach = g._plan_approach(0.0, float(q_d[B]) + 0.13, 0.0).duration
     on_time = 32.0 - approach - tn.tail_poles / w
     assert g._late_bandwidth(on_time - 0.01, approach) == w
     a_max = g.u_max / g.m_bb
@@ -517,3 +517,34 @@ def test_a_re_engaged_hold_starts_its_tilt_from_none(robot, q_d):
     offset = g.offset(3.0, float(q_d[B]) + 0.01, 5.0, np.zeros(len(ACTIVE)))
     assert abs(g.u) <= g.u_max * h / GRAVITY_HOLD.tilt_slew * (1 + 1e-9)
     assert np.max(np.abs(offset)) <= np.max(np.abs(g.d)) * abs(g.u) + 1e-15
+
+
+def test_an_approach_that_would_land_late_is_planned_faster(robot, q_d):
+    """At approach_speed the reference and its tail would end after land_by: the approach
+    runs up to approach_speed_late instead (the tilt's acceleration bound kept); in time
+    it keeps approach_speed."""
+    tn = GRAVITY_HOLD
+    g = GravityHold(robot, q_d, B, ACTIVE, 0.01)
+    g.response, g.land_by = 1.0, 32.0
+    qB, tail = float(q_d[B]) + 0.7, tn.tail_poles / g.bandwidth
+    slow = g._plan_approach(0.0, qB, 0.0)
+    late_t = 32.0 - slow.duration - tail + 0.5
+    fast = g._plan_approach(late_t, qB, 0.0)
+    assert fast.duration < slow.duration
+    for ref, speed in ((slow, tn.approach_speed), (fast, tn.approach_speed_late)):
+        s = np.linspace(0.0, ref.duration, 400)
+        v = np.array([ref.at(x)[1] for x in s])
+        assert np.max(np.abs(v)) <= speed * (1 + 1e-6)
+    assert np.max(np.abs([fast.at(x)[1] for x in np.linspace(0, fast.duration, 400)])) \
+        > tn.approach_speed
+
+
+def test_a_com_error_draw_taken_late_lands_on_a_faster_approach():
+    """Robustness campaign, seed 13, COM 1 cm, draw 3: the hold took the link moving away at
+    21.05 s and braked it 0.76 rad out at 23 s; at 0.15 rad/s its approach and tail would
+    have ended after t_f, and its progress check let it go at 28.2 s.  Faster, it lands at
+    32.2 s and is parked."""
+    from campaign_draws import campaign_result
+    res = campaign_result("robustness", "model COM 1 cm", 3, seed=13)
+    assert "gravity hold from 21.05 s" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -105,13 +105,13 @@ class HoldReach:
     shortest: float           # [s] no approach shorter (the PID's own response)
     tail: float               # [s] the PID's settling after the reference ends
 
-    def plan(self, e: float, w: float) -> ApproachReference:
-        """The approach from (e, w) (at rest or coming in): at most ``speed`` and ``accel``
-        of the acceleration the tilt limit gives where the response is weakest between the
-        link and q_B^d (:func:`plan_approach`)."""
+    def plan(self, e: float, w: float, speed: float | None = None) -> ApproachReference:
+        """The approach from (e, w) (at rest or coming in): at most ``speed`` (the reach's
+        unless given) and ``accel`` of the acceleration the tilt limit gives where the
+        response is weakest between the link and q_B^d (:func:`plan_approach`)."""
         way = np.linspace(min(e, 0.0), max(e, 0.0), 33)
         k_min = min(abs(tilt_shape(float(x), self.shape, self.floor)) for x in way)
-        return plan_approach(e, w, self.speed, self.accel * self.a_full * k_min,
+        return plan_approach(e, w, speed or self.speed, self.accel * self.a_full * k_min,
                              shortest=self.shortest)
 
     def landing_time(self, e: float, w: float) -> float:

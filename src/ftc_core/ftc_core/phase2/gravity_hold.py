@@ -129,6 +129,10 @@ class GravityHoldTuning:
     # ... and needs this much gravity authority along the tilt [N m/rad] (a link whose COM
     # lies on its axis has none)
     min_authority: float = 1e-3
+    # the approach runs up to this fast [rad/s] where at approach_speed it and its tail
+    # would end after land_by (the parked window), where the link misses anyway; the
+    # tilt's acceleration bound still holds
+    approach_speed_late: float = 0.4
     # the doublet that measures the authority: each half this long [s] with noisy sensors
     # (fitted slopes of 1 s of estimates are good to ~3e-5 rad/s^2 at 1e-4 rad/s of sensor
     # noise), and with exact ones, where the time matters more; aimed at this change of
@@ -368,7 +372,7 @@ class GravityHold:
                     # (a quantized encoder): its landed link's wobble is at the goal's edge
                     # and the tracked approach and slew bound lost more draws to it than
                     # they won (docs/tuning.md)
-                    self._ref = (t, self._plan_approach(qB, wB))
+                    self._ref = (t, self._plan_approach(t, qB, wB))
                     self._ramp = (t, self.u)
                     # its progress is judged from here (check_progress), not from where
                     # a link that was moving away was taken
@@ -414,10 +418,16 @@ class GravityHold:
                          self.u_max * abs(self.response or 1.0) / self.m_bb,
                          tn.approach_speed, tn.approach_accel, 3.0 / w, tn.tail_poles / w)
 
-    def _plan_approach(self, qB: float, wB: float) -> ApproachReference:
+    def _plan_approach(self, t: float, qB: float, wB: float) -> ApproachReference:
         """The reference the PID tracks from (q_B, qdot_B) (at rest or coming in) to q_B^d
-        (:meth:`HoldReach.plan`)."""
-        return self.reach(self.bandwidth).plan(float(wrap_angle(qB - self.qB_d)), wB)
+        (:meth:`HoldReach.plan`), faster where it would land after land_by
+        (approach_speed_late)."""
+        reach, e = self.reach(self.bandwidth), float(wrap_angle(qB - self.qB_d))
+        ref = reach.plan(e, wB)
+        if self.land_by is not None and t + ref.duration + reach.tail > self.land_by:
+            ref = min(ref, reach.plan(e, wB, self.tuning.approach_speed_late),
+                      key=lambda r: r.duration)
+        return ref
 
     def _late_bandwidth(self, t: float, approach: float) -> float:
         """The PID's bandwidth from its first sample on: ``bandwidth``, or, where the
