@@ -53,12 +53,13 @@ def test_a_restart_too_late_to_land_by_t_f_settles_instead(paper_params, t_resta
     16 s): from settle_at on the law only brakes, and the free link ends slower than phase 2
     found it, with the reason in result.json.  (At t_f = 35 s restarts at 12-16 s now land
     or end within the goals.)  After the restart at 13 s the gravity hold, engaged at 15 s
-    and late, brings the link within the goals by the t_f sample, but not landed and parked
-    over the last 3 s."""
+    and late, lands the link only after the parked window has begun (its approach at the
+    late speed): within the goals at the t_f sample, not parked over the last 3 s."""
     p = paper_params.updated({"scenario.t_final": 22.0})
     r = run_offline(p, restart_controller_at=t_restart).result
     p2 = r["phase2"]
-    assert not r["recovered"] and p2["landed_at"] is None and "not landed by" in p2["note"]
+    assert not r["recovered"] and "not landed by" in p2["note"]
+    assert p2["landed_at"] is None or p2["landed_at"] > 22.0 - 3.0, p2
     assert r["errors"]["qB_dot"] < p2["qdot_B_at_start"], (r["errors"], p2)
 
 
