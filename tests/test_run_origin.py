@@ -138,7 +138,8 @@ def test_a_stack_on_the_system_clock_is_driven_and_its_failure_isolated(tmp_path
     names = joint_names(load(CONFIG))
     g = Graph(tmp_path, {**stack_overrides(names), "scenario.t_final": 3.5,
                          "fault.time": 2.5, "sim.stamp_offset": SYSTEM_T0,
-                         "sim.record": str(tmp_path / "run.mcap"), **FIRST_STATE})
+                         "sim.record": str(tmp_path / "run.mcap"), **FIRST_STATE},
+              streams=("fault", "diag"))      # (the states: this test's own reader, the bag)
     stamps: list[float] = []
     g.mon.node.create_subscription(JointState, "/joint_states",
                                    lambda m: stamps.append(time_from_msg(m.header.stamp)),
