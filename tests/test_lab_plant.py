@@ -22,6 +22,25 @@ from ros_graph import CONFIG, Graph
 PLANT = os.path.join(os.path.dirname(__file__), "lab_plant.py")
 
 
+def run_plant(g: Graph, args: list[str], timeout: float, then, then_timeout: float) -> None:
+    """The lab plant (joint_5 failing at 2.5 s) run to its end beside the graph's nodes
+    (its states stop at --t-final), the graph spun until ``then()`` or ``then_timeout``
+    more, and closed: the plant and every node exit 0, no traceback."""
+    log = open(os.path.join(g.tmp, "lab_plant.log"), "w")
+    plant = subprocess.Popen([sys.executable, PLANT, "--fault-time", "2.5",
+                              "--subscribers", "2"] + args,
+                             env=g.env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        assert g.mon.spin_until(lambda: plant.poll() is not None, timeout), g.logs()
+        g.mon.spin_until(then, then_timeout)
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+        codes = g.close()
+    assert plant.returncode == 0 and set(codes.values()) == {0}, g.logs()
+    assert "Traceback" not in g.logs()
+
+
 @pytest.mark.lab
 @pytest.mark.parametrize("delay, commands, judged_with", [
     (0, "ftc", "ftc"), (1, "ftc", "ftc"), (1, "ros2_control", "ftc"),
@@ -45,22 +64,10 @@ def test_a_foreign_plant_with_a_command_delay_is_judged_without_a_false_failure(
     if commands == "ros2_control":
         # the effort controller's joints, as a controllers.yaml might list them
         over["interface.command_joints"] = sorted(joint_names(load(CONFIG)))
-    g = Graph(tmp_path, over, which=which)
-    log = open(tmp_path / "lab_plant.log", "w")
-    plant = subprocess.Popen([sys.executable, PLANT, "--delay", str(delay), "--fault-time",
-                              "2.5", "--t-final", "3.0", "--subscribers", "2"]
-                             + (["--effort-controller"] if commands == "ros2_control" else []),
-                             env=g.env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        # (by the plant's end: its states stop at --t-final)
-        assert g.mon.spin_until(lambda: plant.poll() is not None, 90), g.logs()
-        g.mon.spin_until(lambda: bool(g.mon.faults), 5)
-    finally:
-        if plant.poll() is None:
-            plant.kill()
-        codes = g.close()
-    assert plant.returncode == 0 and set(codes.values()) == {0}, g.logs()
-    assert "Traceback" not in g.logs()
+    g = Graph(tmp_path, over, which=which, streams=("fault", "diag"))
+    run_plant(g, ["--delay", str(delay), "--t-final", "3.0"]
+              + (["--effort-controller"] if commands == "ros2_control" else []), 90,
+              lambda: bool(g.mon.faults), 5)
     assert g.mon.faults, g.logs()
     first = g.mon.faults[0]
     assert (first.joint, first.mode) == (4, "free_swinging"), g.mon.faults
@@ -83,20 +90,8 @@ def test_a_foreign_plant_is_driven_to_a_recovery(tmp_path):
             "interface.command_joints": sorted(names), "interface.safe_stop": "hold"}
     p = load(CONFIG).updated(over)
     g = Graph(tmp_path, over, which=which)
-    log = open(tmp_path / "lab_plant.log", "w")
-    plant = subprocess.Popen([sys.executable, PLANT, "--fault-time", "2.5", "--t-final",
-                              str(p["scenario.t_final"]), "--subscribers", "2",
-                              "--effort-controller"],
-                             env=g.env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        assert g.mon.spin_until(lambda: plant.poll() is not None, 150), g.logs()
-        g.mon.spin_until(lambda: False, 1.5)       # the nodes' last reports
-    finally:
-        if plant.poll() is None:
-            plant.kill()
-        codes = g.close()
-    assert plant.returncode == 0 and set(codes.values()) == {0}, g.logs()
-    assert "Traceback" not in g.logs()
+    run_plant(g, ["--t-final", str(p["scenario.t_final"]), "--effort-controller"], 150,
+              lambda: False, 1.5)                 # (then the nodes' last reports)
     assert [(d.joint, d.mode) for d in g.mon.faults] == [(4, "free_swinging")], g.mon.faults
     assert 2.5 < g.mon.faults[0].time <= 2.55, g.mon.faults
     keys = sorted(g.mon.states)
