@@ -49,6 +49,7 @@ ROBOT_DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+
 def satisfies(offered: QoSProfile, requested: QoSProfile) -> bool:
     """A writer offering ``offered`` matches a reader requesting ``requested`` (in the two
     policies an observer adapts: reliability and durability)."""
