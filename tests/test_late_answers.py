@@ -50,7 +50,9 @@ def test_answers_that_came_late_are_not_a_failure(tmp_path):
     # torque_loss at 0.29 s
     jump = np.abs(answers[LATE_FROM + LATE - 1] - answers[LATE_FROM - 1])
     assert np.any(jump > np.array(p["detector.thresholds"])), jump
-    g = Graph(tmp_path, over, which=(("ftc_supervisor_node", "ftc_supervisor"),))
+    # (the monitor reads faults and diagnostics only: the states are this test's own)
+    g = Graph(tmp_path, over, which=(("ftc_supervisor_node", "ftc_supervisor"),),
+              streams=("fault", "diag"))
     try:
         import rclpy
         from sensor_msgs.msg import JointState
