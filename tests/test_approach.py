@@ -98,10 +98,14 @@ def test_the_hold_tracking_its_approach_lands_sooner_than_its_capped_approach():
 
 
 @pytest.mark.parametrize("arm, index", [("ur5", 0), ("panda", 2)])
-def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index):
+def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index, monkeypatch):
     """Seed 11, sensor noise 1e-6 rad / 1e-5 rad/s: the hold takes the link at 24-26 s; its
     capped approach (1.5 rad/s x 0.03 rad) and the triple pole's tail landed it at 33.8 s
-    (UR5 0) and 33.6 s (Panda 2), after the parked window began."""
+    (UR5 0) and 33.6 s (Panda 2), after the parked window began.  (Without the law's braking
+    cycles started after a part-period coast, which bring the Panda's link to the hold at
+    14 s.)"""
+    from ftc_core.phase2 import laws
+    monkeypatch.setattr(laws.PredictiveLaw, "_brake_later", lambda self, *a: None)
     res = campaign_result(arm, "sensor noise 1e-6", index)
     note = res["phase2"]["note"]
     assert "gravity hold from 2" in note, note

@@ -150,7 +150,11 @@ COM_DRAW = {"fault.time": 3.12, "model.com_error": 0.01, "model.com_error_seed":
 
 
 @pytest.mark.parametrize("hold", [True, False])
-def test_a_com_error_draw_lands_with_the_gravity_hold_and_not_without(hold):
+def test_a_com_error_draw_lands_with_the_gravity_hold_and_not_without(hold, monkeypatch):
+    """(Without the law's braking cycles started after a part-period coast, with which the
+    law alone lands this draw.)"""
+    from ftc_core.phase2 import laws
+    monkeypatch.setattr(laws.PredictiveLaw, "_brake_later", lambda self, *a: None)
     res = run_offline(load(CONFIG).updated({**COM_DRAW, "phase2.gravity_hold": hold})).result
     e = res["errors"]
     if hold:
@@ -217,9 +221,11 @@ NEAR_ONLY = dataclasses.replace(GRAVITY_HOLD, capture_q=0.05, capture_w=1e-2, re
 @pytest.mark.parametrize("tuning", [GRAVITY_HOLD, NEAR_ONLY], ids=["far", "near_only"])
 def test_the_hold_takes_over_a_slow_link_far_from_the_target(tuning, monkeypatch):
     """(Without the law's transit, which crosses this draw's way round fast enough to land
-    it near the target, the hold's reach is what lands it.)"""
+    it near the target, and its braking cycles started after a part-period coast, which
+    slow it there sooner, the hold's reach is what lands it.)"""
     from ftc_core.phase2 import laws
     monkeypatch.setattr(laws.PredictiveLaw, "_transits", lambda self: False)
+    monkeypatch.setattr(laws.PredictiveLaw, "_brake_later", lambda self, *a: None)
     monkeypatch.setattr(controller, "GravityHold", functools.partial(GravityHold, tuning=tuning))
     res = run_offline(load(CONFIG).updated(FAR_DRAW)).result
     note, e = res["phase2"]["note"], res["errors"]
@@ -548,3 +554,15 @@ def test_a_com_error_draw_taken_late_lands_on_a_faster_approach():
     res = campaign_result("robustness", "model COM 1 cm", 3, seed=13)
     assert "gravity hold from 21.05 s" in res["phase2"]["note"]
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_released_holds_tilt_is_eased_out_not_dropped():
+    """Robustness campaign (seed 11), masses 20 % and COM 1 cm, draw 11: the hold let its
+    link go at 29.71 s (out of its reach).  Its tilt dropped in one sample stepped the held
+    joints' reference, and 0.02 s later the supervisor read joint_6 as `torque_loss`, a
+    false second failure; eased out over the slew time, joint_5 stays the only failure."""
+    from campaign_draws import campaign_result
+    res = campaign_result("robustness", "model masses 20 % and COM 1 cm", 11)
+    assert "let go at" in res["phase2"]["note"], res["phase2"]["note"]
+    assert [(d["joint"], d["mode"]) for d in res["detections"]] == \
+        [("joint_5", "free_swinging")], res["detections"]

@@ -9,7 +9,7 @@ from ftc_core.phase2 import (Coupling, PaperLaw, Phase2Config, PredictiveLaw, co
                              cycle_map_2r, eq32_delta)
 from ftc_core.phase2.approach import HoldReach
 from ftc_core.phase2.predictor import ContinuousCyclePredictor
-from ftc_core.profiles import CYCLE_PATTERN, cyclic_profile
+from ftc_core.profiles import CYCLE_PATTERN, Phase2Segment, cyclic_profile
 from ftc_core.robot import Robot, wrap_angle
 
 Q_D = np.array([0.09869343, 1.27701618, 0.29378015, np.pi / 2, 0.91031575, 0.61])
@@ -273,4 +273,54 @@ def test_a_panda_link_reversed_to_a_crawl_crosses_the_way_round_in_time():
     draw = campaign_draw("time and target", 1, spec_path=os.path.join(
         root, "config", "campaigns", "panda.yaml"))
     res = run_offline(load(os.path.join(root, "config", "panda.yaml")).updated(draw)).result
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_fast_link_no_cycle_slows_now_is_braked_by_one_started_later(coupling):
+    """A PUMA wrist link at 2 rad/s the wrong way turns a third of a turn a cycle: met at
+    decisions a cycle apart it is seen at three angles only, and where no cycle started
+    there slows it the law used to coast on (a Panda wrist coasted at 2.07 rad/s for 14 s).
+    At every such angle of a 24-angle grid (9 of them) a cycle started after a coast of a
+    fraction of T slows it, and the law drives that one: a coast, then the braking cycle
+    it predicts to bring qdot_B closer to w_app the landing's way -- from phase 2's second
+    decision on (at its first no coast of the link has been measured yet)."""
+    cfg = Phase2Config()
+    law = PredictiveLaw(coupling, Q_D[4], cfg, predictor=_Identified(coupling, cfg.T),
+                        settle_at=30.0, deadline=35.0)
+    w_goal, fast = law.s_a * law.w_app, -law.s_a * 2.0
+    stuck = [qB for qB in np.linspace(-math.pi, math.pi, 24, endpoint=False)
+             if law.solve_velocity(qB, fast, w_goal) is None]
+    assert len(stuck) >= 6
+    for qB in stuck:
+        plan = law._brake_later(0.0, qB, fast, w_goal)
+        assert plan is not None, qB
+        coast, brake = plan
+        assert coast.kind == "coast" and brake.kind == "braking"
+        assert brake.t0 == coast.t1 < cfg.T
+        assert abs(law.predict(qB, fast, brake.v_max, coast.t1)[1] - w_goal) < \
+            abs(fast - w_goal)
+        law.decisions_made = 0       # phase 2's first decision: coast and measure first
+        assert law._decide_alone(0.0, qB, fast) == [Phase2Segment(0.0, cfg.T, 0.0, "coast")]
+        law.decisions_made = 1
+        assert law._decide_alone(0.0, qB, fast) == plan
+
+
+def test_a_panda_link_spinning_where_no_cycle_brakes_it_now_is_braked_and_lands():
+    """Panda campaign (seed 13), tool mass, draw 8: the link left phase 1 at 2.10 rad/s,
+    and every decision met it at one of three angles where no cycle then slowed it: it
+    coasted at 2.09 rad/s to t_f.  Cycles started after a coast of part of a period brake
+    it, and it lands."""
+    from campaign_draws import campaign_result
+    res = campaign_result("panda", "tool mass", 8, seed=13)
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_fast_link_met_at_phase_2s_first_decision_is_measured_before_a_later_brake():
+    """UR5 campaign (seed 13), Coulomb friction on wrist_2, draw 12: the link left phase 1
+    at 1.39 rad/s just past q_B^d.  Braked by a cycle started after a part-period coast at
+    that first decision it came to rest under the friction 2.75 rad out, where no friction
+    step moved it (2.7 rad off at t_f); coasted and measured first, it is stepped in and
+    lands."""
+    from campaign_draws import campaign_result
+    res = campaign_result("ur5", "coulomb friction on the failed joint", 12, seed=13)
     assert res["recovered"], (res["parked"], res["phase2"]["note"])

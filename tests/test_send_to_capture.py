@@ -75,6 +75,22 @@ def test_a_link_coming_in_against_the_landing_too_late_to_go_round_coasts_into_t
     assert eta == pytest.approx(11.44, abs=0.01) and long_way - eta > 2.0
 
 
+def test_a_hand_over_that_lands_after_the_settle_time_but_before_the_parked_window_is_made(
+        coupling):
+    """The same link with the settle time 10 s off: the hold's landing (11.44 s) ends after
+    it, and before the parked window (12 s: recovery's test), so the link is sent on into
+    the hold; with the window 10.5 s off it is not (the law decides alone)."""
+    for deadline, sent in ((15.0, True), (13.5, False)):
+        cfg = Phase2Config()
+        law = PredictiveLaw(coupling, Q_D[4], cfg, _Identified(coupling, cfg.T),
+                            settle_at=10.0, deadline=deadline)
+        law.set_capture(REACH)
+        qB, wB = Q_D[4] + law.s_a * 1.2, -law.s_a * 0.2
+        assert law.settle_at < _eta(law, qB, wB) < 12.0
+        segs = law._send_to_capture(0.0, qB, wB)
+        assert (segs is not None and segs[0].kind == "coast") if sent else segs is None
+
+
 @pytest.mark.parametrize("off,w", [(1.2, 0.0), (-1.2, 0.2), (2.0, -0.2), (-2.0, 0.0)])
 def test_with_time_for_an_excursion_and_a_strong_coupling_the_law_decides_alone(
         coupling, off, w):
@@ -99,3 +115,15 @@ def test_campaign_draws_sent_into_the_holds_reach_are_parked(arm, variation, ind
     note = res["phase2"]["note"]
     assert "gravity hold from" in note and "let go" not in note, note
     assert res["recovered"], (res["parked"], note)
+
+
+@pytest.mark.parametrize("arm, variation, index", [
+    ("ur5", "sensor noise 1e-6", 9), ("panda", "time and target", 9)])
+def test_draws_handed_over_to_land_before_the_parked_window_are_parked(arm, variation, index):
+    """Seed 13, links coming in against the landing's way too late to go round, whose
+    hand-over the law judged against the settle time: the UR5's was left to the law's
+    crawl (1.1 rad off at t_f), the Panda's sent the long way round (taken over at 28 s,
+    it landed at 30.8 s, still swinging at 6.4e-5 rad/s rms in the parked window)."""
+    res = campaign_result(arm, variation, index, seed=13)
+    assert "gravity hold from" in res["phase2"]["note"], res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

@@ -214,6 +214,10 @@ class FaultTolerantController:
         self._held_pending: _HeldAsk | None = None
         # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
         self.gravity_hold: GravityHold | None = None
+        # the held joints' tilt the hold last asked, and (since when, that tilt) while a
+        # released hold's tilt is eased out (_eased_tilt)
+        self._tilt: np.ndarray | None = None
+        self._tilt_out: tuple[float, np.ndarray] | None = None
         self.ahead = (DecisionsAhead(cfg.decision_lead, cfg.period)
                       if cfg.decision_lead > 0 else None)
 
@@ -841,6 +845,9 @@ class FaultTolerantController:
     def _release_gravity(self, t: float) -> None:
         gh = self.gravity_hold
         gh.release(t)
+        if self._tilt is not None:
+            self._tilt_out = (t, self._tilt)
+            self._tilt = None
         self.pfl.set_pole(self.cfg.pole)
         self.law.taken_over(landed=False)
         self.segments = [Phase2Segment(t, self.cfg.observe, 0.0, SegmentKind.OBSERVE)]
@@ -867,7 +874,7 @@ class FaultTolerantController:
                 f"the link in (|q_B - q_B^d| = {abs(float(wrap_angle(qB - self.q_desired[B]))):.3g}"
                 f" rad, |qdot_B| = {abs(wB):.3g} rad/s)")
         gh = self.gravity_hold
-        off = gh.offset(t, qB, wB, v[self.active])
+        off = self._tilt = gh.offset(t, qB, wB, v[self.active])
         if gh.holding and self.estimator.enabled and not self.estimator.cfg.quantization \
                 and self.pfl.pole != self.cfg.hold_pole:
             # the joint feedback's pole once gravity holds the link (the measurement ran with
@@ -878,7 +885,8 @@ class FaultTolerantController:
             # sub-step limit cycle of the link going (docs/tuning.md)
             self.pfl.set_pole(self.cfg.hold_pole)
         if gh.failed:                  # no authority after all: the law decides again
-            self._release_gravity(t)
+            self._release_gravity(t)   # (its tilt eased out from this sample on)
+            return self._hold_driving(t, q, v)
         return self._hold_driving(t, q, v, off)
 
     def _driver_index(self, driver: int | None = None) -> int:
@@ -897,6 +905,8 @@ class FaultTolerantController:
         q_r = qd[self.active].copy()
         if offset is not None:
             q_r += offset
+        if self._tilt_out is not None:
+            q_r += self._eased_tilt(t)
         v_r = np.zeros(len(self.active))
         driver, x0, v0 = self._driving(t)
         x1, v1 = self._driving_ref(t + h)
@@ -907,6 +917,20 @@ class FaultTolerantController:
         a_m[k] = (v1 - v0) / h
         return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r, a_m,
                                self._disturbance)
+
+
+    def _eased_tilt(self, t: float) -> np.ndarray:
+        """A released hold's tilt, eased out along a raised cosine over the hold's slew time
+        (GravityHoldTuning.tilt_slew): dropped in one sample it stepped the held joints'
+        reference by up to the tilt limit, whose torque the supervisor read as another
+        joint's failure (a PUMA campaign draw: joint_6 `torque_loss` 0.02 s after a
+        release)."""
+        t0, tilt = self._tilt_out
+        s = (t - t0) / self.gravity_hold.tuning.tilt_slew
+        if s >= 1.0:
+            self._tilt_out = None
+            return 0.0 * tilt
+        return tilt * (0.5 * (1.0 + math.cos(math.pi * s)))
 
 
 class _Hold(Profile):

@@ -178,6 +178,9 @@ class PredictiveTuning:
     # between capture_coast_fractions of it
     capture_send_fractions: tuple[float, ...] = (0.1, 0.2, 0.35, 0.5)
     capture_coast_fractions: tuple[float, float] = (0.05, 0.8)
+    # a fast link that no cycle started now slows is braked by a cycle started after a
+    # coast of one of these fractions of T (_brake_later)
+    brake_delays: tuple[float, ...] = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
     # this many cycles in a row, each meant to slow a fast link (faster than the landing
     # window) with the coupling identified from the motion, that left it contrary_fraction
     # faster than they found it: the prediction is wrong at that speed, and no cycle meant to
@@ -223,6 +226,7 @@ class PredictiveLaw(Phase2Law):
         # approach from there; None without one (set_capture)
         self.capture: HoldReach | None = None
         self.cycles_driven = 0
+        self.decisions_made = 0
         self._start_speed: float | None = None    # |qdot_B| at the first decision
         self._cycle_from: tuple[float, float] | None = None   # (|qdot_B|, predicted) then
         self._contrary: list[float] = []          # see PredictiveTuning.contrary_cycles
@@ -380,43 +384,71 @@ class PredictiveLaw(Phase2Law):
             return None
         return max(tau, 0.0), math.sqrt(u)
 
-    def solve_velocity(self, qB: float, wB: float, w_goal: float) -> float | None:
-        """Peak v of one cycle that brings qdot_B closest to w_goal; None if none helps.
+    def solve_velocity(self, qB: float, wB: float, w_goal: float, tau: float = 0.0
+                       ) -> float | None:
+        """Peak v of one cycle (after a coast of tau [s]) that brings qdot_B closest to
+        w_goal; None if none helps.
 
         A coarse search over v first (at high |qdot_B| the link turns through regions of
         both signs within one cycle, so the map is not monotone in v), then Newton on v^2.
         """
         vmax2 = self.cfg.v_max**2
-        err0 = abs(wB - w_goal)
+        q0, w0 = self.predict.coast(qB, wB, tau)
+        err0 = abs(w0 - w_goal)
         best_u, best_err = 0.0, err0
         # a linear grid in v for large changes, a geometric one in v^2 for the small
         # touch-ups near the target (one step of the linear grid can overshoot them)
         grid = [vmax2 * (i / 12) ** 2 for i in range(1, 13)]
         grid += [vmax2 / 144 * 0.25**i for i in range(1, 8)]
-        k = self.c.authority(qB, self.cfg.T)
-        if k != 0 and 0 < (w_goal - wB) / k < vmax2:
-            grid.append((w_goal - wB) / k)
+        k = self.c.authority(q0, self.cfg.T)
+        if k != 0 and 0 < (w_goal - w0) / k < vmax2:
+            grid.append((w_goal - w0) / k)
         for u in grid:
-            e = abs(self.predict(qB, wB, math.sqrt(u))[1] - w_goal)
+            e = abs(self.predict(qB, wB, math.sqrt(u), tau)[1] - w_goal)
             if e < best_err:
                 best_u, best_err = u, e
         if best_u == 0.0 or best_err > self.tuning.min_improvement * err0:
             return None
         u = best_u
         for _ in range(10):
-            w1 = self.predict(qB, wB, math.sqrt(u))[1]
+            w1 = self.predict(qB, wB, math.sqrt(u), tau)[1]
             err = w1 - w_goal
             if abs(err) < 1e-12:
                 break
             du = max(1e-8, 1e-3 * u)
-            dw = (self.predict(qB, wB, math.sqrt(u + du))[1] - w1) / du
+            dw = (self.predict(qB, wB, math.sqrt(u + du), tau)[1] - w1) / du
             if dw == 0:
                 break
             u_new = min(max(u - err / dw, 1e-12), vmax2)
-            if abs(self.predict(qB, wB, math.sqrt(u_new))[1] - w_goal) >= abs(err):
+            if abs(self.predict(qB, wB, math.sqrt(u_new), tau)[1] - w_goal) >= abs(err):
                 break
             u = u_new
         return math.sqrt(u)
+
+    def _brake_later(self, t: float, qB: float, wB: float, w_goal: float
+                     ) -> list[Phase2Segment] | None:
+        """A fast link that no cycle started now slows: the cycle started after a coast of
+        a fraction of T (brake_delays) that brings qdot_B closest to w_goal.  A link that
+        turns about a third of a turn a cycle is met at the decisions at three angles only,
+        where the coupling's effect over a cycle can have the wrong sign at every one: a
+        Panda wrist coasted at 2.07 rad/s for 14 s.  None: no delay helps either.  Not at
+        phase 2's first decision, where the link comes from phase 1 and none of its coasts
+        has been measured (friction the law does not know yet): started there, the braking
+        left 3 UR5 links under Coulomb friction where no friction step moved them."""
+        best = None
+        for f in self.tuning.brake_delays:
+            tau = f * self.cfg.T
+            v = self.solve_velocity(qB, wB, w_goal, tau)
+            if v is None or v <= 0:
+                continue
+            err = abs(self.predict(qB, wB, v, tau)[1] - w_goal)
+            if best is None or err < best[0]:
+                best = (err, tau, v)
+        if best is None:
+            return None
+        _, tau, v = best
+        return [Phase2Segment(t, tau, 0.0, SegmentKind.COAST),
+                Phase2Segment(t + tau, self.cfg.T, v, SegmentKind.BRAKING)]
 
     def _stops_short(self, qB: float, wB: float) -> bool:
         """A coast under the identified viscous decay beta ends at rest |w| / beta on, short
@@ -586,6 +618,7 @@ class PredictiveLaw(Phase2Law):
                 self._cycle_from = (abs(wB), abs(w1))
             if self.predict.learns:
                 self._pending = (self.predict(qB, wB, 0.0, tau)[1], w1)
+        self.decisions_made += 1
         return segs
 
     def _check_contrary(self, t: float, wB: float) -> None:
@@ -704,6 +737,11 @@ class PredictiveLaw(Phase2Law):
                 self.deadline is None or t + 2 * math.pi / self.w_app <= self.deadline - T))
         if v is not None and v > 0 and not (speed_up_late and abs(w_goal) > abs(wB)):
             return [Phase2Segment(t, T, v, SegmentKind.CYCLE)]
+        if (v is None or v <= 0) and abs(w_goal) < abs(wB) and self.decisions_made > 0 and \
+                abs(wB) > tn.landing_window * self.w_app:
+            later = self._brake_later(t, qB, wB, w_goal)
+            if later is not None:
+                return later
         if abs(err) < tn.hold_tol_q * cfg.tol_q and abs(wB) < tn.hold_tol_w * cfg.tol_w:
             # a residual the coupling cannot take out here without a long excursion: it is
             # far inside the task tolerance, so hold rather than undo the landing
@@ -779,11 +817,11 @@ class PredictiveLaw(Phase2Law):
         """Send the link into the gravity hold's capture region -- coasting on, or a cycle
         to one of capture_send_fractions of the capture speed, either way round -- and let
         the hold, which pushes either way, land it (HoldReach.landing_time from where it
-        takes over), when that lands before settle_at and speed_up_saving_cycles sooner than
-        the law's own way in.  Where the coupling at q_B^d is too weak to approach at
-        phase2.approach_velocity (w_app of a UR5 wrist: 0.01 rad/s where it is 0.05 a turn
-        away), or once no excursion is started (it would not be back by settle_at): the
-        law's own way in is then a crawl, or none.  None: the law decides alone (friction
+        takes over), when that lands before the parked window (_hand_over_by) and
+        speed_up_saving_cycles sooner than the law's own way in.  Where the coupling at
+        q_B^d is too weak to approach at phase2.approach_velocity (w_app of a UR5 wrist:
+        0.01 rad/s where it is 0.05 a turn away), or once no excursion is started (it
+        would not be back by settle_at): the law's own way in is then a crawl, or none.  None: the law decides alone (friction
         stops a coast short, so not under Coulomb friction)."""
         reach = self.capture
         if reach is None or self.landed or self.predict.coulomb > 0.0 or \
@@ -796,7 +834,7 @@ class PredictiveLaw(Phase2Law):
                 late or self.w_app < self.cfg.approach_velocity):
             return None
         own = self._own_way_in(qB, wB) if not late or wB * self.s_a > 0 else math.inf
-        best = (min(own - tn.speed_up_saving_cycles * T, self.settle_at - t), None)
+        best = (min(own - tn.speed_up_saving_cycles * T, self._hand_over_by() - t), None)
         lo, hi = tn.capture_coast_fractions
         w_cap = self._capture_speed(wB)
         if lo * w_cap <= abs(wB) <= hi * w_cap:
@@ -815,6 +853,14 @@ class PredictiveLaw(Phase2Law):
         if best[1] == 0.0:
             return [Phase2Segment(t, T, 0.0, SegmentKind.COAST)]
         return [Phase2Segment(t, T, best[1], SegmentKind.CYCLE)]
+
+    def _hand_over_by(self) -> float:
+        """[s] the latest a hand-over's landing (the hold's approach and tail: HoldReach.
+        landing_time) may end: when the parked window begins, park_time before the deadline
+        (settle_at without one)."""
+        if self.deadline is None:
+            return self.settle_at
+        return self.deadline - self.cfg.park_time
 
     def _capture_speed(self, w: float) -> float:
         """[rad/s] the fastest the hold takes a link over that moves w's way: faster coming
