@@ -214,10 +214,10 @@ class FaultTolerantController:
         self._held_pending: _HeldAsk | None = None
         # once the link is close to q_B^d and slow: gravity holds it (phase2/gravity_hold)
         self.gravity_hold: GravityHold | None = None
-        # the held joints' tilt the hold last asked, and (since when, that tilt) while a
-        # released hold's tilt is eased out (_eased_tilt)
+        # the held joints' tilt the hold last asked, and (since when, that tilt, over how
+        # long) while a released hold's tilt is eased out (_eased_tilt)
         self._tilt: np.ndarray | None = None
-        self._tilt_out: tuple[float, np.ndarray] | None = None
+        self._tilt_out: tuple[float, np.ndarray, float] | None = None
         self.ahead = (DecisionsAhead(cfg.decision_lead, cfg.period)
                       if cfg.decision_lead > 0 else None)
 
@@ -846,7 +846,7 @@ class FaultTolerantController:
         gh = self.gravity_hold
         gh.release(t)
         if self._tilt is not None:
-            self._tilt_out = (t, self._tilt)
+            self._tilt_out = (t, self._tilt, gh.tuning.tilt_slew)
             self._tilt = None
         self.pfl.set_pole(self.cfg.pole)
         self.law.taken_over(landed=False)
@@ -918,15 +918,14 @@ class FaultTolerantController:
         return self.pfl.torque(q, v, self.active, self.passive, q_r, v_r, a_m,
                                self._disturbance)
 
-
     def _eased_tilt(self, t: float) -> np.ndarray:
         """A released hold's tilt, eased out along a raised cosine over the hold's slew time
         (GravityHoldTuning.tilt_slew): dropped in one sample it stepped the held joints'
         reference by up to the tilt limit, whose torque the supervisor read as another
         joint's failure (a PUMA campaign draw: joint_6 `torque_loss` 0.02 s after a
         release)."""
-        t0, tilt = self._tilt_out
-        s = (t - t0) / self.gravity_hold.tuning.tilt_slew
+        t0, tilt, duration = self._tilt_out
+        s = (t - t0) / duration
         if s >= 1.0:
             self._tilt_out = None
             return 0.0 * tilt

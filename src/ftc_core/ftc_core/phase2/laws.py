@@ -821,8 +821,9 @@ class PredictiveLaw(Phase2Law):
         speed_up_saving_cycles sooner than the law's own way in.  Where the coupling at
         q_B^d is too weak to approach at phase2.approach_velocity (w_app of a UR5 wrist:
         0.01 rad/s where it is 0.05 a turn away), or once no excursion is started (it
-        would not be back by settle_at): the law's own way in is then a crawl, or none.  None: the law decides alone (friction
-        stops a coast short, so not under Coulomb friction)."""
+        would not be back by settle_at): the law's own way in is then a crawl, or none.
+        None: the law decides alone (friction stops a coast short, so not under Coulomb
+        friction)."""
         reach = self.capture
         if reach is None or self.landed or self.predict.coulomb > 0.0 or \
                 self.settle_at is None or not self.predict.identified:
