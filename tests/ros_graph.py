@@ -62,15 +62,18 @@ class Graph:
         self.procs = start_nodes(config, self.env, self.overrides, log_dir=str(tmp_path),
                                  sim_time=sim_time, **kwargs)
 
-    def start(self, exe: str, short: str, log_name: str) -> None:
-        """(Re)start one node process, logging to log_name in the test's directory."""
+    def start(self, exe: str, short: str, log_name: str, restart: bool = False) -> None:
+        """(Re)start one node process, logging to log_name in the test's directory; a
+        restart after a kill with a participant id of its own (dds_env.restart_profile)."""
         import subprocess
 
+        from ftc_ros.dds_env import restart_profile
         from ftc_ros.procs import executable, ros_args
         out = open(os.path.join(self.tmp, log_name), "w")
         cmd = [executable(exe)] + ros_args(self.config, self.overrides, sim_time=short != "ftc_sim")
-        self.procs[short] = subprocess.Popen(cmd, env=self.env, stdout=out,
-                                             stderr=subprocess.STDOUT)
+        env = dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=restart_profile(str(self.tmp))) \
+            if restart else self.env
+        self.procs[short] = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
 
     def kill(self, short: str) -> None:
         import signal

@@ -56,7 +56,8 @@ def test_controller_killed_in_phase2_resyncs_and_still_lands(tmp_path):
         step_held = g.mon.diag["ftc_sim"]["step"]
         g.mon.spin_until(lambda: False, 2.5)       # two heartbeats later: the same step
         assert g.mon.diag["ftc_sim"]["step"] == step_held, (step_held, g.mon.diag["ftc_sim"])
-        g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log")
+        g.start("ftc_controller_node", "ftc_controller", "ftc_controller.restarted.log",
+                restart=True)
         assert g.mon.spin_until(lambda: g.mon.diag["ftc_sim"].get("finished") == "True",
                                 240.0), g.logs()
         assert g.mon.spin_until(lambda: g.mon.diag["ftc_controller"].get("landed_at"), 10.0), \
@@ -93,7 +94,8 @@ def test_supervisor_killed_keeps_failure_state_and_reports_it_once(tmp_path):
         g.kill("ftc_supervisor")
         assert g.mon.spin_until(lambda: "supervisor verdict" in _messages(g, "ftc_sim"), 30), \
             g.logs()
-        g.start("ftc_supervisor_node", "ftc_supervisor", "ftc_supervisor.restarted.log")
+        g.start("ftc_supervisor_node", "ftc_supervisor", "ftc_supervisor.restarted.log",
+                restart=True)
         _spin_to(g, T_KILLED)
         assert g.mon.spin_until(
             lambda: "restored" in g.mon.diag["ftc_supervisor"].get("replan", ""), 10.0), \

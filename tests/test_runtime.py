@@ -225,6 +225,34 @@ def test_dds_defaults_set_loopback_and_ftcs_fast_dds_profile_but_keep_the_users(
     assert ros_env(7)["FASTRTPS_DEFAULT_PROFILES_FILE"]        # the started nodes get it too
 
 
+def test_a_restarted_node_listens_on_a_port_of_its_own(tmp_path):
+    """restart_profile: ftc's profile (its writers' heartbeat kept) plus a fixed participant
+    id, which Fast DDS takes: the process's shared-memory port is the one of that id (7411 +
+    250 x domain + 2 x id), not the one a killed process left (eProsima/Fast-DDS#5053)."""
+    import subprocess
+    import sys
+    import xml.etree.ElementTree as ET
+
+    from ftc_ros.dds_env import RESTART_PARTICIPANT_ID, restart_profile
+    from ftc_ros.procs import ros_env
+    from ros_graph import fresh_domain_id
+    path = restart_profile(str(tmp_path))
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(path).getroot()
+    assert root.find("f:data_writer/f:times/f:heartbeatPeriod", ns) is not None
+    part = root.find("f:participant", ns)
+    assert part.get("is_default_profile") == "true"
+    assert int(part.find("f:rtps/f:participantID", ns).text) == RESTART_PARTICIPANT_ID
+    domain = fresh_domain_id()
+    port = f"/dev/shm/fastrtps_port{7411 + 250 * domain + 2 * RESTART_PARTICIPANT_ID}"
+    code = ("import os, sys, rclpy; rclpy.init(); n = rclpy.create_node('restarted'); "
+            f"print(os.path.exists({port!r}), flush=True); rclpy.shutdown()")
+    env = dict(ros_env(domain), FASTRTPS_DEFAULT_PROFILES_FILE=path)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.stdout.strip() == "True", (out.stdout, out.stderr)
+
+
 def test_the_heap_a_node_starts_with_is_frozen_out_of_the_collector():
     import gc
 

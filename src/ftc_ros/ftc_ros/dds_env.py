@@ -34,3 +34,23 @@ def watcher_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
     dds_defaults(env)
     env.setdefault("ROS_DOMAIN_ID", str(random.randint(110, 200)))
     return env
+
+
+RESTART_PARTICIPANT_ID = 31
+
+
+def restart_profile(directory: str, participant_id: int = RESTART_PARTICIPANT_ID) -> str:
+    """[path] ftc's profile with a fixed participant id, written to ``directory``: for a
+    node started again after it was killed.  Fast DDS gives the new process the dead one's
+    id, hence its shared-memory port, which the processes that ran beside it still hold open
+    as it was (eProsima/Fast-DDS#5053): the new node is matched and receives nothing.  With
+    an id no live process has, it listens on a port of its own.  Below 32, the ids rmw_fastrtps
+    announces to on loopback, so it is also found by the processes started after it."""
+    text = open(PROFILE).read()
+    participant = (f'  <participant profile_name="ftc_restarted" is_default_profile="true">\n'
+                   f'    <rtps><participantID>{participant_id:d}</participantID></rtps>\n'
+                   f'  </participant>\n')
+    path = os.path.join(directory, f"fastdds_profile_id{participant_id:d}.xml")
+    with open(path, "w") as f:
+        f.write(text.replace("</profiles>", participant + "</profiles>"))
+    return path
