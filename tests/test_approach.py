@@ -103,9 +103,10 @@ def test_a_noisy_draw_the_hold_takes_late_is_parked(arm, index, monkeypatch):
     capped approach (1.5 rad/s x 0.03 rad) and the triple pole's tail landed it at 33.8 s
     (UR5 0) and 33.6 s (Panda 2), after the parked window began.  (Without the law's braking
     cycles started after a part-period coast, which bring the Panda's link to the hold at
-    14 s.)"""
+    14 s, and its coast on where a reversal would leave a crawl, at 18.85 s.)"""
     from ftc_core.phase2 import laws
     monkeypatch.setattr(laws.PredictiveLaw, "_brake_later", lambda self, *a: None)
+    monkeypatch.setattr(laws.PredictiveLaw, "_turns_to_a_crawl", lambda self, *a: False)
     res = campaign_result(arm, "sensor noise 1e-6", index)
     note = res["phase2"]["note"]
     assert "gravity hold from 2" in note, note
@@ -174,14 +175,29 @@ def test_a_hold_tracking_a_reference_that_passes_q_B_d_is_not_judged_stalled():
 
 def test_the_holds_reach_is_shorter_past_its_tilt_response_s_zero():
     """The tilt's response k(e) = cos e + shape sin e crosses zero at e = -atan(1 / shape)
-    (shape 4.25: -0.232 rad); planned across it the approach has the floor's acceleration,
-    so from 0.4 rad on that side it takes longer than from 0.4 rad on the other."""
+    (shape 4.25: -0.232 rad); planned across it, the approach's acceleration is bounded at
+    each point by 0.5 a_full max(|k|, floor) there, so from 0.4 rad on that side it takes
+    longer than from 0.4 rad on the other -- but not as long as with the floor's bound on
+    its whole way (a quintic from rest accelerates least mid-way, where it crosses the
+    zero)."""
     reach = HoldReach(0.5, 0.1, 0.4, shape=4.25, floor=0.2, a_full=0.28, speed=0.15,
                       accel=0.5, shortest=1.5, tail=4.0)
     assert tilt_shape(-math.atan(1 / 4.25) + 1e-3, 4.25, 0.2) == pytest.approx(0.2)
-    weak, strong = reach.plan(-0.4, 0.0).duration, reach.plan(0.4, 0.0).duration
-    # a quintic from rest: peak acceleration 5.77 |e0| / D^2 within 0.5 a_full |k|_min
-    # (the floor on one side, k(0) = 1 on the other), peak speed 1.875 |e0| / D within 0.15
-    assert weak == pytest.approx(math.sqrt(5.7735 * 0.4 / (0.5 * 0.28 * 0.2)), rel=0.06)
+    weak, strong = reach.plan(-0.4, 0.0), reach.plan(0.4, 0.0).duration
+
+    def bound(e):
+        return 0.5 * 0.28 * max(abs(math.cos(e) + 4.25 * math.sin(e)), 0.2)
+    # within the bound at every point of its way (checked finer than it was planned), and
+    # the shortest such quintic: 5 % shorter, one exceeds it somewhere
+    for ref, ok in ((weak, True), (plan_approach(-0.4, 0.0, 0.15, reach.accel_bound,
+                                                 shortest=weak.duration / 1.05,
+                                                 longest=weak.duration / 1.05), False)):
+        samples = [ref.at(s) for s in np.linspace(0.0, ref.duration, 2001)]
+        assert all(abs(a) <= bound(r) * 1.01 for r, _, a in samples) is ok
+    # a quintic from rest: peak acceleration 5.77 |e0| / D^2; with the floor's bound on its
+    # whole way it would take 9.1 s
+    floor_only = math.sqrt(5.7735 * 0.4 / (0.5 * 0.28 * 0.2))
+    assert strong < weak.duration < 0.8 * floor_only
+    # on the strong side the speed binds: peak speed 1.875 |e0| / D within 0.15
     assert strong == pytest.approx(1.875 * 0.4 / 0.15, rel=0.06)
     assert reach.landing_time(0.4, 0.0) == pytest.approx(strong + 4.0)

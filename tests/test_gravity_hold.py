@@ -556,6 +556,19 @@ def test_a_com_error_draw_taken_late_lands_on_a_faster_approach():
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
 
 
+def test_a_link_coming_in_on_the_tilts_weak_side_is_braked_past_q_B_d_and_parked():
+    """UR5 campaign (seed 12), tool mass, draw 19: the hold took the link 0.4 rad short at
+    0.14 rad/s, where the tilt's response is near its zero.  Planned with the acceleration
+    of that weakest point on its whole way, its approach ran 9.5 s, passed q_B^d by 0.07 rad
+    and landed at 32.48 s, after the parked window began.  Bounded where the reference is,
+    it is braked past q_B^d, where the response is strong, and lands before 30 s."""
+    from campaign_draws import campaign_result
+    res = campaign_result("ur5", "tool mass", 19, seed=12)
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["phase2"]["landed_at"] < 30.0
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
 def test_a_released_holds_tilt_is_eased_out_not_dropped():
     """Robustness campaign (seed 11), masses 20 % and COM 1 cm, draw 11: the hold let its
     link go at 29.71 s (out of its reach).  Its tilt dropped in one sample stepped the held

@@ -324,3 +324,45 @@ def test_a_fast_link_met_at_phase_2s_first_decision_is_measured_before_a_later_b
     from campaign_draws import campaign_result
     res = campaign_result("ur5", "coulomb friction on the failed joint", 12, seed=13)
     assert res["recovered"], (res["parked"], res["phase2"]["note"])
+
+
+def test_a_reversal_that_would_leave_the_link_crawling_the_other_way_is_not_driven(
+        coupling, monkeypatch):
+    """A link going the wrong way (the coupling at q_B^d cannot land it from there) is
+    turned round toward w_app the landing's way; where the cycle that does it best would
+    leave it crawling the other way with more than half a turn to go, the crawl rule's next
+    decision sends it back the way the coupling pushes, and the two undo each other.  At
+    every such state of a grid on the PUMA coupling the law coasts on instead; with the
+    check off it drives that cycle."""
+    cfg = Phase2Config()
+    law = PredictiveLaw(coupling, Q_D[4], cfg, predictor=_Identified(coupling, cfg.T),
+                        settle_at=30.0, deadline=35.0)
+    law.decisions_made = 1
+    crawl, w_goal = law.tuning.crawl_fraction * law.w_app, law.s_a * law.w_app
+    cases = []
+    for w in (0.25, 0.3, 0.4, 0.6):
+        for qB in np.linspace(-math.pi, math.pi, 48, endpoint=False):
+            wB = -law.s_a * w
+            v = law.solve_velocity(qB, wB, w_goal)
+            if v is None or v <= 0:
+                continue
+            q1, w1 = law.predict(qB, wB, v)
+            if w1 * wB < 0 and abs(w1) < crawl and abs(law._target_ahead(q1, w1) - q1) > math.pi:
+                cases.append((qB, wB, v))
+    assert len(cases) >= 3
+    for qB, wB, _ in cases:
+        assert law._decide_alone(0.0, qB, wB) == [Phase2Segment(0.0, cfg.T, 0.0, "coast")]
+    monkeypatch.setattr(PredictiveLaw, "_turns_to_a_crawl", lambda self, *a: False)
+    for qB, wB, v in cases:
+        assert law._decide_alone(0.0, qB, wB) == [Phase2Segment(0.0, cfg.T, v, "cycle")]
+
+
+def test_a_panda_link_turned_round_into_a_crawl_coasts_on_and_lands():
+    """Panda campaign (seed 13), sensor noise, draw 13: at 10 s the link went -0.26 rad/s,
+    2.2 rad from q_B^d the way the coupling cannot land it; a cycle turned it to +0.14, the
+    next sent it back to -0.33, a third left it at -0.007 rad/s, and it crawled 2.3 rad off
+    to t_f.  Coasting on, it is taken by the gravity hold and lands."""
+    from campaign_draws import campaign_result
+    res = campaign_result("panda", "sensor noise 1e-6", 13, seed=13)
+    assert "gravity hold from" in res["phase2"]["note"]
+    assert res["recovered"], (res["parked"], res["phase2"]["note"])

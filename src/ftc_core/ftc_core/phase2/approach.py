@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -57,24 +58,26 @@ def _quintic(e0: float, w0: float, D: float) -> tuple[float, ...]:
     return float(e0), float(w0), 0.0, float(a[0]), float(a[1]), float(a[2])
 
 
-def plan_approach(e0: float, w0: float, v_max: float, a_max: float, shortest: float,
+def plan_approach(e0: float, w0: float, v_max: float,
+                  a_max: float | Callable[[np.ndarray], np.ndarray], shortest: float,
                   longest: float = 120.0, samples: int = 64) -> ApproachReference:
     """The shortest quintic from (e0, w0) (durations a factor 1.05 apart from ``shortest``
     [s]: no faster than the PID's own response, whose feedback it is) whose speed stays
-    within max(v_max, |w0|), whose acceleration stays within a_max, and which crosses
-    q_B^d before its end at most once, and only coming in (a quintic stops a link far less
+    within max(v_max, |w0|), whose acceleration stays within a_max (a number, or a function
+    of the reference's value: the bound where the reference is), and which crosses q_B^d
+    before its end at most once, and only coming in (a quintic stops a link far less
     sharply than a_max could: the shortest may pass the target and come back; the hold's
     tilt pushes either way); the longest tried if none fits."""
     x = np.linspace(0.0, 1.0, samples)[1:-1]
     v_lim = max(v_max, abs(w0)) * (1 + 1e-9)
-    a_lim = a_max * (1 + 1e-9)
     crossings = int(e0 * w0 < 0)
     D = shortest
     while True:
         c = _quintic(e0, w0, D)
         r, rd, rdd = _evaluate(c, x * D)
+        a_lim = (a_max(r) if callable(a_max) else a_max) * (1 + 1e-9)
         sides = np.sign(r[r != 0.0])
-        if D >= longest or (np.max(np.abs(rd)) <= v_lim and np.max(np.abs(rdd)) <= a_lim
+        if D >= longest or (np.max(np.abs(rd)) <= v_lim and np.all(np.abs(rdd) <= a_lim)
                             and int(np.sum(sides[1:] != sides[:-1])) <= crossings):
             return ApproachReference(c, D)
         D = min(D * 1.05, longest)
@@ -101,18 +104,23 @@ class HoldReach:
     floor: float              # ... kept at least this
     a_full: float             # [rad/s^2] the tilt limit's acceleration where the response is 1
     speed: float              # [rad/s] the approach's speed ...
-    accel: float              # ... and fraction of a_full where the response is weakest
+    accel: float              # ... and fraction of a_full x the response where the reference is
     shortest: float           # [s] no approach shorter (the PID's own response)
     tail: float               # [s] the PID's settling after the reference ends
 
     def plan(self, e: float, w: float, speed: float | None = None) -> ApproachReference:
         """The approach from (e, w) (at rest or coming in): at most ``speed`` (the reach's
-        unless given) and ``accel`` of the acceleration the tilt limit gives where the
-        response is weakest between the link and q_B^d (:func:`plan_approach`)."""
-        way = np.linspace(min(e, 0.0), max(e, 0.0), 33)
-        k_min = min(abs(tilt_shape(float(x), self.shape, self.floor)) for x in way)
-        return plan_approach(e, w, speed or self.speed, self.accel * self.a_full * k_min,
+        unless given) and, at each point of its way, ``accel`` of the acceleration the tilt
+        limit gives there (:func:`plan_approach`).  Not the weakest response between the
+        link and q_B^d everywhere: the response is lopsided about q_B^d, and a link coming
+        in on its weak side is braked past q_B^d, where it is strong."""
+        return plan_approach(e, w, speed or self.speed, self.accel_bound,
                              shortest=self.shortest)
+
+    def accel_bound(self, e: np.ndarray) -> np.ndarray:
+        """[rad/s^2] ``accel`` of the tilt limit's acceleration at q_B - q_B^d = e."""
+        k = np.abs(np.cos(e) + self.shape * np.sin(e))
+        return self.accel * self.a_full * np.maximum(k, self.floor)
 
     def landing_time(self, e: float, w: float) -> float:
         """[s] from (e, w) to landed: the approach and the PID's tail."""

@@ -450,6 +450,20 @@ class PredictiveLaw(Phase2Law):
         return [Phase2Segment(t, tau, 0.0, SegmentKind.COAST),
                 Phase2Segment(t + tau, self.cfg.T, v, SegmentKind.BRAKING)]
 
+    def _turns_to_a_crawl(self, qB: float, wB: float, v: float) -> bool:
+        """The cycle at v turns a link that is not crawling into a crawl the other way, far
+        from the target or short of it -- where the crawl rule of _decide_alone sends it
+        back the way the coupling pushes: the two decisions undo each other, and under the
+        settle time's no-excursion rule the link is left crawling (a Panda noise draw,
+        seed 13: reversed from -0.26 to +0.14 rad/s, sent back to -0.33, then left at
+        -0.007 rad/s 2.3 rad from q_B^d).  The link coasts on instead."""
+        crawl = self.tuning.crawl_fraction * self.w_app
+        if abs(wB) < crawl:
+            return False
+        q1, w1 = self.predict(qB, wB, v)
+        return w1 * wB < 0 and abs(w1) < crawl and (
+            abs(self._target_ahead(q1, w1) - q1) > math.pi or self._stops_short(q1, w1))
+
     def _stops_short(self, qB: float, wB: float) -> bool:
         """A coast under the identified viscous decay beta ends at rest |w| / beta on, short
         of the copy of q_B^d ahead of the link."""
@@ -735,7 +749,8 @@ class PredictiveLaw(Phase2Law):
         speed_up_late = late and way_in > (self.settle_at or math.inf) and not (
             wB * w_goal > 0 and wB * self.s_a > 0 and (
                 self.deadline is None or t + 2 * math.pi / self.w_app <= self.deadline - T))
-        if v is not None and v > 0 and not (speed_up_late and abs(w_goal) > abs(wB)):
+        if v is not None and v > 0 and not (speed_up_late and abs(w_goal) > abs(wB)) \
+                and not self._turns_to_a_crawl(qB, wB, v):
             return [Phase2Segment(t, T, v, SegmentKind.CYCLE)]
         if (v is None or v <= 0) and abs(w_goal) < abs(wB) and self.decisions_made > 0 and \
                 abs(wB) > tn.landing_window * self.w_app:
