@@ -46,7 +46,8 @@ def restart_profile(directory: str, participant_id: int = RESTART_PARTICIPANT_ID
     as it was (eProsima/Fast-DDS#5053): the new node is matched and receives nothing.  With
     an id no live process has, it listens on a port of its own.  Below 32, the ids rmw_fastrtps
     announces to on loopback, so it is also found by the processes started after it."""
-    text = open(PROFILE).read()
+    with open(PROFILE) as f:
+        text = f.read()
     participant = (f'  <participant profile_name="ftc_restarted" is_default_profile="true">\n'
                    f'    <rtps><participantID>{participant_id:d}</participantID></rtps>\n'
                    f'  </participant>\n')
