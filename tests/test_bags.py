@@ -26,6 +26,32 @@ def _start_recorder(env, path, extra=()):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+def _controller_reports_after_recorder(g, n: int, timeout: float) -> bool:
+    """n of the controller's /diagnostics reports (one a second; each carries its plan,
+    which ftc_report reads) since the recorder's /diagnostics reader is in the graph.  Its
+    match with the controller's writer comes on its own time -- a run of 2 s can end before
+    it, and the bag then has no controller report -- and a discovery sample lost at the
+    start is sent again on the next heartbeat of Fast DDS's discovery writers (3 s by
+    default): n = 4 covers one."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from ftc_ros import qos
+    node = g.mon.node
+    if not g.mon.spin_until(lambda: any(
+            i.node_name == "ftc_record"
+            for i in node.get_subscriptions_info_by_topic(qos.TOPIC_DIAGNOSTICS)), timeout):
+        return False
+    seen = [0]
+
+    def count(msg) -> None:
+        seen[0] += sum(st.name == "ftc_controller" for st in msg.status)
+    sub = node.create_subscription(DiagnosticArray, qos.TOPIC_DIAGNOSTICS, count, qos.DIAGNOSTICS)
+    try:
+        return g.mon.spin_until(lambda: seen[0] >= n, timeout)
+    finally:
+        node.destroy_subscription(sub)
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bag")
@@ -40,6 +66,7 @@ def recorded(tmp_path_factory):
         # its /ftc/fault reader can match after the run)
         assert g.mon.spin_until(lambda: g.mon.faults and g.mon.diag.get(
             "ftc_supervisor", {}).get("failures") == "1", 15), (g.mon.diag, g.mon.faults)
+        assert _controller_reports_after_recorder(g, 4, 30), g.logs()
     finally:
         g.close()
         rec.send_signal(signal.SIGINT)

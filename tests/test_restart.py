@@ -205,8 +205,18 @@ def test_controller_without_joint_states_commands_nothing_and_says_so(tmp_path):
         assert g.mon.spin_until(lambda: len(g.mon.cmds) >= 45, 10), g.logs()
         # silence: the controller warns and sends nothing (counted once the answers to the
         # states fed are all in: a loaded machine delivers the last of them after the 45th)
-        assert g.mon.spin_until(lambda: "no /joint_states" in _messages(g, "ftc_controller"),
-                                10), g.logs()
+        stale: dict = {}
+
+        def stale_report() -> bool:
+            d = g.mon.diag.get("ftc_controller", {})
+            if "state_age" in d:
+                stale.update(d)
+            return bool(stale)
+        assert g.mon.spin_until(stale_report, 10), g.logs()
+        assert "no /joint_states" in _messages(g, "ftc_controller")
+        # the warning is the controller's whole report, not its phase alone: a reader keeps a
+        # node's last report (ftc_report takes the plan from it)
+        assert {"phase", "cycles", "failed_joint", "periods_without_command"} <= set(stale), stale
         n_before = len(g.mon.cmds)
         g.mon.spin_until(lambda: False, 0.5)
         assert len(g.mon.cmds) == n_before

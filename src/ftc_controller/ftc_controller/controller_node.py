@@ -400,8 +400,10 @@ class ControllerNode(FtcNode):
             self.stale_reported = True
             self.diag.warn("stale_state", f"no /joint_states for {age:.2f} s: not commanding "
                            "(the sim brakes on a stale command)")
+            # the whole report with it: a reader keeps a node's last report (ftc_report
+            # takes the plan from it)
             self.diag.publish(self.diag.WARN, f"no /joint_states for {age:.2f} s",
-                              {"phase": self.ctrl.label, "state_age": age})
+                              {**self._status_values(self.ctrl.summary()), "state_age": age})
         elif age <= limit and self.stale_reported:
             self.stale_reported = False
             self.get_logger().info("/joint_states resumed")
@@ -514,15 +516,19 @@ class ControllerNode(FtcNode):
             level = self.diag.WARN
         if changed or force or stamp is not None:
             message = f"phase: {s.label}" + (f"; {s.note}" if s.note else "")
-            values = summary_to_values(s, names=self.names)
-            values["periods_without_command"] = self.unanswered
-            if self._worker is not None:
-                values["worker_respawns"] = self._worker.respawns
-            ahead = self.ctrl.ahead
-            if ahead is not None:
-                values.update(decisions_ahead=ahead.answered, decisions_late=ahead.late,
-                              decision_waits=ahead.waited, decision_lead=ahead.lead)
-            self.diag.publish(level, message, values, stamp=stamp)
+            self.diag.publish(level, message, self._status_values(s), stamp=stamp)
+
+    def _status_values(self, s) -> dict:
+        """The report's key-values: the controller's summary ``s`` and the loop's counters."""
+        values = summary_to_values(s, names=self.names)
+        values["periods_without_command"] = self.unanswered
+        if self._worker is not None:
+            values["worker_respawns"] = self._worker.respawns
+        ahead = self.ctrl.ahead
+        if ahead is not None:
+            values.update(decisions_ahead=ahead.answered, decisions_late=ahead.late,
+                          decision_waits=ahead.waited, decision_lead=ahead.lead)
+        return values
 
 
 def main(argv=None) -> int:
